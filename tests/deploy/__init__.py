@@ -1,0 +1,1 @@
+"""Tests of the numpy-only deploy path (jaxiil/deploy)."""
