@@ -1,0 +1,201 @@
+"""One substep of the rod, and many substeps in a `lax.scan`.
+
+`substep` is the one place where the force terms are summed:
+
+    internal (stretch/shear, bend/twist, rigid-body couples) + gravity + user loads + contact
+
+Which terms exist is decided in Python at trace time from the `Scene` (an absent obstacle
+kind, load or clamp costs nothing), as MJX does with its disable flags.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxiil.rod import boundary, contact, elastic, integrator, loads
+from jaxiil.rod import math as rm
+from jaxiil.rod.geometry import geometry
+from jaxiil.rod.types import (
+    BasePose,
+    ContactParams,
+    Cylinders,
+    Loads,
+    Planes,
+    RodParams,
+    RodState,
+)
+
+# a state is called blown up when it is non-finite or beyond these (no soft arm gets there)
+RUNAWAY_SPEED = 100.0  # m/s, node speed
+RUNAWAY_SPIN = 1.0e5  # rad/s, element angular speed
+RUNAWAY_STRETCH = 5.0  # any node farther from node 0 than this many rod lengths
+
+
+@struct.dataclass
+class Scene:
+    """Everything a substep needs besides the state.
+
+    Attributes:
+      params: the rod.
+      dt: substep, seconds, () or (*B).
+      base: the clamp's pose at the start of the substep, or None for a free rod.
+      loads: external loads, held over the substep.
+      cylinders, planes: obstacles, or None.
+      contact: penalty contact constants.
+      rigid_clamp: hold element 0's frame rigidly at the base pose, as PyElastica's fixed
+        constraint does, instead of through the half element between clamp and centre
+        (see `boundary.clamp_couple`; static).
+    """
+
+    params: RodParams
+    dt: jax.Array
+    base: BasePose | None = None
+    loads: Loads = struct.field(default_factory=Loads)
+    cylinders: Cylinders | None = None
+    planes: Planes | None = None
+    contact: ContactParams | None = None
+    rigid_clamp: bool = struct.field(pytree_node=False, default=False)
+
+
+class StepInfo(NamedTuple):
+    """Per-substep outputs besides the state.
+
+    Fields:
+      contact_forces: contact force on each element (all obstacles), (3, n, *B), N.
+      cylinder_reaction: force and torque on each cylinder, ((3, k, *B), (3, k, *B)) or None.
+    """
+
+    contact_forces: jax.Array
+    cylinder_reaction: tuple[jax.Array, jax.Array] | None
+
+
+def forces_and_torques(scene: Scene, state: RodState, base: BasePose | None = None):
+    """Total node forces (3, n+1, *B), material torques (3, n, *B), the geometry and info.
+
+    `base` is the clamp's pose at this instant (the midpoint of the substep)."""
+    p = scene.params
+    geom = geometry(p, state.x)
+    with jax.named_scope("internal"):
+        f_shear, t_shear = elastic.stretch_shear(p, state, geom)
+        t_bend = elastic.bend_twist(p, state, geom)
+        t_rigid = elastic.rigid_body_couples(p, state, geom)
+    with jax.named_scope("external"):
+        f_ext, t_ext = loads.external(state, scene.loads)
+        f_grav = loads.gravity(p)
+    forces = f_shear + f_grav + f_ext
+    torques = t_shear + t_bend + t_rigid + t_ext
+    if scene.base is not None and not scene.rigid_clamp:
+        torques = torques + boundary.clamp_couple(p, state, base)
+    contact_forces = jnp.zeros_like(state.omega)
+    cylinder_reaction = None
+    with jax.named_scope("contact"):
+        if scene.planes is not None:
+            res = contact.plane_contact(p, state, scene.planes, scene.contact, scene.dt)
+            forces = forces + res.node_forces
+            contact_forces = contact_forces + res.element_forces
+        if scene.cylinders is not None:
+            res = contact.cylinder_contact(p, state, scene.cylinders, scene.contact, scene.dt)
+            forces = forces + res.node_forces
+            contact_forces = contact_forces + res.element_forces
+            cylinder_reaction = (res.reaction_force, res.reaction_torque)
+    return forces, torques, geom, StepInfo(contact_forces, cylinder_reaction)
+
+
+def _is_bad(params: RodParams, state: RodState) -> jax.Array:
+    """Per-rod blow-up test: non-finite or runaway state, (*B) bool."""
+    finite = (
+        jnp.all(jnp.isfinite(state.x), axis=(0, 1))
+        & jnp.all(jnp.isfinite(state.v), axis=(0, 1))
+        & jnp.all(jnp.isfinite(state.Q), axis=(0, 1, 2))
+        & jnp.all(jnp.isfinite(state.omega), axis=(0, 1))
+    )
+    reach = jnp.max(rm.dot(state.x - state.x[:, :1], state.x - state.x[:, :1]), axis=0)
+    speed = jnp.max(rm.dot(state.v, state.v), axis=0)
+    spin = jnp.max(rm.dot(state.omega, state.omega), axis=0)
+    limit = RUNAWAY_STRETCH * params.length
+    runaway = (reach > limit * limit) | (speed > RUNAWAY_SPEED**2) | (spin > RUNAWAY_SPIN**2)
+    return ~finite | runaway
+
+
+def _select(flag: jax.Array, on_true: RodState, on_false: RodState) -> RodState:
+    """Tree-wide select with a (*B) flag (broadcast over the leading component axes)."""
+    return jax.tree.map(lambda a, b: jnp.where(flag, a, b), on_true, on_false)
+
+
+def substep(scene: Scene, state: RodState) -> tuple[RodState, StepInfo]:
+    """Advance the rod by one substep of position Verlet.
+
+    A rod whose new state is non-finite or runaway keeps its previous state, with
+    `blown_up` set; other rods in the batch are unaffected (every operation is per rod).
+    """
+    dt, half = scene.dt, 0.5 * scene.dt
+    base_mid = base_end = None
+    if scene.base is not None:
+        base_mid = boundary.advance_base(scene.base, half)
+        base_end = boundary.advance_base(scene.base, dt)
+    if scene.rigid_clamp:
+        hold_pose, hold_rates = boundary.clamp_pose, boundary.clamp_rates
+    else:
+        hold_pose, hold_rates = boundary.clamp_node, boundary.clamp_node_rate
+    new = integrator.kinematic_half(state, half)
+    if base_mid is not None:
+        new = hold_pose(new, base_mid)
+    forces, torques, geom, info = forces_and_torques(scene, new, base_mid)
+    new = integrator.dynamic(scene.params, new, forces, torques, geom.dilatation, dt)
+    new = integrator.damp(scene.params, new, dt)
+    if base_mid is not None:
+        new = hold_rates(new, base_mid)
+    new = integrator.kinematic_half(new, half)
+    if base_end is not None:
+        new = hold_pose(new, base_end)
+    new = new.replace(t=state.t + dt)
+    bad = _is_bad(scene.params, new) | state.blown_up
+    new = _select(bad, state, new).replace(blown_up=bad, t=state.t + dt)
+    return new, info
+
+
+def advance(scene: Scene, state: RodState, n_substeps: int) -> tuple[RodState, StepInfo]:
+    """n_substeps substeps in a scan (the base moves at its velocity); info of the last one.
+
+    The scan body is rematerialised (`jax.checkpoint`), so reverse-mode gradients through a
+    long advance store one state per substep rather than every intermediate of the forces.
+    """
+
+    def body(carry, _):
+        st, sc = carry
+        st, info = substep(sc, st)
+        if sc.base is not None:
+            sc = sc.replace(base=boundary.advance_base(sc.base, sc.dt))
+        return (st, sc), info
+
+    body = jax.checkpoint(body)
+    (state, _), infos = jax.lax.scan(body, (state, scene), None, length=n_substeps)
+    return state, jax.tree.map(lambda a: a[-1], infos)
+
+
+def simulate(
+    scene: Scene, state: RodState, n_saves: int, save_every: int
+) -> tuple[RodState, RodState, jax.Array]:
+    """Run n_saves * save_every substeps, saving every save_every-th state.
+
+    Memory for gradients is O(n_saves + save_every) states: the inner advance is
+    checkpointed as a whole, so choose save_every ~ sqrt(total) for long gradient runs.
+
+    Returns:
+      (final state, saved states stacked on a new leading axis (n_saves, ...),
+       contact forces on the elements at the saves (n_saves, 3, n, *B)).
+    """
+
+    def body(carry, _):
+        st, sc = carry
+        st, info = jax.checkpoint(advance, static_argnums=(2,))(sc, st, save_every)
+        if sc.base is not None:
+            sc = sc.replace(base=boundary.advance_base(sc.base, sc.dt * save_every))
+        return (st, sc), (st, info.contact_forces)
+
+    (final, _), (saved, forces) = jax.lax.scan(body, (state, scene), None, length=n_saves)
+    return final, saved, forces
