@@ -70,3 +70,10 @@ def clamp_couple(params, state: RodState, base: BasePose) -> jax.Array:
     couple = params.bend_stiffness[:, 0] * kappa
     torque0 = -couple + 0.5 * rm.cross(kappa, couple) * half
     return jax.numpy.zeros_like(state.omega).at[:, 0].set(torque0)
+
+
+def clamp_energy(params, state: RodState, base: BasePose) -> jax.Array:
+    """Strain energy of the half element held by `clamp_couple`, (*B), joules."""
+    half = 0.5 * params.rest_lengths[0]
+    kappa = rm.relative_rotation_vector(state.Q[:, :, 0], base.directors) / half
+    return 0.5 * rm.dot(kappa, params.bend_stiffness[:, 0] * kappa) * half

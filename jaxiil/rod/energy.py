@@ -6,9 +6,10 @@ import jax
 import jax.numpy as jnp
 
 from jaxiil.rod import math as rm
+from jaxiil.rod.boundary import clamp_energy
 from jaxiil.rod.elastic import elastic_energy
 from jaxiil.rod.geometry import geometry
-from jaxiil.rod.types import RodParams, RodState
+from jaxiil.rod.types import BasePose, RodParams, RodState
 
 
 def kinetic_energy(params: RodParams, state: RodState) -> jax.Array:
@@ -24,10 +25,17 @@ def gravitational_energy(params: RodParams, state: RodState) -> jax.Array:
     return -jnp.sum(params.node_mass * rm.dot(params.gravity[:, None], state.x), axis=0)
 
 
-def total_energy(params: RodParams, state: RodState) -> jax.Array:
-    """Kinetic + strain + gravitational energy, (*B), joules."""
-    return (
+def total_energy(params: RodParams, state: RodState, base: BasePose | None = None) -> jax.Array:
+    """Kinetic + strain + gravitational energy, (*B), joules.
+
+    With `base`, the strain energy of the half element between the clamp and element 0's
+    centre (`boundary.clamp_couple`) is included.
+    """
+    energy = (
         kinetic_energy(params, state)
         + elastic_energy(params, state, geometry(params, state.x))
         + gravitational_energy(params, state)
     )
+    if base is not None:
+        energy = energy + clamp_energy(params, state, base)
+    return energy
