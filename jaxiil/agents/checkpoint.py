@@ -1,0 +1,100 @@
+"""Checkpoints with orbax: the whole train state (to resume bit for bit) and the actor (to export).
+
+Layout of a stage directory:
+
+    <stage>/checkpoints/<iteration>/{state,actor}   orbax; written to a temporary directory and
+                                                    renamed when complete, so a run killed at
+                                                    any moment (kill -9 included) leaves only
+                                                    complete checkpoints behind
+    <stage>/network.json                            the network config (for export and eval)
+
+The state is saved as its flat list of leaves (the tree structure comes back from a freshly
+initialised state of the same config), which keeps orbax away from the custom pytree nodes
+(flax struct dataclasses, optax states) and restores PRNG keys exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+
+def write_json_atomic(path: str | Path, obj: Any) -> None:
+    """Write JSON to a temporary file beside `path`, then rename it over `path`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _flat(state: Any) -> dict[str, Any]:
+    leaves = jax.tree.leaves(state)
+    return {f"leaf{i:05d}": leaf for i, leaf in enumerate(leaves)}
+
+
+class Checkpointer:
+    """Keeps the last `keep` checkpoints of a stage in `directory`."""
+
+    def __init__(self, directory: str | Path, keep: int):
+        self.directory = Path(directory).absolute()
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
+                                               enable_async_checkpointing=False)
+        self._manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def latest_step(self) -> int | None:
+        """The iteration of the newest complete checkpoint, or None."""
+        return self._manager.latest_step()
+
+    def all_steps(self) -> list[int]:
+        return list(self._manager.all_steps())
+
+    def save(self, step: int, state: Any, actor_params: Any) -> None:
+        """Save the train state and the actor parameters under `step` (blocks until written)."""
+        self._manager.save(step, args=ocp.args.Composite(
+            state=ocp.args.StandardSave(_flat(state)),
+            actor=ocp.args.StandardSave(actor_params)), force=True)
+        self._manager.wait_until_finished()
+
+    def restore(self, step: int, like: Any) -> Any:
+        """The state saved under `step`, with the structure (and shardings) of `like`."""
+        leaves, treedef = jax.tree.flatten(like)
+        abstract = {f"leaf{i:05d}": ocp.utils.to_shape_dtype_struct(x)
+                    for i, x in enumerate(leaves)}
+        restored = self._manager.restore(step, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract)))["state"]
+        return jax.tree.unflatten(treedef, [restored[f"leaf{i:05d}"] for i in range(len(leaves))])
+
+    def close(self) -> None:
+        self._manager.close()
+
+
+def restore_actor(directory: str | Path, step: int | None = None) -> tuple[Any, int]:
+    """The actor parameters of a stage's checkpoint (newest if `step` is None), and the step.
+
+    Raises:
+        FileNotFoundError: no complete checkpoint in `directory`.
+    """
+    directory = Path(directory).absolute()
+    if not directory.is_dir():
+        raise FileNotFoundError(f"no checkpoint directory {directory}")
+    manager = ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(
+        create=False, enable_async_checkpointing=False))
+    try:
+        step = manager.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no complete checkpoint in {directory}")
+        restored = manager.restore(step, args=ocp.args.Composite(
+            actor=ocp.args.StandardRestore()))
+        return restored["actor"], int(step)
+    finally:
+        manager.close()

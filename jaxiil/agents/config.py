@@ -1,0 +1,301 @@
+"""The training configuration: a typed, frozen dataclass tree loaded from YAML and validated.
+
+Every section is a frozen dataclass with defaults; `load_config(path)` reads a YAML file,
+`config_from_dict(d)` checks a mapping. Unknown keys, mistyped values and out-of-range values
+raise `jaxiil.errors.InputError` naming the dotted key (e.g. `sac.gamma`) and what is allowed.
+Derived values (sequence length, ...) are properties, never written back.
+
+This module imports no JAX so that the command can validate a config before JAX starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from jaxiil.errors import InputError
+
+Activation = Literal["relu", "tanh", "elu", "gelu"]
+Schedule = Literal["linear", "cosine", "constant"]
+StartState = Literal["stored", "zero"]
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """`env: {name: ..., <options>}`: the registered env name and the options its factory takes."""
+
+    name: str = "memory"
+    options: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def kwargs(self) -> dict[str, Any]:
+        return dict(self.options)
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Actor and twin-critic sizes. Empty `gru_sizes` gives a feedforward (MLP) network."""
+
+    gru_sizes: tuple[int, ...] = (256, 256)
+    mlp_hidden: tuple[int, ...] = (256,)
+    critic_gru_sizes: tuple[int, ...] = (256, 256)
+    critic_mlp_hidden: tuple[int, ...] = (256,)
+    activation: Activation = "relu"
+    prev_action: bool = False
+    log_std_min: float = -5.0
+    log_std_max: float = 2.0
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """The sequence replay buffer: `capacity` stored sequences of `burn_in + steps_per_iter` steps."""
+
+    capacity: int = 4096
+    burn_in: int = 8
+    start_state: StartState = "stored"
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Soft actor-critic hyperparameters (Haarnoja et al. 2018, with learned temperature)."""
+
+    gamma: float = 0.99
+    tau: float = 0.005
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4
+    init_alpha: float = 1.0
+    batch_size: int = 64
+    max_grad_norm: float = 10.0
+    target_entropy_scale: float = 1.0
+    reward_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class IILConfig:
+    """The IIL assignment schedule and objective weights (paper Eq. 1)."""
+
+    schedule: Schedule = "linear"
+    start: float = 1.0
+    floor: float = 0.0
+    decay_updates: int = 100_000
+    exploration_weight: float = 1.0
+    grasp_weight: float = 1.0
+    init_from_reference: bool = False
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """The compiled loop: envs, steps and updates per iteration, evaluation and checkpoints."""
+
+    num_envs: int = 64
+    steps_per_iter: int = 16
+    updates_per_iter: int = 16
+    warmup_iters: int = 4
+    exploration_iters: int = 1000
+    iil_iters: int = 1000
+    eval_every: int = 50
+    eval_envs: int = 64
+    eval_steps: int = 100
+    checkpoint_every: int = 50
+    keep_checkpoints: int = 3
+    shard_envs: bool = False
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The whole run."""
+
+    seed: int = 0
+    env: EnvConfig = field(default_factory=EnvConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    iil: IILConfig = field(default_factory=IILConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+
+    @property
+    def seq_len(self) -> int:
+        """Length of a stored sequence: the burn-in prefix plus one iteration's new steps."""
+        return self.replay.burn_in + self.loop.steps_per_iter
+
+
+# (section, key) -> (check, message) for values whose type alone is not enough
+_POSITIVE_INT = ("must be >= 1", lambda v: v >= 1)
+_NONNEG_INT = ("must be >= 0", lambda v: v >= 0)
+_RANGES: dict[str, tuple[str, Any]] = {
+    "sac.gamma": ("must be in [0, 1)", lambda v: 0.0 <= v < 1.0),
+    "sac.tau": ("must be in (0, 1]", lambda v: 0.0 < v <= 1.0),
+    "sac.actor_lr": ("must be > 0", lambda v: v > 0),
+    "sac.critic_lr": ("must be > 0", lambda v: v > 0),
+    "sac.alpha_lr": ("must be >= 0", lambda v: v >= 0),
+    "sac.init_alpha": ("must be > 0", lambda v: v > 0),
+    "sac.batch_size": _POSITIVE_INT,
+    "sac.max_grad_norm": ("must be > 0", lambda v: v > 0),
+    "iil.start": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
+    "iil.floor": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
+    "iil.decay_updates": _POSITIVE_INT,
+    "iil.exploration_weight": ("must be >= 0", lambda v: v >= 0),
+    "iil.grasp_weight": ("must be >= 0", lambda v: v >= 0),
+    "replay.capacity": _POSITIVE_INT,
+    "replay.burn_in": _NONNEG_INT,
+    "loop.num_envs": _POSITIVE_INT,
+    "loop.steps_per_iter": _POSITIVE_INT,
+    "loop.updates_per_iter": _NONNEG_INT,
+    "loop.warmup_iters": _POSITIVE_INT,
+    "loop.exploration_iters": _NONNEG_INT,
+    "loop.iil_iters": _NONNEG_INT,
+    "loop.eval_every": _NONNEG_INT,
+    "loop.eval_envs": _POSITIVE_INT,
+    "loop.eval_steps": _POSITIVE_INT,
+    "loop.checkpoint_every": _POSITIVE_INT,
+    "loop.keep_checkpoints": _POSITIVE_INT,
+}
+
+
+def _check_value(path: str, tp: Any, value: Any) -> Any:
+    """Convert a YAML value to the annotated type, or raise InputError naming `path`."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, path)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value not in choices:
+            raise InputError(f"{path}: {value!r} is not one of {', '.join(map(str, choices))}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _check_value(path, inner, value)
+    if origin is tuple:
+        inner = typing.get_args(tp)[0]
+        if not isinstance(value, list | tuple):
+            raise InputError(f"{path}: expected a list, got {type(value).__name__} {value!r}")
+        return tuple(_check_value(f"{path}[{i}]", inner, v) for i, v in enumerate(value))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise InputError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        # bool is an int in python; a YAML `true` where a count is expected is a mistake
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{path}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"{path}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise InputError(f"{path}: expected a string, got {value!r}")
+        return value
+    raise TypeError(f"config type {tp!r} at {path} is not supported")  # a bug here, not the user's
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    where = path or "config"
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise InputError(f"{where}: expected a mapping, got {type(data).__name__}")
+    if cls is EnvConfig:
+        if "name" not in data or not isinstance(data["name"], str):
+            raise InputError(f"{where}.name: a string naming a registered env is required")
+        options = tuple(sorted((str(k), v) for k, v in data.items() if k != "name"))
+        return EnvConfig(name=data["name"], options=options)
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in data if k not in names]
+    if unknown:
+        prefix = f"{path}." if path else ""
+        raise InputError(
+            f"unknown key {prefix}{unknown[0]}; allowed keys in {where}: {', '.join(names)}"
+        )
+    kwargs = {}
+    for key, value in data.items():
+        sub = f"{path}.{key}" if path else key
+        kwargs[key] = _check_value(sub, hints[key], value)
+        if sub in _RANGES:
+            msg, ok = _RANGES[sub]
+            if not ok(kwargs[key]):
+                raise InputError(f"{sub}: {msg}, got {kwargs[key]!r}")
+    return cls(**kwargs)
+
+
+def _check_cross(cfg: TrainConfig) -> None:
+    if cfg.loop.steps_per_iter < cfg.replay.burn_in:
+        raise InputError(
+            f"loop.steps_per_iter ({cfg.loop.steps_per_iter}) must be >= replay.burn_in "
+            f"({cfg.replay.burn_in}): consecutive stored sequences overlap by the burn-in"
+        )
+    if cfg.iil.floor > cfg.iil.start:
+        raise InputError(f"iil.floor ({cfg.iil.floor}) must be <= iil.start ({cfg.iil.start})")
+    if cfg.network.log_std_min >= cfg.network.log_std_max:
+        raise InputError("network.log_std_min must be < network.log_std_max")
+    for key in ("gru_sizes", "mlp_hidden", "critic_gru_sizes", "critic_mlp_hidden"):
+        if any(v < 1 for v in getattr(cfg.network, key)):
+            raise InputError(f"network.{key}: every size must be >= 1")
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Validate a mapping (as read from YAML) into a `TrainConfig`."""
+    cfg = _build(TrainConfig, data, "")
+    _check_cross(cfg)
+    return cfg
+
+
+def load_config(path: str | Path) -> TrainConfig:
+    """Read and validate a YAML config file.
+
+    Raises:
+        InputError: the file is missing, not YAML, or has an unknown, mistyped or bad key.
+    """
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"config file {path} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise InputError(f"config file {path} is not valid YAML: {err}") from None
+    try:
+        return config_from_dict(data or {})
+    except InputError as err:
+        raise InputError(f"{path}: {err}") from None
+
+
+def config_to_dict(cfg: Any) -> Any:
+    """The plain (JSON/YAML-able) form of a config tree; `config_from_dict` inverts it."""
+    if isinstance(cfg, EnvConfig):
+        return {"name": cfg.name, **cfg.kwargs}
+    if dataclasses.is_dataclass(cfg):
+        return {f.name: config_to_dict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+    if isinstance(cfg, tuple):
+        return [config_to_dict(v) for v in cfg]
+    return cfg
+
+
+def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and key != "env":
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def replace(cfg: TrainConfig, **sections: Any) -> TrainConfig:
+    """A validated copy of `cfg` with keys overridden, e.g. `replace(cfg, loop={"num_envs": 4})`.
+
+    Section mappings are merged key by key; `env` is replaced as a whole.
+    """
+    return config_from_dict(_merge(config_to_dict(cfg), sections))

@@ -1,0 +1,57 @@
+"""IIL objective assignment (paper Eq. 1): which transitions train which actor objective.
+
+Every transition with phase 1 (from the first contact on) goes to the grasp (SAC) objective.
+Of the phase-0 transitions, a share `p(update)` goes to the reference-guided exploration
+objective (Eq. 2) and the rest to the grasp objective; `p` falls over training from
+`iil.start` to `iil.floor` in `iil.decay_updates` updates. Each transition is assigned
+independently by a uniform draw `u < p`, so the expected share is exactly `p`.
+
+In the exploration stage the reference does not exist yet: every valid transition is a SAC one.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxiil.agents.config import IILConfig
+
+
+def exploration_share(cfg: IILConfig, update: jax.Array) -> jax.Array:
+    """p(update): the share of phase-0 transitions assigned to the exploration objective.
+
+    linear: start + (floor - start) * s; cosine: floor + (start - floor) (1 + cos(pi s)) / 2;
+    constant: start; with progress s = min(update / decay_updates, 1).
+    """
+    s = jnp.clip(jnp.asarray(update, jnp.float32) / cfg.decay_updates, 0.0, 1.0)
+    if cfg.schedule == "linear":
+        return cfg.start + (cfg.floor - cfg.start) * s
+    if cfg.schedule == "cosine":
+        return cfg.floor + (cfg.start - cfg.floor) * 0.5 * (1.0 + jnp.cos(jnp.pi * s))
+    if cfg.schedule == "constant":
+        return jnp.asarray(cfg.start, jnp.float32)
+    raise ValueError(f"unknown schedule {cfg.schedule!r}")
+
+
+def assign(
+    key: jax.Array, phase: jax.Array, valid: jax.Array, share: jax.Array, iil_stage: bool
+) -> tuple[jax.Array, jax.Array]:
+    """The two binary masks m_exp, m_grasp of Eq. 1 (float, same shape as `phase`).
+
+    Args:
+        key: PRNG key for the per-transition draw.
+        phase: (...) int, 0 before the first contact, 1 after.
+        valid: (...) float, 1 for transitions that are trained on at all (0: padding, burn-in).
+        share: () the exploration share p of phase-0 transitions.
+        iil_stage: False in the exploration stage (no reference yet: everything to SAC).
+
+    Returns:
+        m_exp, m_grasp: disjoint masks with m_exp + m_grasp = valid.
+    """
+    valid = valid.astype(jnp.float32)
+    if not iil_stage:
+        return jnp.zeros_like(valid), valid
+    u = jax.random.uniform(key, phase.shape)
+    to_exp = (phase == 0) & (u < share)
+    m_exp = valid * to_exp.astype(jnp.float32)
+    return m_exp, valid - m_exp

@@ -1,0 +1,175 @@
+"""Recurrent SAC losses and the IIL actor objective (paper Eq. 1-3).
+
+`make_losses(nets, cfg, stage)` returns pure closures, each `(params, ..., batch, key) ->
+(loss, metrics)`:
+
+- `critic_loss`: twin-Q Bellman regression (Haarnoja et al. 2018) with target critics and the
+  entropy-regularised target `r + gamma (1 - terminated) (min_i Q'_i(h'_{t+1}, a') - alpha log pi)`.
+- `actor_loss`: Eq. 1 with N = 2: `lambda_grasp * <m_grasp * l_grasp> + lambda_exp * <m_exp * l_exp>`,
+  `l_grasp = alpha log pi(a|h) - min_i Q_i(h, a)` (Eq. 3) and `l_exp = |pi_bar(h) - pi_bar_exp(h_exp)|^2
+  / N_a` (Eq. 2), where `<m * l> = sum(m l) / max(sum m, 1)`.
+- `alpha_loss`: temperature regression towards the target entropy `-scale * act_dim`.
+
+Every network is unrolled along the sampled window from the window's stored recurrent state:
+the first `burn_in` steps under `stop_gradient` (R2D2), then the trained steps with
+backpropagation through time. The recurrent state that follows step t on the next observation,
+`h'_{t+1} = f(x_{t+1}, h_t)`, is one extra cell step on `next_obs` (= info["terminal_obs"]), so a
+truncated episode bootstraps from its true last observation, not from the reset one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxiil.agents import distributions
+from jaxiil.agents.config import TrainConfig
+from jaxiil.agents.networks import Networks, RecurrentState, unroll
+from jaxiil.agents.replay import Transition
+
+Metrics = dict[str, jax.Array]
+
+
+@struct.dataclass
+class Batch:
+    """A sampled batch of windows, time-major. L = burn_in + T; T = trained steps.
+
+    Attributes:
+        xs: (L, B, input_dim) network inputs along the whole window.
+        resets: (L, B) bool, episode starts (carries zeroed before the step).
+        next_xs: (T, B, input_dim) input on the next observation of the same episode.
+        actions: (T, B, act_dim) actions taken.
+        rewards: (T, B) the stage's reward, scaled.
+        terminated: (T, B) 1 where no bootstrap.
+        phase: (T, B) int32 interaction phase.
+        valid: (T, B) 1 for real (non-padding) transitions.
+        start: RecurrentState entering the window, leaves (B, ...).
+    """
+
+    xs: jax.Array
+    resets: jax.Array
+    next_xs: jax.Array
+    actions: jax.Array
+    rewards: jax.Array
+    terminated: jax.Array
+    phase: jax.Array
+    valid: jax.Array
+    start: RecurrentState
+
+
+def make_batch(
+    nets: Networks, cfg: TrainConfig, stage: str, seq: Transition, start: RecurrentState
+) -> Batch:
+    """Build a time-major `Batch` from sampled sequences (leaves (B, L, ...)) and start states."""
+    burn = cfg.replay.burn_in
+    tm = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), seq)  # (L, B, ...)
+    if cfg.replay.start_state == "zero":
+        start = nets.zero_state(start.prev_action.shape[:1])
+    # the previous action of step t: a_{t-1}, the stored one for t = 0, zero at episode starts
+    prev = jnp.concatenate([start.prev_action[None], tm.action[:-1]], axis=0)
+    prev = jnp.where(tm.reset[..., None], 0.0, prev)
+    reward = tm.reward_exploration if stage == "exploration" else tm.reward_grasp
+    return Batch(
+        xs=nets.policy_input(tm.obs, prev),
+        resets=tm.reset,
+        next_xs=nets.policy_input(tm.next_obs[burn:], tm.action[burn:]),
+        actions=tm.action[burn:],
+        rewards=cfg.sac.reward_scale * reward[burn:],
+        terminated=tm.terminated[burn:],
+        phase=tm.phase[burn:],
+        valid=tm.valid[burn:],
+        start=start,
+    )
+
+
+def masked_mean(err: jax.Array, mask: jax.Array) -> jax.Array:
+    """sum(mask * err) / max(sum(mask), 1): masks multiply errors, never branch (Brax style)."""
+    return jnp.sum(mask * err) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+def unroll_window(step: Callable, params: Any, carry: Any, batch: Batch, burn_in: int):
+    """Unroll `step(params, carry, x)` over a window: burn-in without gradient, then trained.
+
+    Returns:
+        per-step post-step carries (leaves (T, B, ...)) and outputs of the trained steps.
+    """
+    if burn_in:
+        frozen = jax.lax.stop_gradient(params)
+        carry, _, _ = unroll(partial(step, frozen), carry, batch.xs[:burn_in],
+                             batch.resets[:burn_in])
+        carry = jax.lax.stop_gradient(carry)
+    _, carries, ys = unroll(partial(step, params), carry, batch.xs[burn_in:],
+                            batch.resets[burn_in:])
+    return carries, ys
+
+
+def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable, ...]:
+    """The critic, actor and temperature losses of one stage ("exploration" or "iil")."""
+    burn = cfg.replay.burn_in
+    gamma = cfg.sac.gamma
+    target_entropy = -cfg.sac.target_entropy_scale * nets.act_dim
+    iil_stage = stage == "iil"
+    w_exp, w_grasp = cfg.iil.exploration_weight, cfg.iil.grasp_weight
+
+    def critic_loss(critic_params, target_params, actor_params, log_alpha, batch: Batch, key):
+        alpha = jnp.exp(log_alpha)
+        _, feat = unroll_window(nets.critic_encode, critic_params, batch.start.critic, batch, burn)
+        q = nets.critic_q(critic_params, feat, batch.actions)  # (T, B, 2)
+
+        # the bootstrap: target critics and the current actor, one step on the next observation
+        t_carries, _ = unroll_window(nets.critic_encode, target_params, batch.start.critic,
+                                     batch, burn)
+        _, next_feat = nets.critic_encode(target_params, t_carries, batch.next_xs)
+        a_carries, _ = unroll_window(nets.actor_step, actor_params, batch.start.actor, batch, burn)
+        _, (next_mean, next_log_std) = nets.actor_step(actor_params, a_carries, batch.next_xs)
+        next_action, next_logp = distributions.sample(key, next_mean, next_log_std)
+        next_q = jnp.min(nets.critic_q(target_params, next_feat, next_action), axis=-1)
+        target = batch.rewards + gamma * (1.0 - batch.terminated) * (next_q - alpha * next_logp)
+        target = jax.lax.stop_gradient(target)
+
+        err = jnp.square(q - target[..., None]).sum(-1)  # sum over the twins
+        loss = 0.5 * masked_mean(err, batch.valid)
+        return loss, {
+            "critic_loss": loss,
+            "q": masked_mean(q.mean(-1), batch.valid),
+            "target_q": masked_mean(target, batch.valid),
+        }
+
+    def actor_loss(actor_params, critic_params, log_alpha, reference_params, batch: Batch,
+                   masks: tuple[jax.Array, jax.Array], key):
+        m_exp, m_grasp = masks
+        alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
+        _, (mean, log_std) = unroll_window(nets.actor_step, actor_params, batch.start.actor,
+                                           batch, burn)
+        action, logp = distributions.sample(key, mean, log_std)
+        critic_params = jax.lax.stop_gradient(critic_params)
+        _, feat = unroll_window(nets.critic_encode, critic_params, batch.start.critic, batch, burn)
+        q = jnp.min(nets.critic_q(critic_params, feat, action), axis=-1)
+        l_grasp = alpha * logp - q  # Eq. 3
+        grasp = masked_mean(l_grasp, m_grasp)
+        metrics = {"actor_grasp_loss": grasp, "entropy": -masked_mean(logp, m_grasp)}
+        loss = w_grasp * grasp
+        if iil_stage:
+            _, (ref_mean, _) = unroll_window(nets.actor_step,
+                                             jax.lax.stop_gradient(reference_params),
+                                             batch.start.reference, batch, burn)
+            diff = distributions.mode(mean) - jax.lax.stop_gradient(distributions.mode(ref_mean))
+            l_exp = jnp.mean(jnp.square(diff), axis=-1)  # Eq. 2: |.|^2 / N_a
+            exp = masked_mean(l_exp, m_exp)
+            loss = loss + w_exp * exp
+            metrics["actor_exploration_loss"] = exp
+        metrics["actor_loss"] = loss
+        return loss, (metrics, jax.lax.stop_gradient(logp))
+
+    def alpha_loss(log_alpha, logp: jax.Array, m_grasp: jax.Array):
+        # d/dlog_alpha of alpha * (-logp - target): alpha rises when entropy is below target
+        alpha = jnp.exp(log_alpha)
+        loss = masked_mean(alpha * (-logp - target_entropy), m_grasp)
+        return loss, {"alpha_loss": loss, "alpha": alpha}
+
+    return critic_loss, actor_loss, alpha_loss

@@ -1,0 +1,219 @@
+"""The recurrent actor (the IIP) and the twin recurrent critics.
+
+Actor (paper, "Interaction inferential policy"): a stack of GRU layers `h_k = f(x_k, h_{k-1})`
+(flax.linen.GRUCell, the cell of docs/policy_format.md, gate order r, z, n), then an MLP head on
+the last layer's state giving the mean and log-std of a tanh-squashed Gaussian. With no GRU
+layers the actor is a plain MLP on the current input (the feedforward baseline).
+
+Critics: two independent networks, each with its own recurrent encoder of the input history and
+an MLP head on `concat(encoding, action)`. Their parameters are stacked on a leading axis of 2
+and applied with `jax.vmap`; their carries keep the twin axis second to last, `(..., 2, H)`, so
+that every stored recurrent state has the batch (or buffer) axis first.
+
+All step functions handle one control step for any leading batch shape; `unroll` runs a step
+function along time with the episode-boundary reset `h = where(reset, 0, h)`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxiil.agents import distributions
+from jaxiil.agents.config import NetworkConfig
+
+Carry = tuple[jax.Array, ...]  # one (..., H_l) array per GRU layer; () for an MLP
+
+_ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
+    "relu": nn.relu,
+    "tanh": jnp.tanh,
+    "elu": nn.elu,
+    "gelu": nn.gelu,
+}
+
+
+class Actor(nn.Module):
+    """One control step of the actor: `(carry, x) -> (carry', (mean, log_std))`.
+
+    Parameter names follow docs/policy_format.md: `gru{l}`, `mlp{j}`, `mean`, `log_std`.
+    """
+
+    gru_sizes: Sequence[int]
+    mlp_hidden: Sequence[int]
+    act_dim: int
+    activation: str = "relu"
+    log_std_min: float = -5.0
+    log_std_max: float = 2.0
+
+    @nn.compact
+    def __call__(self, carry: Carry, x: jax.Array) -> tuple[Carry, tuple[jax.Array, jax.Array]]:
+        new_carry = []
+        for layer, size in enumerate(self.gru_sizes):
+            h, x = nn.GRUCell(size, name=f"gru{layer}")(carry[layer], x)
+            new_carry.append(h)
+        act = _ACTIVATIONS[self.activation]
+        for j, size in enumerate(self.mlp_hidden):
+            x = act(nn.Dense(size, name=f"mlp{j}")(x))
+        mean = nn.Dense(self.act_dim, name="mean")(x)
+        log_std = nn.Dense(self.act_dim, name="log_std")(x)
+        log_std = distributions.clip_log_std(log_std, self.log_std_min, self.log_std_max)
+        return tuple(new_carry), (mean, log_std)
+
+
+class Critic(nn.Module):
+    """One critic: a recurrent encoder (`encode`) and a Q head on (encoding, action) (`q`)."""
+
+    gru_sizes: Sequence[int]
+    mlp_hidden: Sequence[int]
+    activation: str = "relu"
+
+    def setup(self) -> None:
+        self.cells = [nn.GRUCell(size) for size in self.gru_sizes]
+        self.layers = [nn.Dense(size) for size in self.mlp_hidden]
+        self.out = nn.Dense(1)
+
+    def encode(self, carry: Carry, x: jax.Array) -> tuple[Carry, jax.Array]:
+        new_carry = []
+        for cell, h in zip(self.cells, carry, strict=True):
+            h, x = cell(h, x)
+            new_carry.append(h)
+        return tuple(new_carry), x
+
+    def q(self, feature: jax.Array, action: jax.Array) -> jax.Array:
+        x = jnp.concatenate([feature, action], axis=-1)
+        act = _ACTIVATIONS[self.activation]
+        for layer in self.layers:
+            x = act(layer(x))
+        return self.out(x)[..., 0]
+
+    def __call__(self, carry: Carry, x: jax.Array, action: jax.Array) -> jax.Array:
+        _, feature = self.encode(carry, x)
+        return self.q(feature, action)
+
+
+@struct.dataclass
+class RecurrentState:
+    """The recurrent states needed to continue (or start a stored window of) an episode.
+
+    Attributes:
+        actor: actor carry, one (..., H_l) array per layer.
+        critic: online-critic carry, one (..., 2, H_l) array per layer (twin axis second to last).
+        reference: carry of the frozen exploration reference policy, like `actor`.
+        prev_action: (..., act_dim) the action of the previous step (zero at an episode start).
+    """
+
+    actor: Carry
+    critic: Carry
+    reference: Carry
+    prev_action: jax.Array
+
+
+@dataclass(frozen=True)
+class Networks:
+    """The static description of the networks: modules, sizes and input layout."""
+
+    obs_dim: int
+    act_dim: int
+    cfg: NetworkConfig
+
+    @property
+    def actor(self) -> Actor:
+        c = self.cfg
+        return Actor(c.gru_sizes, c.mlp_hidden, self.act_dim, c.activation, c.log_std_min,
+                     c.log_std_max)
+
+    @property
+    def critic(self) -> Critic:
+        return Critic(self.cfg.critic_gru_sizes, self.cfg.critic_mlp_hidden, self.cfg.activation)
+
+    @property
+    def input_dim(self) -> int:
+        return self.obs_dim + (self.act_dim if self.cfg.prev_action else 0)
+
+    def policy_input(self, obs: jax.Array, prev_action: jax.Array) -> jax.Array:
+        """The network input (..., input_dim): obs, plus the previous action if configured."""
+        if self.cfg.prev_action:
+            return jnp.concatenate([obs, prev_action], axis=-1)
+        return obs
+
+    def zero_state(self, batch_shape: tuple[int, ...] = ()) -> RecurrentState:
+        """All-zero recurrent state (the state at the start of every episode)."""
+        zeros = lambda *s: jnp.zeros(batch_shape + s, jnp.float32)  # noqa: E731
+        return RecurrentState(
+            actor=tuple(zeros(h) for h in self.cfg.gru_sizes),
+            critic=tuple(zeros(2, h) for h in self.cfg.critic_gru_sizes),
+            reference=tuple(zeros(h) for h in self.cfg.gru_sizes),
+            prev_action=zeros(self.act_dim),
+        )
+
+    def init_actor(self, key: jax.Array) -> Any:
+        carry = self.zero_state().actor
+        return self.actor.init(key, carry, jnp.zeros((self.input_dim,)))
+
+    def init_critics(self, key: jax.Array) -> Any:
+        """Twin critic parameters stacked on a leading axis of 2."""
+        carry = tuple(jnp.zeros((h,)) for h in self.cfg.critic_gru_sizes)
+        x, a = jnp.zeros((self.input_dim,)), jnp.zeros((self.act_dim,))
+        return jax.vmap(lambda k: self.critic.init(k, carry, x, a))(jax.random.split(key, 2))
+
+    # one control step -------------------------------------------------------------------------
+
+    def actor_step(self, params: Any, carry: Carry, x: jax.Array):
+        """(carry, x (..., input_dim)) -> (carry', (mean, log_std) each (..., act_dim))."""
+        return self.actor.apply(params, carry, x)
+
+    def critic_encode(self, params: Any, carry: Carry, x: jax.Array) -> tuple[Carry, jax.Array]:
+        """Both critic encoders: carry (..., 2, H), x (..., input_dim) -> carry', (..., 2, F)."""
+        def one(p, c):
+            return self.critic.apply(p, c, x, method=Critic.encode)
+
+        twin_first = tuple(jnp.moveaxis(h, -2, 0) for h in carry)
+        new, feature = jax.vmap(one)(params, twin_first)
+        if not self.cfg.critic_gru_sizes:  # feedforward critic: the feature is the input
+            feature = jnp.broadcast_to(x, (2,) + x.shape)
+        return tuple(jnp.moveaxis(h, 0, -2) for h in new), jnp.moveaxis(feature, 0, -2)
+
+    def critic_q(self, params: Any, feature: jax.Array, action: jax.Array) -> jax.Array:
+        """Both Q heads: feature (..., 2, F), action (..., act_dim) -> q (..., 2)."""
+        def one(p, f):
+            return self.critic.apply(p, f, action, method=Critic.q)
+
+        q = jax.vmap(one)(params, jnp.moveaxis(feature, -2, 0))
+        return jnp.moveaxis(q, 0, -1)
+
+
+def reset_carry(carry: Carry, reset: jax.Array) -> Carry:
+    """`where(reset, 0, h)` for every layer; reset (...,) broadcasts over trailing axes."""
+    def one(h):
+        r = reset.reshape(reset.shape + (1,) * (h.ndim - reset.ndim))
+        return jnp.where(r, jnp.zeros_like(h), h)
+
+    return tuple(one(h) for h in carry)
+
+
+def unroll(step: Callable, carry: Carry, xs: jax.Array, resets: jax.Array):
+    """Run `step(carry, x) -> (carry', y)` along time with episode resets.
+
+    Args:
+        step: one-step function of the network (parameters already bound).
+        carry: the carry entering the first step, leaves (B, ...).
+        xs: (T, B, input_dim) inputs, time-major.
+        resets: (T, B) bool, true where x_t is the first input of an episode (carry zeroed first).
+
+    Returns:
+        final carry, per-step post-step carries (leaves (T, B, ...)), per-step outputs (T, ...).
+    """
+    def body(c, inp):
+        x, r = inp
+        c = reset_carry(c, r)
+        c, y = step(c, x)
+        return c, (c, y)
+
+    final, (carries, ys) = jax.lax.scan(body, carry, (xs, resets))
+    return final, carries, ys

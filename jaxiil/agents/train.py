@@ -1,0 +1,457 @@
+"""The compiled training loop: `collect`, `sgd_step`, `train_step`, composed by `train_stage`.
+
+One iteration (`train_step`, one jitted call) collects `steps_per_iter` control steps from
+`num_envs` vmapped envs with `lax.scan`, writes one sequence per env into the replay buffer and
+runs `updates_per_iter` gradient updates in a second `lax.scan`; no Python runs per env step.
+The first `warmup_iters` iterations (`warmup_step`) act uniformly at random and do not update.
+
+Stages: "exploration" trains the reference policy with SAC on info["reward_exploration"];
+"iil" trains the IIP on info["reward_grasp"] with the IIL objective, the reference frozen.
+The orchestration (checkpoints, logs, evaluation, stages) lives in `jaxiil.agents.program`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxiil.agents import distributions, iil, replay
+from jaxiil.agents.config import LoopConfig
+from jaxiil.agents.config import TrainConfig
+from jaxiil.agents.losses import Metrics, make_batch, make_losses
+from jaxiil.agents.networks import Networks, RecurrentState, reset_carry
+from jaxiil.agents.replay import SequenceBuffer, Transition
+
+STAGES = ("exploration", "iil")
+
+
+@struct.dataclass
+class LearnerState:
+    """Everything the gradient updates change.
+
+    Attributes:
+        actor_params, critic_params, target_critic_params: network parameters (critics stacked 2).
+        log_alpha: () log of the entropy temperature.
+        actor_opt, critic_opt, alpha_opt: optax states.
+        updates: () int32 number of gradient updates done in this stage.
+    """
+
+    actor_params: Any
+    critic_params: Any
+    target_critic_params: Any
+    log_alpha: jax.Array
+    actor_opt: Any
+    critic_opt: Any
+    alpha_opt: Any
+    updates: jax.Array
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Sums over the episodes that ended in a stretch of collection (all () float32)."""
+
+    episodes: jax.Array
+    return_sum: jax.Array
+    success: jax.Array
+    encounter: jax.Array
+    coverage: jax.Array
+    length: jax.Array
+
+    @staticmethod
+    def zero() -> EpisodeStats:
+        z = jnp.zeros((), jnp.float32)
+        return EpisodeStats(z, z, z, z, z, z)
+
+    def __add__(self, other: EpisodeStats) -> EpisodeStats:
+        return jax.tree.map(jnp.add, self, other)
+
+
+@struct.dataclass
+class CollectorState:
+    """The running envs and everything needed to continue them.
+
+    Attributes:
+        env_state: env states, leaves (N, ...).
+        obs: (N, obs_dim) current observations.
+        reset: (N,) bool, true where `obs` starts an episode.
+        carry: RecurrentState entering the next step, leaves (N, ...).
+        tail: the last burn_in transitions, leaves (N, burn_in, ...): the next sequence's prefix.
+        tail_state: RecurrentState entering `tail`'s first step, leaves (N, ...).
+        episode_return: (N,) running return of the stage's reward.
+        episode_length: (N,) running episode length.
+    """
+
+    env_state: Any
+    obs: jax.Array
+    reset: jax.Array
+    carry: RecurrentState
+    tail: Transition
+    tail_state: RecurrentState
+    episode_return: jax.Array
+    episode_length: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    """The whole state of a stage: restoring it continues the run bit for bit.
+
+    Attributes:
+        learner: parameters and optimiser states.
+        reference_params: frozen exploration-policy actor parameters (a copy of the actor's in
+            the exploration stage, unused there).
+        buffer: the sequence replay buffer.
+        collector: the running envs.
+        key: PRNG key.
+        iteration: () int32 iterations done in this stage.
+        env_steps: () int32 env steps collected in this stage (all envs).
+    """
+
+    learner: LearnerState
+    reference_params: Any
+    buffer: SequenceBuffer
+    collector: CollectorState
+    key: jax.Array
+    iteration: jax.Array
+    env_steps: jax.Array
+
+
+@dataclass(frozen=True, eq=False)
+class Context:
+    """The static side of a stage, closed over by the jitted functions (never traced)."""
+
+    cfg: TrainConfig
+    stage: str
+    nets: Networks
+    env: Any
+    env_params: Any
+    losses: tuple
+    actor_tx: optax.GradientTransformation
+    critic_tx: optax.GradientTransformation
+    alpha_tx: optax.GradientTransformation
+
+
+def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
+    """Networks, losses and optimisers of one stage for an env."""
+    if stage not in STAGES:
+        raise ValueError(f"unknown stage {stage!r}")
+    nets = Networks(int(env.observation_size), int(env.action_size), cfg.network)
+
+    def tx(lr: float) -> optax.GradientTransformation:
+        return optax.chain(optax.clip_by_global_norm(cfg.sac.max_grad_norm), optax.adam(lr))
+
+    return Context(
+        cfg=cfg, stage=stage, nets=nets, env=env, env_params=env.default_params,
+        losses=make_losses(nets, cfg, stage),
+        actor_tx=tx(cfg.sac.actor_lr), critic_tx=tx(cfg.sac.critic_lr),
+        alpha_tx=optax.adam(cfg.sac.alpha_lr),
+    )
+
+
+def _stage_reward(ctx: Context, info: dict[str, jax.Array]) -> jax.Array:
+    return info["reward_exploration"] if ctx.stage == "exploration" else info["reward_grasp"]
+
+
+def policy_step(ctx: Context, learner: LearnerState, reference_params: Any, carry: RecurrentState,
+                obs: jax.Array, reset: jax.Array, key: jax.Array, mode: str):
+    """One control step of the policy for a batch of envs.
+
+    Args:
+        carry: RecurrentState entering this step (leaves (N, ...)), before the episode reset.
+        obs: (N, obs_dim); reset: (N,) bool, true at episode starts.
+        mode: "sample" (training), "random" (warm-up: uniform actions) or "deterministic"
+            (evaluation: tanh(mean)).
+
+    Returns:
+        the RecurrentState after the step (prev_action = this action) and the action (N, act_dim).
+    """
+    nets = ctx.nets
+    prev = jnp.where(reset[:, None], 0.0, carry.prev_action)
+    x = nets.policy_input(obs, prev)
+    actor_carry, (mean, log_std) = nets.actor_step(learner.actor_params,
+                                                   reset_carry(carry.actor, reset), x)
+    critic_carry, reference_carry = carry.critic, carry.reference
+    if mode != "deterministic":
+        # the critics' and the reference's states are stored with each sequence as its start
+        critic_carry, _ = nets.critic_encode(learner.critic_params,
+                                             reset_carry(carry.critic, reset), x)
+        if ctx.stage == "iil":
+            reference_carry, _ = nets.actor_step(reference_params,
+                                                 reset_carry(carry.reference, reset), x)
+    if mode == "sample":
+        action, _ = distributions.sample(key, mean, log_std)
+    elif mode == "random":
+        action = jax.random.uniform(key, mean.shape, minval=-1.0, maxval=1.0)
+    elif mode == "deterministic":
+        action = distributions.mode(mean)
+    else:
+        raise ValueError(f"unknown mode {mode!r}")
+    return RecurrentState(actor_carry, critic_carry, reference_carry, action), action
+
+
+def collect(ctx: Context, learner: LearnerState, reference_params: Any, collector: CollectorState,
+            key: jax.Array, num_steps: int, mode: str = "sample"):
+    """Run `num_steps` control steps in every env (lax.scan over steps, vmap over envs).
+
+    Returns:
+        the collector after the steps, the transitions (leaves (num_steps, N, ...), time-major)
+        and the EpisodeStats of the episodes that ended.
+    """
+    env, params = ctx.env, ctx.env_params
+    n = collector.obs.shape[0]
+
+    def body(carry, step_key):
+        col, stats = carry
+        k_act, k_env = jax.random.split(step_key)
+        new_carry, action = policy_step(ctx, learner, reference_params, col.carry, col.obs,
+                                        col.reset, k_act, mode)
+        env_keys = jax.random.split(k_env, n)
+        obs, env_state, _, terminated, truncated, info = jax.vmap(
+            env.step, in_axes=(0, 0, 0, None))(env_keys, col.env_state, action, params)
+        done = terminated | truncated
+        f = lambda b: b.astype(jnp.float32)  # noqa: E731
+        transition = Transition(
+            obs=col.obs, next_obs=info["terminal_obs"], action=action,
+            reward_exploration=info["reward_exploration"], reward_grasp=info["reward_grasp"],
+            terminated=f(terminated), done=f(done), reset=col.reset,
+            phase=info["phase"].astype(jnp.int32), valid=jnp.ones((n,), jnp.float32),
+        )
+        ret = col.episode_return + _stage_reward(ctx, info)
+        length = col.episode_length + 1
+        d = f(done)
+        stats = stats + EpisodeStats(
+            episodes=d.sum(), return_sum=(d * ret).sum(), success=(d * f(info["success"])).sum(),
+            encounter=(d * f(info["encounter"])).sum(),
+            coverage=(d * info["coverage"].astype(jnp.float32)).sum(),
+            length=(d * length).sum(),
+        )
+        col = col.replace(env_state=env_state, obs=obs, reset=done, carry=new_carry,
+                          episode_return=jnp.where(done, 0.0, ret),
+                          episode_length=jnp.where(done, 0.0, length))
+        return (col, stats), transition
+
+    (collector, stats), transitions = jax.lax.scan(
+        body, (collector, EpisodeStats.zero()), jax.random.split(key, num_steps))
+    return collector, transitions, stats
+
+
+def _collect_sequences(ctx: Context, state: TrainState, key: jax.Array, mode: str):
+    """Collect one iteration and cut it into one stored sequence per env.
+
+    A sequence is the previous tail (burn_in steps) followed by the T new steps; its start state
+    is the carry that entered the tail. The new tail is the last burn_in new steps, entered by the
+    carry after the first T - burn_in new steps.
+    """
+    burn, steps = ctx.cfg.replay.burn_in, ctx.cfg.loop.steps_per_iter
+    k1, k2 = jax.random.split(key)
+    old = state.collector
+    col, first, stats = collect(ctx, state.learner, state.reference_params, old, k1,
+                                steps - burn, mode)
+    mid_state = col.carry
+    parts = [old.tail, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), first)]
+    if burn:
+        col, last, stats2 = collect(ctx, state.learner, state.reference_params, col, k2, burn, mode)
+        stats = stats + stats2
+        last = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), last)
+        parts.append(last)
+        col = col.replace(tail=last)
+    col = col.replace(tail_state=mid_state)
+    sequences = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *parts)
+    buffer = replay.add(state.buffer, sequences, old.tail_state)
+    n = old.obs.shape[0]
+    return state.replace(collector=col, buffer=buffer,
+                         env_steps=state.env_steps + n * steps), stats
+
+
+def sgd_step(ctx: Context, learner: LearnerState, reference_params: Any, batch, key: jax.Array):
+    """One gradient update of critics, actor and temperature on a batch; then the targets.
+
+    Returns:
+        the updated LearnerState and the update's metrics (scalars).
+    """
+    critic_loss, actor_loss, alpha_loss = ctx.losses
+    k_mask, k_critic, k_actor = jax.random.split(key, 3)
+    share = iil.exploration_share(ctx.cfg.iil, learner.updates)
+    masks = iil.assign(k_mask, batch.phase, batch.valid, share, ctx.stage == "iil")
+
+    (_, c_metrics), grads = jax.value_and_grad(critic_loss, has_aux=True)(
+        learner.critic_params, learner.target_critic_params, learner.actor_params,
+        learner.log_alpha, batch, k_critic)
+    upd, critic_opt = ctx.critic_tx.update(grads, learner.critic_opt, learner.critic_params)
+    critic_params = optax.apply_updates(learner.critic_params, upd)
+
+    (_, (a_metrics, logp)), grads = jax.value_and_grad(actor_loss, has_aux=True)(
+        learner.actor_params, critic_params, learner.log_alpha, reference_params, batch, masks,
+        k_actor)
+    upd, actor_opt = ctx.actor_tx.update(grads, learner.actor_opt, learner.actor_params)
+    actor_params = optax.apply_updates(learner.actor_params, upd)
+
+    (_, t_metrics), grad = jax.value_and_grad(alpha_loss, has_aux=True)(
+        learner.log_alpha, logp, masks[1])
+    upd, alpha_opt = ctx.alpha_tx.update(grad, learner.alpha_opt, learner.log_alpha)
+    log_alpha = optax.apply_updates(learner.log_alpha, upd)
+
+    target = optax.incremental_update(critic_params, learner.target_critic_params, ctx.cfg.sac.tau)
+    pre_contact = batch.valid * (batch.phase == 0)
+    metrics = {**c_metrics, **a_metrics, **t_metrics, "exploration_share": share,
+               "exploration_assigned": masks[0].sum() / jnp.maximum(pre_contact.sum(), 1.0)}
+    learner = LearnerState(actor_params, critic_params, target, log_alpha, actor_opt, critic_opt,
+                           alpha_opt, learner.updates + 1)
+    return learner, metrics
+
+
+def _episode_metrics(stats: EpisodeStats) -> Metrics:
+    n = jnp.maximum(stats.episodes, 1.0)
+    nan_if_none = lambda x: jnp.where(stats.episodes > 0, x / n, jnp.nan)  # noqa: E731
+    return {"episodes": stats.episodes, "return": nan_if_none(stats.return_sum),
+            "success": nan_if_none(stats.success), "encounter": nan_if_none(stats.encounter),
+            "coverage": nan_if_none(stats.coverage), "episode_length": nan_if_none(stats.length)}
+
+
+def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
+    """One iteration: collect, store, `updates_per_iter` sgd steps (all inside one jit)."""
+    key, k_collect, k_update = jax.random.split(state.key, 3)
+    state, stats = _collect_sequences(ctx, state, k_collect, "sample")
+    cfg = ctx.cfg
+
+    def update(learner, k):
+        k_sample, k_sgd = jax.random.split(k)
+        seq, start = replay.sample(state.buffer, k_sample, cfg.sac.batch_size)
+        batch = make_batch(ctx.nets, cfg, ctx.stage, seq, start)
+        return sgd_step(ctx, learner, state.reference_params, batch, k_sgd)
+
+    learner, metrics = jax.lax.scan(update, state.learner,
+                                    jax.random.split(k_update, cfg.loop.updates_per_iter))
+    metrics = jax.tree.map(jnp.mean, metrics)
+    state = state.replace(learner=learner, key=key, iteration=state.iteration + 1)
+    return state, {**metrics, **_episode_metrics(stats)}
+
+
+def warmup_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
+    """One warm-up iteration: uniform random actions, stored; no update."""
+    key, k_collect = jax.random.split(state.key)
+    state, stats = _collect_sequences(ctx, state, k_collect, "random")
+    state = state.replace(key=key, iteration=state.iteration + 1)
+    return state, _episode_metrics(stats)
+
+
+def _reset_envs(ctx: Context, key: jax.Array, n: int):
+    return jax.vmap(ctx.env.reset, in_axes=(0, None))(jax.random.split(key, n), ctx.env_params)
+
+
+def init_collector(ctx: Context, key: jax.Array, n: int) -> CollectorState:
+    """Fresh envs, zero recurrent states and a padding tail (invalid, episode starts)."""
+    obs, env_state = _reset_envs(ctx, key, n)
+    nets = ctx.nets
+    zero = nets.zero_state((n,))
+    return CollectorState(
+        env_state=env_state, obs=obs, reset=jnp.ones((n,), bool), carry=zero,
+        tail=replay.empty_transitions((n, ctx.cfg.replay.burn_in), nets.obs_dim, nets.act_dim),
+        tail_state=zero, episode_return=jnp.zeros((n,)), episode_length=jnp.zeros((n,)),
+    )
+
+
+def init_learner(ctx: Context, key: jax.Array, actor_params: Any = None) -> LearnerState:
+    """New parameters (or the given actor's), targets equal to the critics, fresh optimisers."""
+    k_actor, k_critic = jax.random.split(key)
+    nets = ctx.nets
+    if actor_params is None:
+        actor_params = nets.init_actor(k_actor)
+    critic_params = nets.init_critics(k_critic)
+    log_alpha = jnp.log(jnp.asarray(ctx.cfg.sac.init_alpha, jnp.float32))
+    return LearnerState(
+        actor_params=actor_params, critic_params=critic_params,
+        target_critic_params=jax.tree.map(jnp.copy, critic_params), log_alpha=log_alpha,
+        actor_opt=ctx.actor_tx.init(actor_params), critic_opt=ctx.critic_tx.init(critic_params),
+        alpha_opt=ctx.alpha_tx.init(log_alpha), updates=jnp.zeros((), jnp.int32),
+    )
+
+
+def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> TrainState:
+    """The state at iteration 0 of a stage.
+
+    Args:
+        reference_params: the frozen exploration actor (required in the "iil" stage).
+    """
+    if ctx.stage == "iil" and reference_params is None:
+        raise ValueError("the iil stage needs the exploration policy's parameters")
+    k_learn, k_env, k_run = jax.random.split(key, 3)
+    init_actor = reference_params if (ctx.stage == "iil" and ctx.cfg.iil.init_from_reference) \
+        else None
+    learner = init_learner(ctx, k_learn, init_actor)
+    if reference_params is None:
+        reference_params = learner.actor_params
+    n = ctx.cfg.loop.num_envs
+    collector = init_collector(ctx, k_env, n)
+    example = replay.empty_transitions((ctx.cfg.seq_len,), ctx.nets.obs_dim, ctx.nets.act_dim)
+    buffer = replay.init(example, ctx.nets.zero_state(), ctx.cfg.replay.capacity)
+    return TrainState(learner=learner, reference_params=reference_params, buffer=buffer,
+                      collector=collector, key=k_run, iteration=jnp.zeros((), jnp.int32),
+                      env_steps=jnp.zeros((), jnp.int32))
+
+
+def evaluate(ctx: Context, actor_params: Any, key: jax.Array) -> Metrics:
+    """Deterministic policy on `eval_envs` fresh envs for `eval_steps` steps.
+
+    Returns:
+        episode metrics over the episodes that ended (success, return, encounter, coverage).
+    """
+    cfg = ctx.cfg
+    k_env, k_run = jax.random.split(key)
+    collector = init_collector(ctx, k_env, cfg.loop.eval_envs)
+    learner = LearnerState(actor_params, None, None, None, None, None, None, None)
+    _, _, stats = collect(ctx, learner, None, collector, k_run, cfg.loop.eval_steps,
+                          "deterministic")
+    return _episode_metrics(stats)
+
+
+def jitted(ctx: Context) -> dict[str, Any]:
+    """The compiled functions of a stage: train_step, warmup_step, evaluate."""
+    return {
+        # no buffer donation: init_state shares arrays between fields (zero carries, the
+        # reference copy), and XLA refuses to donate one buffer twice
+        "train_step": jax.jit(partial(train_step, ctx)),
+        "warmup_step": jax.jit(partial(warmup_step, ctx)),
+        "evaluate": jax.jit(partial(evaluate, ctx)),
+    }
+
+
+def train(cfg: TrainConfig, run_dir: Any, stages: tuple[str, ...] = STAGES, resume: bool = False,
+          progress: bool | None = None) -> dict[str, Any]:
+    """Run the stages into `run_dir` (see `jaxiil.agents.program.train`, which this calls)."""
+    from jaxiil.agents import program  # program imports this module: import it late
+
+    return program.train(cfg, run_dir, stages, resume, progress)
+
+
+# keys that change nothing inside the jitted functions (the seed enters through the state)
+_UNTRACED_LOOP_KEYS = ("exploration_iters", "iil_iters", "eval_every", "checkpoint_every",
+                       "keep_checkpoints", "progress")
+_LOOP_DEFAULTS = LoopConfig()
+_COMPILED: dict[Any, tuple[Context, dict[str, Any]]] = {}
+
+
+def compiled(cfg: TrainConfig, env: Any, stage: str) -> tuple[Context, dict[str, Any]]:
+    """`make_context` and `jitted`, cached per (traced part of the config, env, stage).
+
+    Runs that differ only in seed, length, evaluation or checkpoint cadence reuse the compiled
+    functions (a resumed stage, a second seed, the test suite), which saves the compile time.
+    """
+    loop = dataclasses.replace(cfg.loop, **{k: getattr(_LOOP_DEFAULTS, k)
+                                            for k in _UNTRACED_LOOP_KEYS})
+    try:
+        key = (dataclasses.replace(cfg, seed=0, loop=loop), env, stage)
+        hash(key)
+    except TypeError:  # an env (or env option) that is not hashable: no caching
+        ctx = make_context(cfg, env, stage)
+        return ctx, jitted(ctx)
+    if key not in _COMPILED:
+        ctx = make_context(cfg, env, stage)
+        _COMPILED[key] = (ctx, jitted(ctx))
+    return _COMPILED[key]

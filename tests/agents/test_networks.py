@@ -1,0 +1,98 @@
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxiil.agents import distributions
+from jaxiil.agents.config import NetworkConfig
+from jaxiil.agents.networks import Networks, unroll
+
+
+def _nets(gru=(8, 6), critic_gru=(5,), prev_action=False):
+    cfg = NetworkConfig(gru_sizes=gru, mlp_hidden=(7,), critic_gru_sizes=critic_gru,
+                        critic_mlp_hidden=(4,), prev_action=prev_action)
+    return Networks(obs_dim=3, act_dim=2, cfg=cfg)
+
+
+def _sigmoid(x):
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def test_gru_layer_is_the_cell_of_policy_format():
+    """The documented equations (gate order r, z, n; b_hn inside r * (.)) on flax's params."""
+    nets = _nets(gru=(8,))
+    params = nets.init_actor(jax.random.key(0))
+    p = jax.tree.map(np.asarray, params["params"]["gru0"])
+    w_x = np.concatenate([p[g]["kernel"] for g in ("ir", "iz", "in")], axis=1)
+    b_x = np.concatenate([p[g]["bias"] for g in ("ir", "iz", "in")])
+    w_h = np.concatenate([p[g]["kernel"] for g in ("hr", "hz", "hn")], axis=1)
+    b_hn = p["hn"]["bias"]
+    rng = np.random.default_rng(0)
+    x, h = rng.normal(size=3).astype(np.float32), rng.normal(size=8).astype(np.float32)
+    gx, gh = x @ w_x + b_x, h @ w_h
+    r = _sigmoid(gx[:8] + gh[:8])
+    z = _sigmoid(gx[8:16] + gh[8:16])
+    n = np.tanh(gx[16:] + r * (gh[16:] + b_hn))
+    expected = (1 - z) * n + z * h
+    (h_new,), _ = nets.actor_step(params, (jnp.asarray(h),), jnp.asarray(x))
+    np.testing.assert_allclose(np.asarray(h_new), expected, atol=1e-5)
+
+
+def test_unroll_reset_equals_separate_episodes():
+    nets = _nets()
+    params = nets.init_actor(jax.random.key(1))
+    xs = jax.random.normal(jax.random.key(2), (10, 1, 3))
+    resets = jnp.zeros((10, 1), bool).at[0].set(True).at[6].set(True)
+    step = lambda c, x: nets.actor_step(params, c, x)  # noqa: E731
+    junk = tuple(jnp.full((1, h), 3.0) for h in (8, 6))  # a reset must discard any carry
+    _, _, (mean, _) = unroll(step, junk, xs, resets)
+    zero = nets.zero_state((1,)).actor
+    _, _, (m1, _) = unroll(step, zero, xs[:6], jnp.zeros((6, 1), bool))
+    _, _, (m2, _) = unroll(step, zero, xs[6:], jnp.zeros((4, 1), bool))
+    np.testing.assert_allclose(mean, jnp.concatenate([m1, m2]), atol=1e-6)
+    # and without the reset the second episode would see the first one's memory
+    _, _, (m_no, _) = unroll(step, zero, xs, jnp.zeros((10, 1), bool))
+    assert not np.allclose(m_no[6:], m2, atol=1e-4)
+
+
+def test_twin_critics_are_independent_and_batched():
+    nets = _nets(prev_action=True)
+    params = nets.init_critics(jax.random.key(3))
+    state = nets.zero_state((5,))
+    chex.assert_shape(state.critic[0], (5, 2, 5))
+    x = nets.policy_input(jnp.ones((5, 3)), jnp.ones((5, 2)))
+    chex.assert_shape(x, (5, 5))
+    carry, feat = nets.critic_encode(params, state.critic, x)
+    chex.assert_shape(feat, (5, 2, 5))
+    q = nets.critic_q(params, feat, jnp.zeros((5, 2)))
+    chex.assert_shape(q, (5, 2))
+    assert not np.allclose(q[:, 0], q[:, 1])  # two differently initialised critics
+
+
+def test_feedforward_networks_have_empty_carries():
+    nets = _nets(gru=(), critic_gru=())
+    actor = nets.init_actor(jax.random.key(4))
+    critic = nets.init_critics(jax.random.key(5))
+    state = nets.zero_state((2,))
+    assert state.actor == () and state.critic == ()
+    carry, (mean, log_std) = nets.actor_step(actor, state.actor, jnp.ones((2, 3)))
+    assert carry == () and mean.shape == (2, 2)
+    _, feat = nets.critic_encode(critic, (), jnp.ones((2, 3)))
+    assert nets.critic_q(critic, feat, mean).shape == (2, 2)
+
+
+def test_tanh_gaussian_log_prob_matches_sample_and_stays_finite():
+    mean = jnp.array([[0.3, -1.0], [8.0, -9.0]])
+    log_std = jnp.array([[-0.5, 0.2], [-1.0, -2.0]])
+    a, logp = distributions.sample(jax.random.key(6), mean, log_std)
+    assert np.all(np.isfinite(logp))
+    np.testing.assert_allclose(distributions.log_prob(a[:1], mean[:1], log_std[:1]), logp[:1],
+                               rtol=1e-4)
+    g = jax.grad(lambda m: distributions.sample(jax.random.key(7), m, log_std)[1].sum())(mean)
+    assert np.all(np.isfinite(g))  # saturated tanh must not give NaN gradients
+    # the density integrates to one over (-1, 1) (1-D check on a grid)
+    grid = jnp.linspace(-1 + 1e-5, 1 - 1e-5, 200001)[:, None]
+    dens = jnp.exp(distributions.log_prob(grid, jnp.array([0.4]), jnp.array([-0.3])))
+    assert abs(float(jnp.trapezoid(dens, grid[:, 0])) - 1.0) < 1e-3
