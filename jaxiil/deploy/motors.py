@@ -12,6 +12,7 @@ exceeds the effort limit several reads in a row raises a `HardwareFault`.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 
@@ -192,6 +193,8 @@ class TendonMotors:
         self.missed = np.zeros(len(cfg.servos), int)
         self.over_effort = np.zeros(len(cfg.servos), int)
         self.torque_on = False
+        # the watchdog releases the tendons from its own thread: one transaction at a time
+        self.lock = threading.RLock()
         self._port = None
         self._packet = None
         self._last_target: np.ndarray | None = None
@@ -282,25 +285,27 @@ class TendonMotors:
           One message a servo that did not confirm (empty when all did).
         """
         problems = []
-        if self._packet is None:
-            return problems
-        for servo in self.cfg.servos:
-            try:
-                self._write(servo.id, ADDR_TORQUE_ENABLE, 0, "torque off")
-            except HardwareFault as err:
-                problems.append(str(err))
-        self.torque_on = False
+        with self.lock:
+            if self._packet is None:
+                return problems
+            for servo in self.cfg.servos:
+                try:
+                    self._write(servo.id, ADDR_TORQUE_ENABLE, 0, "torque off")
+                except HardwareFault as err:
+                    problems.append(str(err))
+            self.torque_on = False
         return problems
 
     def close(self) -> list[str]:
         """Releases the tendons and closes the port (idempotent). Never raises."""
-        problems = self.release()
-        if self._port is not None:
-            try:
-                self._port.closePort()
-            except Exception:  # noqa: BLE001 - closing a broken port must not hide the cause
-                pass
-            self._port, self._packet = None, None
+        with self.lock:
+            problems = self.release()
+            if self._port is not None:
+                try:
+                    self._port.closePort()
+                except Exception:  # noqa: BLE001 - closing a broken port must not hide the cause
+                    pass
+                self._port, self._packet = None, None
         return problems
 
     def __enter__(self) -> TendonMotors:
@@ -320,18 +325,28 @@ class TendonMotors:
             out[i] = int(round(min(max(ticks, s.min_position), s.max_position)))
         return out
 
+    @property
+    def last_target(self) -> np.ndarray | None:
+        """(n,) the last goal positions sent, ticks, or None."""
+        return self._last_target
+
     def send(self, ticks: np.ndarray) -> None:
         """Sends goal positions (n,) ticks to all servos in one sync write (no status packets)."""
         from dynamixel_sdk import COMM_SUCCESS, GroupSyncWrite
 
         group = GroupSyncWrite(self._port, self._packet, *ADDR_GOAL_POSITION)
+        sent = []
         for s, value in zip(self.cfg.servos, ticks, strict=True):
             value = int(min(max(int(value), s.min_position), s.max_position))
+            sent.append(value)
             group.addParam(s.id, list((value & 0xFFFFFFFF).to_bytes(4, "little")))
-        result = group.txPacket()
+        with self.lock:
+            if self._packet is None or not self.torque_on:
+                return  # released by the watchdog: no more targets
+            result = group.txPacket()
         if result != COMM_SUCCESS:
             raise HardwareFault(f"servos: sync write of goal positions failed ({result})")
-        self._last_target = np.asarray(ticks)
+        self._last_target = np.asarray(sent, np.int64)
 
     def read_back(self) -> ReadBack:
         """Reads present position, velocity, effort and errors of every servo.
@@ -339,31 +354,37 @@ class TendonMotors:
         A missed status packet is counted, not raised; `check()` turns persistent faults into a
         `HardwareFault`.
         """
-        from dynamixel_sdk import COMM_SUCCESS
-
         n = len(self.cfg.servos)
         rb = ReadBack(
             np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
             np.zeros(n, np.int64), np.zeros(n, bool),
         )
-        for i, s in enumerate(self.cfg.servos):
-            data, result, error = self._packet.readTxRx(self._port, s.id, *ADDR_PRESENT_BLOCK)
-            if result != COMM_SUCCESS or len(data) != ADDR_PRESENT_BLOCK[1]:
-                self.missed[i] += 1
-                continue
-            self.missed[i] = 0
-            rb.ok[i] = True
-            raw = bytes(data)
-            rb.effort[i] = int.from_bytes(raw[0:2], "little", signed=True)
-            rb.velocity[i] = int.from_bytes(raw[2:6], "little", signed=True)
-            rb.position[i] = int.from_bytes(raw[6:10], "little", signed=True)
-            if error & ERRBIT_ALERT:
-                hw, res, _ = self._packet.read1ByteTxRx(self._port, s.id, ADDR_HARDWARE_ERROR[0])
-                rb.hardware_error[i] = hw if res == COMM_SUCCESS else 0xFF
-            over = abs(rb.effort[i]) > self.cfg.effort_limit
-            self.over_effort[i] = self.over_effort[i] + 1 if over else 0
+        with self.lock:
+            for i, s in enumerate(self.cfg.servos):
+                self._read_one(i, s, rb)
         self.last = rb
         return rb
+
+    def _read_one(self, i: int, s: ServoConfig, rb: ReadBack) -> None:
+        from dynamixel_sdk import COMM_SUCCESS
+
+        if self._packet is None:
+            return
+        data, result, error = self._packet.readTxRx(self._port, s.id, *ADDR_PRESENT_BLOCK)
+        if result != COMM_SUCCESS or len(data) != ADDR_PRESENT_BLOCK[1]:
+            self.missed[i] += 1
+            return
+        self.missed[i] = 0
+        rb.ok[i] = True
+        raw = bytes(data)
+        rb.effort[i] = int.from_bytes(raw[0:2], "little", signed=True)
+        rb.velocity[i] = int.from_bytes(raw[2:6], "little", signed=True)
+        rb.position[i] = int.from_bytes(raw[6:10], "little", signed=True)
+        if error & ERRBIT_ALERT:
+            hw, res, _ = self._packet.read1ByteTxRx(self._port, s.id, ADDR_HARDWARE_ERROR[0])
+            rb.hardware_error[i] = hw if res == COMM_SUCCESS else 0xFF
+        over = abs(rb.effort[i]) > self.cfg.effort_limit
+        self.over_effort[i] = self.over_effort[i] + 1 if over else 0
 
     def check(self, rb: ReadBack) -> str | None:
         """The first persistent fault in a read-back, as a sentence, or None."""

@@ -36,3 +36,33 @@ def random_policy(path, gru=(16, 16), mlp=(16,), mapper=None, seed=0, control_hz
     }
     arrays["obs_scale"] = np.ones(36, np.float32)
     return write_policy_npz(path, header, arrays)
+
+
+def dry_run_config(path, imu_port, dxl_port, duration=2.0, control_hz=2.0, **trial_extra):
+    """Writes a robot YAML for emulated devices and a dry-run base, short and fast; returns path.
+
+    The servos' packet timeout is generous: the SDK polls a pty served by a thread of the test
+    process on a shared core.
+    """
+    import yaml
+
+    trial = {
+        "duration_s": duration,
+        "control_hz": control_hz,
+        "calibration_s": 0.6,
+        "out_dir": str(path.parent),
+        "lift": {"height_m": 0.05, "duration_s": 0.4, "hold_s": 0.2},
+        **trial_extra,
+    }
+    servo = {"center": 2048, "ticks_per_unit": 600, "min_position": 1200, "max_position": 2900}
+    cfg = {
+        "trial": trial,
+        "imu": {"port": imu_port, "baudrate": 115200, "stall_timeout_s": 0.5,
+                "calibration_min_samples": 10},
+        "motors": {"port": dxl_port, "baudrate": 1000000, "send_hz": 5.0,
+                   "packet_timeout_ms": 250.0, "max_missed": 2,
+                   "servos": [{"id": 1, **servo}, {"id": 2, **servo, "ticks_per_unit": -600}]},
+        "base": {"adapter": "dry-run", "mode": "velocity", "max_speed_m_s": 0.05},
+    }
+    path.write_text(yaml.safe_dump(cfg))
+    return path
