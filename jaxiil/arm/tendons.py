@@ -1,0 +1,169 @@
+"""Two tendons routed inside the arm, their servos, and the loads their tension puts on the rod.
+
+Routing. A tendon runs at an offset r(s) = (r1, r2, 0) from the centreline, in the material
+frame, as a function of arc length s. The default is two helices of opposite handedness,
+
+    theta_1(s) = phi + 2 pi N s / L,      theta_2(s) = phi + pi - 2 pi N s / L,
+    r_k(s) = rho (cos theta_k, sin theta_k, 0),
+
+which cross where theta_1 = theta_2 (mod 2 pi), at s = L (2 j + 1) / (4 N). Pulling one curls
+the arm one way round (a helix of one handedness), the other the other way. `straight` routes
+the two tendons at fixed, opposite offsets (theta = phi and phi + pi): antagonistic planar
+bending.
+
+Loads (a discrete Cosserat-statics tendon model, Rucker & Webster, IEEE T-RO 27(6) 2011). The
+tendon is a polyline from its spool anchor on the base through one point per element,
+p_j = c_j + Q_j^T r(s_j) (c_j the element centre), terminated at the last point. With tension T
+and u_j the unit direction of the segment leaving p_j towards the tip, the tendon pulls
+
+    F_j = T (u_j - u_{j-1})   on the interior points (the distributed load T d^2p/ds^2),
+    F_{n-1} = -T u_{n-2}      at the termination (the reaction that bends the arm),
+
+and each force acts on its element at p_j: the force at the centre plus the couple
+(p_j - c_j) x F_j. Cutting the arm anywhere, the loads distal to the cut sum to the tendon
+force there, so the internal moment is m = T u x r: a straight tendon bends the arm with
+curvature kappa = T rho / (E I) and a helical one also twists it by
+kappa_3 = -T rho^2 theta' / (G J sqrt(1 + rho^2 theta'^2)). These are the tests' predictions.
+
+Servos. Each tendon is wound on a position-controlled spool: the command sets a target pull
+delta* in [0, max_pull]; the spool moves towards it no faster than `speed`. The tendon is
+elastic with stiffness k (N/m) and natural length ell_0 - delta when the spool has reeled in
+delta, so T = k max(ell - ell_0 + delta, 0) with ell the current path length: zero when slack.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxiil.rod import math as rm
+from jaxiil.rod.types import RodState
+
+
+def routing_offsets(routing: str, n_elem: int, length: float, offset: float, turns: float,
+                    phase_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Material-frame offsets of the two tendons at the element centres and at the anchor.
+
+    Args:
+      routing: "helix" or "straight".
+      n_elem: number of elements n.
+      length: arm length L, metres.
+      offset: distance rho of the tendon from the centreline, metres.
+      turns: helix turns N over the length (helix only).
+      phase_deg: angle phi of tendon 1 at the base, degrees from d1 towards d2.
+
+    Returns:
+      (element offsets (2 tendons, 3, n), anchor offsets at s = 0 (2, 3)); third component 0.
+    """
+    s = (np.arange(n_elem) + 0.5) * length / n_elem
+    phi = np.deg2rad(phase_deg)
+    if routing == "helix":
+        rate = 2.0 * np.pi * turns / length
+        angles = np.stack([phi + rate * s, phi + np.pi - rate * s])
+    elif routing == "straight":
+        angles = np.stack([np.full_like(s, phi), np.full_like(s, phi + np.pi)])
+    else:
+        raise ValueError(f"unknown tendon routing {routing!r}")
+    anchors = np.array([phi, phi + np.pi])
+    elem = offset * np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=1)
+    anchor = offset * np.stack([np.cos(anchors), np.sin(anchors), np.zeros(2)], axis=1)
+    return elem, anchor
+
+
+def tendon_points(state: RodState, offsets: jax.Array) -> jax.Array:
+    """World positions of a tendon's points, one per element.
+
+    Args:
+      state: the rod, single (x (3, n+1), Q (3, 3, n)).
+      offsets: the tendon's material offsets, (3, n).
+    Returns:
+      p_j = c_j + Q_j^T r_j, (3, n).
+    """
+    centres = 0.5 * (state.x[:, 1:] + state.x[:, :-1])
+    return centres + rm.matTvec(state.Q, offsets)
+
+
+def anchor_point(base_position: jax.Array, base_directors: jax.Array,
+                 anchor_offset: jax.Array) -> jax.Array:
+    """World position of the spool's exit on the base, (3,)."""
+    return base_position + base_directors.T @ anchor_offset
+
+
+def path_length(points: jax.Array, anchor: jax.Array) -> jax.Array:
+    """Length of the polyline anchor -> p_0 -> ... -> p_{n-1}, () metres."""
+    chain = jnp.concatenate([anchor[:, None], points], axis=1)
+    return jnp.sum(rm.norm(chain[:, 1:] - chain[:, :-1]))
+
+
+def tension(length: jax.Array, rest_length: jax.Array, spool: jax.Array,
+            stiffness: jax.Array) -> jax.Array:
+    """Tendon tension T = k max(ell - ell_0 + delta, 0), N (zero when slack)."""
+    return stiffness * jnp.maximum(length - rest_length + spool, 0.0)
+
+
+def tendon_loads(points: jax.Array, anchor: jax.Array, offsets_world: jax.Array,
+                 tension_value: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Forces and couples one tendon of tension T puts on the elements.
+
+    Args:
+      points: tendon points p_j, (3, n), world.
+      anchor: spool anchor on the base, (3,), world (its reaction goes to the base).
+      offsets_world: p_j - c_j, (3, n), world.
+      tension_value: T, (), N.
+    Returns:
+      (element forces (3, n), element torques (3, n)), world frame, for `jaxiil.rod.Loads`.
+    """
+    chain = jnp.concatenate([anchor[:, None], points], axis=1)
+    seg = chain[:, 1:] - chain[:, :-1]
+    # segments never vanish (the points lie on distinct elements), so the plain norm is safe
+    u = seg / rm.norm(seg)  # u[:, j]: direction of the segment arriving at p_j
+    # the tendon pulls p_j back along its arriving segment and on along the leaving one
+    leaving = jnp.concatenate([u[:, 1:], jnp.zeros_like(u[:, :1])], axis=1)
+    forces = tension_value * (leaving - u)
+    torques = rm.cross(offsets_world, forces)
+    return forces, torques
+
+
+def all_tendon_loads(state: RodState, offsets: jax.Array, anchors: jax.Array,
+                     base_position: jax.Array, base_directors: jax.Array, tensions: jax.Array
+                     ) -> tuple[jax.Array, jax.Array]:
+    """Sum of the loads of both tendons.
+
+    Args:
+      state: the rod (single).
+      offsets: (2, 3, n) material offsets; anchors: (2, 3) anchor offsets in the base frame.
+      base_position: (3,); base_directors: (3, 3).
+      tensions: (2,) N.
+    Returns:
+      (element forces (3, n), element torques (3, n)), world frame.
+    """
+    forces = jnp.zeros_like(state.omega)
+    torques = jnp.zeros_like(state.omega)
+    for k in range(offsets.shape[0]):
+        pts = tendon_points(state, offsets[k])
+        anchor = anchor_point(base_position, base_directors, anchors[k])
+        f, t = tendon_loads(pts, anchor, rm.matTvec(state.Q, offsets[k]), tensions[k])
+        forces, torques = forces + f, torques + t
+    return forces, torques
+
+
+def path_lengths(state: RodState, offsets: jax.Array, anchors: jax.Array,
+                 base_position: jax.Array, base_directors: jax.Array) -> jax.Array:
+    """Current path length of each tendon, (2,) metres."""
+    return jnp.stack([
+        path_length(tendon_points(state, offsets[k]),
+                    anchor_point(base_position, base_directors, anchors[k]))
+        for k in range(offsets.shape[0])
+    ])
+
+
+def servo_step(spool: jax.Array, target: jax.Array, speed: jax.Array, dt) -> jax.Array:
+    """Move the spools towards their targets at no more than `speed`, (2,) metres."""
+    step = speed * dt
+    return spool + jnp.clip(target - spool, -step, step)
+
+
+def spool_target(command: jax.Array, max_pull: jax.Array) -> jax.Array:
+    """Spool target of a command in [-1, 1]: -1 releases fully, +1 pulls max_pull, metres."""
+    return 0.5 * (jnp.clip(command, -1.0, 1.0) + 1.0) * max_pull
