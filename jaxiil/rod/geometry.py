@@ -105,24 +105,6 @@ def straight_rod(
     s = np.linspace(0.0, length, n_elem + 1)
     x = np.asarray(base, dtype=np.float64)[:, None] + d3[:, None] * s[None, :]
     rest_lengths = np.full(n_elem, length / n_elem)
-    r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (n_elem,)).copy()
-    area = np.pi * r**2
-    second_moment = area**2 / (4.0 * np.pi)
-    polar = 2.0 * second_moment
-    element_mass = density * area * rest_lengths
-    node_mass = np.zeros(n_elem + 1)
-    node_mass[:-1] += 0.5 * element_mass
-    node_mass[1:] += 0.5 * element_mass
-    inertia = density * rest_lengths * np.stack([second_moment, second_moment, polar])
-    shear = np.stack(
-        [SHEAR_COEFFICIENT * shear_modulus * area, SHEAR_COEFFICIENT * shear_modulus * area,
-         youngs_modulus * area]
-    )
-    bend_elem = np.stack(
-        [youngs_modulus * second_moment, youngs_modulus * second_moment, shear_modulus * polar]
-    )
-    w = rest_lengths
-    bend = (bend_elem[:, 1:] * w[1:] + bend_elem[:, :-1] * w[:-1]) / (w[1:] + w[:-1])
     kappa0 = np.zeros((3, n_elem - 1)) if rest_kappa is None else np.asarray(rest_kappa, float)
     if kappa0.shape != (3, n_elem - 1):
         raise ValueError(f"rest_kappa must have shape (3, {n_elem - 1}), got {kappa0.shape}")
@@ -130,15 +112,34 @@ def straight_rod(
     def arr(a):
         return jnp.asarray(a, dtype=dtype)
 
+    # material quantities in jnp, so that gradients flow to radius, density, E and G
+    r = jnp.broadcast_to(arr(radius), (n_elem,))
+    area = jnp.pi * r**2
+    second_moment = area**2 / (4.0 * jnp.pi)
+    polar = 2.0 * second_moment
+    element_mass = density * area * arr(rest_lengths)
+    zero = jnp.zeros((1,), element_mass.dtype)
+    node_mass = 0.5 * (jnp.concatenate([element_mass, zero]) + jnp.concatenate([zero, element_mass]))
+    inertia = density * arr(rest_lengths) * jnp.stack([second_moment, second_moment, polar])
+    shear = jnp.stack(
+        [SHEAR_COEFFICIENT * shear_modulus * area, SHEAR_COEFFICIENT * shear_modulus * area,
+         youngs_modulus * area]
+    )
+    bend_elem = jnp.stack(
+        [youngs_modulus * second_moment, youngs_modulus * second_moment, shear_modulus * polar]
+    )
+    w = arr(rest_lengths)
+    bend = (bend_elem[:, 1:] * w[1:] + bend_elem[:, :-1] * w[:-1]) / (w[1:] + w[:-1])
+
     params = RodParams(
         rest_lengths=arr(rest_lengths),
         rest_voronoi_lengths=arr(0.5 * (rest_lengths[1:] + rest_lengths[:-1])),
-        radius=arr(r),
-        element_mass=arr(element_mass),
-        node_mass=arr(node_mass),
-        inertia=arr(inertia),
-        shear_stiffness=arr(shear),
-        bend_stiffness=arr(bend),
+        radius=r,
+        element_mass=element_mass,
+        node_mass=node_mass,
+        inertia=inertia,
+        shear_stiffness=shear,
+        bend_stiffness=bend,
         rest_sigma=arr(np.zeros((3, n_elem))),
         rest_kappa=arr(kappa0),
         damping=arr(damping),
