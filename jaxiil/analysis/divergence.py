@@ -39,7 +39,9 @@ def js_divergence(p: np.ndarray, q: np.ndarray, base: float = 2.0) -> float:
     p = np.asarray(p, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
     if p.shape != q.shape or p.ndim != 1:
-        raise InputError(f"js_divergence: p and q must be 1-d of one shape, got {p.shape}, {q.shape}")
+        raise InputError(
+            f"js_divergence: p and q must be 1-d of one shape, got {p.shape}, {q.shape}"
+        )
     if np.any(p < 0) or np.any(q < 0) or p.sum() <= 0 or q.sum() <= 0:
         raise InputError("js_divergence: densities must be non-negative with positive mass")
     # scipy returns the Jensen–Shannon *distance*, the square root of the divergence
@@ -174,3 +176,89 @@ def js_per_dimension(
     p = binned_kde(pre, weights)
     q = binned_kde(post, weights)
     return np.array([js_divergence(p[d], q[d], base) for d in range(p.shape[0])])
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionDivergence:
+    """Pre- versus post-encounter action distributions of a record set.
+
+    Attributes:
+      per_dimension: (D,) JS divergence of each action dimension, bits.
+      mean: their mean, the paper's headline number.
+      interval: episode-bootstrap interval of `mean` (None when not computed).
+      grid: (D, B) where the densities are tabulated.
+      density_pre, density_post: (D, B) binned KDEs.
+      n_pre, n_post: steps on each side.
+    """
+
+    per_dimension: np.ndarray
+    mean: float
+    interval: object
+    grid: np.ndarray
+    density_pre: np.ndarray
+    density_post: np.ndarray
+    n_pre: int
+    n_post: int
+
+
+def action_divergence(
+    records,
+    *,
+    window: int | None = None,
+    n_resamples: int = 1000,
+    confidence: float = 0.95,
+    base: float = 2.0,
+    seed: int = 0,
+) -> ActionDivergence:
+    """JS divergence between pre- and post-encounter actions, per dimension and on average.
+
+    The bootstrap resamples encountered *episodes* (with both of their sides together), since
+    steps of an episode are not independent.
+
+    Args:
+      records: an `EpisodeRecords`.
+      window: use only this many steps on each side of the encounter; all if None.
+      n_resamples: bootstrap resamples (0 skips the interval).
+      confidence: interval coverage.
+      base: logarithm base of the divergence.
+      seed: bootstrap seed.
+    """
+    from jaxiil.analysis.bootstrap import bootstrap_ci
+    from jaxiil.analysis.encounters import pre_post_steps
+
+    pre, post = pre_post_steps(records, window)
+    episodes = np.flatnonzero(pre.any(axis=1) & post.any(axis=1))
+    if episodes.size < 2:
+        raise InputError(
+            "action divergence: need at least 2 episodes with steps before and after an encounter"
+        )
+    unit_of = np.full(records.n_episodes, -1)
+    unit_of[episodes] = np.arange(episodes.size)
+    edges = default_edges(records.actions.shape[2])
+    sides = []
+    for mask in (pre, post):
+        mask = mask & (unit_of[:, None] >= 0)
+        e, k = np.nonzero(mask)
+        sides.append(bin_samples(records.actions[e, k], unit_of[e], episodes.size, edges))
+    binned_pre, binned_post = sides
+    per_dim = js_per_dimension(binned_pre, binned_post, base=base)
+    interval = None
+    if n_resamples > 0:
+
+        def statistic(idx: np.ndarray) -> float:
+            weights = np.bincount(idx, minlength=episodes.size).astype(np.float64)
+            return float(np.mean(js_per_dimension(binned_pre, binned_post, weights, base)))
+
+        interval = bootstrap_ci(
+            statistic, episodes.size, n_resamples=n_resamples, confidence=confidence, seed=seed
+        )
+    return ActionDivergence(
+        per_dimension=per_dim,
+        mean=float(per_dim.mean()),
+        interval=interval,
+        grid=binned_pre.centers,
+        density_pre=binned_kde(binned_pre),
+        density_post=binned_kde(binned_post),
+        n_pre=int(binned_pre.n.sum()),
+        n_post=int(binned_post.n.sum()),
+    )

@@ -9,8 +9,8 @@ episodes are NaN (drawn blank). Overall rates come with Wilson score intervals
 from __future__ import annotations
 
 import dataclasses
-import os
 import json
+import os
 
 import numpy as np
 import scipy.stats
@@ -47,7 +47,9 @@ def rate_map(
     if where is not None:
         use &= np.asarray(where, dtype=bool)
     count = np.bincount(cells[use], minlength=nx * ny)
-    hits = np.bincount(cells[use], weights=np.asarray(outcome, dtype=np.float64)[use], minlength=nx * ny)
+    hits = np.bincount(
+        cells[use], weights=np.asarray(outcome, dtype=np.float64)[use], minlength=nx * ny
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         rate = np.where(count > 0, hits / np.maximum(count, 1), np.nan)
     return rate.reshape(ny, nx), count.reshape(ny, nx)
@@ -101,7 +103,9 @@ def overall_rates(records: EpisodeRecords) -> dict:
         "success": proportion(records.success.sum(), records.n_episodes),
         "encounter": proportion(enc.sum(), records.n_episodes),
         "wrap_given_encounter": proportion(records.wrapped[enc].sum(), enc.sum()),
-        "success_given_wrap": proportion(records.success[records.wrapped].sum(), records.wrapped.sum()),
+        "success_given_wrap": proportion(
+            records.success[records.wrapped].sum(), records.wrapped.sum()
+        ),
     }
 
 
@@ -150,7 +154,9 @@ def load_trial_marks(paths: list[str]) -> TrialMarks:
             ok.extend(np.asarray(arrays["success"]).reshape(-1).astype(bool))
             continue
         if "meta" not in arrays:
-            raise InputError(f"{path}: needs a 'meta' JSON (a trial log) or 'object_xy' + 'success'")
+            raise InputError(
+                f"{path}: needs a 'meta' JSON (a trial log) or 'object_xy' + 'success'"
+            )
         try:
             meta = json.loads(str(arrays["meta"]))
         except json.JSONDecodeError as err:

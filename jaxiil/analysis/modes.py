@@ -47,7 +47,9 @@ def _shape_descriptors(positions: np.ndarray) -> np.ndarray:
     return np.concatenate([inclination, bend, curl], axis=-1)
 
 
-def sample_steps(records: EpisodeRecords, window: int, n_times: int) -> tuple[np.ndarray, np.ndarray]:
+def sample_steps(
+    records: EpisodeRecords, window: int, n_times: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Steps at which an encountered episode is described.
 
     Returns:
@@ -92,7 +94,9 @@ def mode_features(
     return np.concatenate([geometry.reshape(n, -1), contact.reshape(n, -1)], axis=1), episodes
 
 
-def embed(features: np.ndarray, n_geometry: int, n_components: int = 10, seed: int = 0) -> np.ndarray:
+def embed(
+    features: np.ndarray, n_geometry: int, n_components: int = 10, seed: int = 0
+) -> np.ndarray:
     """Centre, scale the geometry and contact blocks to unit total variance, reduce with PCA.
 
     Args:

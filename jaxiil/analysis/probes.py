@@ -97,9 +97,10 @@ def fit_probe(
     groups = np.asarray(groups)
     if x.ndim != 2 or x.shape[1] < 1:
         raise InputError(f"probe: latents must be (N, H) with H >= 1, got shape {x.shape}")
-    if np.unique(groups).size < 4:
+    n_groups = np.unique(groups).size
+    if n_groups < 4:
         raise InputError(
-            f"probe: need at least 4 episodes with an encounter to split, got {np.unique(groups).size}"
+            f"probe: need at least 4 episodes with an encounter to split, got {n_groups}"
         )
     splitter = GroupShuffleSplit(n_splits=1, test_size=test_fraction, random_state=seed)
     train, test = next(splitter.split(x, y, groups))
@@ -149,7 +150,9 @@ def probe_records(
       seed: split seed.
     """
     if records.latent_dim == 0:
-        raise InputError(f"probe: policy {records.meta['policy']!r} recorded no latent state (H = 0)")
+        raise InputError(
+            f"probe: policy {records.meta['policy']!r} recorded no latent state (H = 0)"
+        )
     pre, post = pre_post_steps(records, window)
     e_pre, k_pre = np.nonzero(pre)
     e_post, k_post = np.nonzero(post)

@@ -5,25 +5,29 @@ padded to a common length K. Episodes may be shorter than K: `valid[e, k]` is Tr
 that happened, and it is a prefix (an episode's valid steps are ``0 .. length - 1``). Values in
 padded steps are never read.
 
-| field | shape | dtype | meaning |
-| --- | --- | --- | --- |
-| `actions` | (E, K, 4) | float32 | policy outputs in [-1, 1]: tendon 1, tendon 2, base x, base y |
-| `obs` | (E, K, 36) | float32 | four IMU rotation matrices, base to tip, each row-major |
-| `latents` | (E, K, H) | float32 | the actor's recurrent hidden state after step k (H = 0 for a policy without one, e.g. an MLP or a raster scan) |
-| `phase` | (E, K) | int8 | 0 before the first contact with the object, 1 from the step of first contact on |
-| `contact_force` | (E, K, n_elem) | float32 | magnitude of the object's contact force on each arm element, newtons |
-| `positions` | (E, K, n_elem + 1, 3) | float32 | arm node positions, base to tip, world frame, metres |
-| `tip_xy` | (E, K, 2) | float32 | horizontal position of the arm tip, metres |
-| `base_xy` | (E, K, 2) | float32 | horizontal position of the arm base, metres |
-| `wrap_angle` | (E, K) | float32 | signed angle the arm wraps around the object, radians, counter-clockwise positive seen from above (the grasp progress) |
-| `coverage` | (E, K) | float32 | fraction of workspace cells visited so far, as the environment reports it |
-| `valid` | (E, K) | bool | the step happened (prefix mask) |
-| `object_xy` | (E, 2) | float32 | horizontal position of the object's centre, metres |
-| `encounter_step` | (E,) | int32 | index of the first step with contact, -1 if the object was never touched |
-| `encounter_location` | (E,) | float32 | arc-length fraction (0 base, 1 tip) of the first contact, NaN if none |
-| `wrapped` | (E,) | bool | the arm wrapped the object after the encounter |
-| `success` | (E,) | bool | the object stayed wrapped through the lift |
-| `meta` | JSON | dict | see below |
+Per step (shape, dtype, meaning):
+- `actions` (E, K, 4) float32: policy outputs in [-1, 1]: tendon 1, tendon 2, base x, base y.
+- `obs` (E, K, 36) float32: four IMU rotation matrices, base to tip, each row-major.
+- `latents` (E, K, H) float32: the actor's recurrent hidden state after step k (H = 0 for a
+  policy without one, e.g. an MLP or a raster scan).
+- `phase` (E, K) int8: 0 before the first contact with the object, 1 from that step on.
+- `contact_force` (E, K, n_elem) float32: magnitude of the object's contact force on each arm
+  element, newtons.
+- `positions` (E, K, n_elem + 1, 3) float32: arm node positions, base to tip, world frame, metres.
+- `tip_xy`, `base_xy` (E, K, 2) float32: horizontal positions of the arm tip and base, metres.
+- `wrap_angle` (E, K) float32: signed angle the arm wraps around the object, radians,
+  counter-clockwise positive seen from above (the grasp progress).
+- `coverage` (E, K) float32: fraction of workspace cells visited so far, as the environment
+  reports it.
+- `valid` (E, K) bool: the step happened (a prefix mask).
+
+Per episode:
+- `object_xy` (E, 2) float32: horizontal position of the object's centre, metres.
+- `encounter_step` (E,) int32: index of the first step with contact, -1 if never touched.
+- `encounter_location` (E,) float32: arc-length fraction (0 base, 1 tip) of the first contact,
+  NaN if none.
+- `wrapped` (E,) bool: the arm wrapped the object after the encounter.
+- `success` (E,) bool: the object stayed wrapped through the lift.
 
 `meta` keys: `policy` (str, e.g. "IIP", "MLP", "RNN", "raster"), `object` (str),
 `checkpoint_step` (int or null), `control_hz` (float, control steps per second) and
@@ -317,7 +321,9 @@ def _check_shapes(r: EpisodeRecords) -> None:
                     f"{want} = {sizes[want]} (shape {shape})"
                 )
     if sizes["E"] < 1 or sizes["K"] < 1:
-        raise InputError(f"valid: need at least one episode and one step, got shape {r.valid.shape}")
+        raise InputError(
+            f"valid: need at least one episode and one step, got shape {r.valid.shape}"
+        )
     if sizes["n_nodes"] != sizes["n_elem"] + 1:
         raise InputError(
             f"positions: expected n_elem + 1 = {sizes['n_elem'] + 1} nodes (contact_force has "
@@ -329,12 +335,16 @@ def _check_values(r: EpisodeRecords) -> None:
     valid = r.valid
     lengths = valid.sum(axis=1)
     if np.any(lengths == 0):
-        raise InputError(f"valid: episode(s) {_few(np.flatnonzero(lengths == 0))} have no valid step")
+        raise InputError(
+            f"valid: episode(s) {_few(np.flatnonzero(lengths == 0))} have no valid step"
+        )
     # a prefix mask: the valid steps of an episode are exactly 0 .. length - 1
     prefix = np.arange(r.n_steps)[None, :] < lengths[:, None]
     if np.any(valid != prefix):
         bad = np.flatnonzero(np.any(valid != prefix, axis=1))
-        raise InputError(f"valid: episode(s) {_few(bad)} are not a prefix (a gap inside an episode)")
+        raise InputError(
+            f"valid: episode(s) {_few(bad)} are not a prefix (a gap inside an episode)"
+        )
 
     for name in _STEP_FIELDS:
         a = getattr(r, name)
@@ -354,7 +364,9 @@ def _check_values(r: EpisodeRecords) -> None:
         raise InputError("contact_force: negative magnitudes")
     cov = r.coverage[valid]
     if cov.size and (cov.min() < -1e-6 or cov.max() > 1 + 1e-6):
-        raise InputError(f"coverage: values outside [0, 1] (min {cov.min():.4g}, max {cov.max():.4g})")
+        raise InputError(
+            f"coverage: values outside [0, 1] (min {cov.min():.4g}, max {cov.max():.4g})"
+        )
     phase = r.phase[valid]
     if not np.all((phase == 0) | (phase == 1)):
         raise InputError("phase: values other than 0 and 1 in valid steps")

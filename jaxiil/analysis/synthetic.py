@@ -38,7 +38,13 @@ ARM_LENGTH = 0.30
 OBJECT_RADIUS = 0.04
 # planted modes: (direction +1 ccw / -1 cw, contact arc-length fraction, kinked); the fractions
 # sit at element centres (n_elem = 10) so the jitter never moves a contact across a node
-MODES = ((+1, 0.65, False), (-1, 0.65, False), (+1, 0.35, False), (-1, 0.35, True), (+1, 0.55, True))
+MODES = (
+    (+1, 0.65, False),
+    (-1, 0.65, False),
+    (+1, 0.35, False),
+    (-1, 0.35, True),
+    (+1, 0.55, True),
+)
 ACTION_MEAN_PRE = np.array([-0.5, -0.5, 0.3, 0.2])
 # unit direction of the planted pre-to-post action shift (tendons pull, base slows)
 ACTION_SHIFT_DIRECTION = np.array([1.0, 1.0, -0.5, -0.5]) / np.sqrt(2.5)
@@ -79,7 +85,10 @@ def exploration_path(
     if kind == "sweep":
         f1, f2 = rng.uniform(1.5, 2.5), rng.uniform(2.5, 3.5)
         return np.stack(
-            [cx + 0.45 * wx * np.sin(2 * np.pi * f1 * t), cy + 0.45 * wy * np.sin(2 * np.pi * f2 * t)],
+            [
+                cx + 0.45 * wx * np.sin(2 * np.pi * f1 * t),
+                cy + 0.45 * wy * np.sin(2 * np.pi * f2 * t),
+            ],
             axis=1,
         )
     if kind == "raster":
@@ -98,7 +107,9 @@ def exploration_path(
         return path
     if kind == "confined":
         r = 0.08 * min(wx, wy)
-        return np.stack([cx + r * np.sin(2 * np.pi * 3 * t), cy + r * (1 - np.cos(2 * np.pi * 3 * t))], axis=1)
+        return np.stack(
+            [cx + r * np.sin(2 * np.pi * 3 * t), cy + r * (1 - np.cos(2 * np.pi * 3 * t))], axis=1
+        )
     raise InputError(f"exploration: unknown kind {kind!r} (sweep, raster, confined)")
 
 
@@ -122,13 +133,21 @@ def _rotations_from_down(t: np.ndarray) -> np.ndarray:
 
 
 def _arm_after_contact(
-    s: np.ndarray, base: np.ndarray, obj: np.ndarray, phi0: float, theta: np.ndarray,
-    direction: int, s_c: float, kinked: bool,
+    s: np.ndarray,
+    base: np.ndarray,
+    obj: np.ndarray,
+    phi0: float,
+    theta: np.ndarray,
+    direction: int,
+    s_c: float,
+    kinked: bool,
 ) -> np.ndarray:
     """(T, n_nodes, 3) arm shapes while curling around the object by angles theta (T,)."""
     n_t = theta.size
     out = np.zeros((n_t, s.size, 3))
-    contact = np.array([obj[0] + OBJECT_RADIUS * np.cos(phi0), obj[1] + OBJECT_RADIUS * np.sin(phi0)])
+    contact = np.array(
+        [obj[0] + OBJECT_RADIUS * np.cos(phi0), obj[1] + OBJECT_RADIUS * np.sin(phi0)]
+    )
     upper = s <= s_c
     frac = s[upper] / s_c
     out[:, upper, 0] = base[0] + frac * (contact[0] - base[0])
@@ -150,7 +169,10 @@ def _arm_after_contact(
     tangent = direction * np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
     # the free end hangs down at first and turns horizontal as the wrap develops
     alpha = np.clip(theta / (np.pi / 2), 0, 1)[:, None]
-    vec = np.concatenate([alpha[..., None] * tangent, -(1 - alpha)[..., None] * np.ones_like(free)[..., None]], axis=-1)
+    vec = np.concatenate(
+        [alpha[..., None] * tangent, -(1 - alpha)[..., None] * np.ones_like(free)[..., None]],
+        axis=-1,
+    )
     vec = vec / np.linalg.norm(vec, axis=-1, keepdims=True)
     out[:, ~upper, :] += free[..., None] * vec
     return out
@@ -270,11 +292,15 @@ def synthetic_records(
             theta = 1.6 * np.pi * (1 - np.exp(-t / tau))
         else:
             theta = 0.4 * np.pi * (t / tau) * np.exp(1 - t / tau)
-        positions[e, k_e:] = _arm_after_contact(s, base[k_e], object_xy[e], phi0, theta, direction, s_c, kinked)
+        positions[e, k_e:] = _arm_after_contact(
+            s, base[k_e], object_xy[e], phi0, theta, direction, s_c, kinked
+        )
         wrap_angle[e, k_e:] = direction * theta
         # contact force on the elements lying on the object, growing with the wrap
         mid = 0.5 * (s[1:] + s[:-1]) - s_c
-        on = (mid[None, :] >= -0.5 * ARM_LENGTH / n_elem) & (mid[None, :] <= OBJECT_RADIUS * np.maximum(theta[:, None], 0.05))
+        on = (mid[None, :] >= -0.5 * ARM_LENGTH / n_elem) & (
+            mid[None, :] <= OBJECT_RADIUS * np.maximum(theta[:, None], 0.05)
+        )
         profile = 0.5 + theta[:, None] / (1.6 * np.pi)
         f = on * profile * rng.lognormal(0, 0.1, size=on.shape)
         if kinked:
@@ -292,8 +318,13 @@ def synthetic_records(
     actions = np.clip(means + rng.normal(0, action_noise, (e_count, k_count, 4)), -1, 1)
 
     direction_h = rng.normal(size=latent_dim)
-    direction_h = direction_h / max(np.linalg.norm(direction_h), 1e-12) if latent_dim else direction_h
-    latents = rng.normal(size=(e_count, k_count, latent_dim)) + latent_separation * phase[..., None] * direction_h
+    direction_h = (
+        direction_h / max(np.linalg.norm(direction_h), 1e-12) if latent_dim else direction_h
+    )
+    latents = (
+        rng.normal(size=(e_count, k_count, latent_dim))
+        + latent_separation * phase[..., None] * direction_h
+    )
 
     sensors = np.round(np.linspace(0.25, 1.0, 4) * n_elem).astype(int) - 1
     tangents = np.diff(positions, axis=2)[:, :, sensors]
@@ -312,13 +343,28 @@ def synthetic_records(
         "note": "synthetic test data (jaxiil.analysis.synthetic), not results",
     }
     records = EpisodeRecords(
-        actions=actions, obs=obs, latents=latents, phase=phase, contact_force=force,
-        positions=positions, tip_xy=tip_xy, base_xy=base_xy, wrap_angle=wrap_angle,
-        coverage=coverage, valid=valid, object_xy=object_xy, encounter_step=enc_step,
-        encounter_location=enc_loc, wrapped=wrapped, success=success, meta=meta,
+        actions=actions,
+        obs=obs,
+        latents=latents,
+        phase=phase,
+        contact_force=force,
+        positions=positions,
+        tip_xy=tip_xy,
+        base_xy=base_xy,
+        wrap_angle=wrap_angle,
+        coverage=coverage,
+        valid=valid,
+        object_xy=object_xy,
+        encounter_step=enc_step,
+        encounter_location=enc_loc,
+        wrapped=wrapped,
+        success=success,
+        meta=meta,
     )
     truth = SyntheticTruth(
-        modes=modes, action_mean_pre=ACTION_MEAN_PRE.copy(), action_mean_post=mean_post,
+        modes=modes,
+        action_mean_pre=ACTION_MEAN_PRE.copy(),
+        action_mean_post=mean_post,
         latent_direction=direction_h,
     )
     return records, truth

@@ -18,12 +18,22 @@ def _coverage(by_episode: bool, n_rep=300, n_episodes=40, n_steps=20, mu=2.0):
         x = _clustered(rng, n_episodes, n_steps, mu)
         if by_episode:
             means = x.mean(axis=1)
-            ci = bootstrap_ci(lambda i: means[i].mean(axis=-1), n_episodes, n_resamples=400,
-                              vectorized=True, seed=rep)
+            ci = bootstrap_ci(
+                lambda i, m=means: m[i].mean(axis=-1),
+                n_episodes,
+                n_resamples=400,
+                vectorized=True,
+                seed=rep,
+            )
         else:
             flat = x.ravel()
-            ci = bootstrap_ci(lambda i: flat[i].mean(axis=-1), flat.size, n_resamples=400,
-                              vectorized=True, seed=rep)
+            ci = bootstrap_ci(
+                lambda i, f=flat: f[i].mean(axis=-1),
+                flat.size,
+                n_resamples=400,
+                vectorized=True,
+                seed=rep,
+            )
         hits += ci.low <= mu <= ci.high
     return hits / n_rep
 

@@ -30,8 +30,15 @@ def test_curve_counts_first_visits_and_ignores_padding():
 def test_policies_rank_as_designed():
     rates = {}
     for kind in ("raster", "sweep", "confined"):
-        records, _ = synthetic_records(grid=(2, 2), per_cell=2, n_steps=120, p_encounter=0.0,
-                                       exploration=kind, ragged=False, seed=1)
+        records, _ = synthetic_records(
+            grid=(2, 2),
+            per_cell=2,
+            n_steps=120,
+            p_encounter=0.0,
+            exploration=kind,
+            ragged=False,
+            seed=1,
+        )
         rates[kind] = coverage_rate(records, (10, 10)).mean()
     assert rates["raster"] > rates["sweep"] > rates["confined"]
     assert rates["confined"] < 0.1

@@ -48,7 +48,9 @@ def test_js_bounds():
     assert js_divergence(p, p) == pytest.approx(0.0, abs=1e-12)
     far = scipy.stats.norm(100, 1).pdf(np.linspace(95, 105, 1001))
     # disjoint supports on one grid: concatenate the two grids so both live on it
-    assert js_divergence(np.concatenate([p, 0 * far]), np.concatenate([0 * p, far])) == pytest.approx(1.0)
+    assert js_divergence(
+        np.concatenate([p, 0 * far]), np.concatenate([0 * p, far])
+    ) == pytest.approx(1.0)
 
 
 def test_binned_kde_of_gaussian_samples_matches_quadrature():

@@ -21,8 +21,9 @@ def test_align_offsets_and_padding():
 
 
 def test_displacement_recovers_planted_shift():
-    records, truth = synthetic_records(grid=(3, 3), per_cell=4, n_steps=60, action_shift=1.0,
-                                       action_noise=0.1, seed=2)
+    records, truth = synthetic_records(
+        grid=(3, 3), per_cell=4, n_steps=60, action_shift=1.0, action_noise=0.1, seed=2
+    )
     d = action_displacement(records, window=10)
     assert d.size == records.encountered.sum()
     # window means of 10 steps of noise 0.1 move the distance by a few hundredths at most

@@ -9,8 +9,13 @@ from jaxiil.errors import InputError
 def test_half_workspace_policy_shows_that_half():
     # a scripted "policy" that wraps only when the object lies left of x = 0
     records, _ = synthetic_records(
-        grid=(6, 4), per_cell=3, n_steps=40, p_encounter=1.0, p_success=1.0,
-        p_wrap=lambda xy: (xy[:, 0] < 0).astype(float), seed=0,
+        grid=(6, 4),
+        per_cell=3,
+        n_steps=40,
+        p_encounter=1.0,
+        p_success=1.0,
+        p_wrap=lambda xy: (xy[:, 0] < 0).astype(float),
+        seed=0,
     )
     maps = outcome_maps(records, grid=(6, 4))
     assert maps.success.shape == (4, 6)
@@ -31,8 +36,9 @@ def test_rate_map_orientation_and_empty_cells():
 
 
 def test_conditional_wrap_rate_counts_only_encounters():
-    records, _ = synthetic_records(grid=(2, 2), per_cell=20, n_steps=40, p_encounter=0.5,
-                                   p_wrap=1.0, seed=1)
+    records, _ = synthetic_records(
+        grid=(2, 2), per_cell=20, n_steps=40, p_encounter=0.5, p_wrap=1.0, seed=1
+    )
     maps = outcome_maps(records, grid=(2, 2))
     np.testing.assert_array_equal(maps.wrap_given_encounter, 1.0)
     assert np.all(maps.n_encounters <= maps.n_trials)

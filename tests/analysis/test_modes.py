@@ -20,8 +20,9 @@ def test_kmeans_recovers_planted_blobs():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_modes_recover_planted_wrapping_modes(seed):
-    records, truth = synthetic_records(grid=(4, 4), per_cell=4, p_encounter=1.0, p_wrap=1.0,
-                                       seed=seed)
+    records, truth = synthetic_records(
+        grid=(4, 4), per_cell=4, p_encounter=1.0, p_wrap=1.0, seed=seed
+    )
     result = wrapping_modes(records, window=25, k_range=(2, 7))
     assert result.k == 5
     assert adjusted_rand_score(truth.modes[result.episodes], result.labels) > 0.9
@@ -50,7 +51,9 @@ def test_features_are_invariant_to_workspace_translation_and_heading(small_set):
     base, _ = mode_features(records, window=20)
     c, s = np.cos(0.7), np.sin(0.7)
     rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    moved = dataclasses.replace(records, positions=records.positions @ rot.T + np.array([0.05, -0.02, 0]))
+    moved = dataclasses.replace(
+        records, positions=records.positions @ rot.T + np.array([0.05, -0.02, 0])
+    )
     again, _ = mode_features(moved, window=20)
     np.testing.assert_allclose(base, again, atol=1e-4)
 

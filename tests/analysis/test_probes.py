@@ -70,7 +70,9 @@ def test_projection_is_signed_distance():
 
 
 def test_probe_on_records_recovers_planted_direction():
-    records, truth = synthetic_records(grid=(3, 3), per_cell=3, n_steps=50, latent_separation=6.0, seed=5)
+    records, truth = synthetic_records(
+        grid=(3, 3), per_cell=3, n_steps=50, latent_separation=6.0, seed=5
+    )
     r = probe_records(records, window=10)
     assert r.accuracy > 0.97
     assert abs(r.direction @ truth.latent_direction) > 0.9

@@ -35,8 +35,11 @@ def test_save_load_round_trip(tmp_path, small_set):
         ("contact_force", lambda a: -a - 1.0, ["contact_force", "negative"]),
         ("obs", lambda a: np.where(True, np.nan, a), ["obs", "non-finite"]),
         ("phase", lambda a: np.zeros_like(a), ["phase", "encounter_step"]),
-        ("valid", lambda a: np.concatenate([a[:, :1], np.zeros_like(a[:, 1:2]), a[:, 2:]], 1),
-         ["valid", "prefix"]),
+        (
+            "valid",
+            lambda a: np.concatenate([a[:, :1], np.zeros_like(a[:, 1:2]), a[:, 2:]], 1),
+            ["valid", "prefix"],
+        ),
         ("encounter_location", lambda a: np.full_like(a, 0.5), ["encounter_location", "NaN"]),
         ("wrapped", lambda a: np.ones_like(a), ["wrapped", "without an encounter"]),
     ],

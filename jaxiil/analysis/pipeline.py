@@ -1,0 +1,383 @@
+"""The two pipelines: `evaluate_records` (maps over the workspace) and `analyze_records` (the
+interaction analyses). Each computes its numbers, draws its figures into one folder, and updates
+that folder's metrics.json and report.md (see `report`).
+
+A section whose data cannot support it (no latent state recorded, too few encounters) is not an
+error: its entry in metrics.json says `{"skipped": "<why>"}` and the report repeats the reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping
+
+import numpy as np
+
+from jaxiil.analysis import plots
+from jaxiil.analysis.coverage import coverage_rate, pre_encounter_coverage_rate
+from jaxiil.analysis.divergence import action_divergence
+from jaxiil.analysis.encounters import (
+    action_displacement,
+    align,
+    arm_location_name,
+    encounter_locations,
+    first_encounter_times,
+    quartiles,
+)
+from jaxiil.analysis.maps import TrialMarks, outcome_maps, overall_rates
+from jaxiil.analysis.modes import wrapping_modes
+from jaxiil.analysis.probes import probe_records
+from jaxiil.analysis.records import ACTION_NAMES, EpisodeRecords
+from jaxiil.analysis.report import update_outputs
+from jaxiil.errors import InputError
+
+
+@dataclasses.dataclass(frozen=True)
+class AnalysisSettings:
+    """Choices of the interaction analyses; times in seconds, converted with meta.control_hz.
+
+    Attributes:
+      align_before_s, align_after_s: span of the encounter-aligned plots.
+      displacement_window_s: each side's span for the pre-to-post action displacement.
+      kde_window_s: each side's span for the action KDEs and JS divergence; None for all steps.
+      probe_window_s: each side's span for the latent probe; None for all steps.
+      probe_test_fraction: share of episodes held out from the probe's training.
+      mode_window_s: post-encounter span described for the wrapping modes.
+      mode_times: instants sampled in that span.
+      k_range: numbers of modes tried (inclusive); the silhouette picks one.
+      n_resamples: bootstrap resamples of the JS interval.
+      confidence: interval coverage.
+      seed: every random choice (bootstrap, split, K-means) derives from it.
+    """
+
+    align_before_s: float = 20.0
+    align_after_s: float = 40.0
+    displacement_window_s: float = 5.0
+    kde_window_s: float | None = None
+    probe_window_s: float | None = None
+    probe_test_fraction: float = 0.3
+    mode_window_s: float = 30.0
+    mode_times: int = 6
+    k_range: tuple[int, int] = (2, 8)
+    n_resamples: int = 1000
+    confidence: float = 0.95
+    seed: int = 0
+
+    def steps(self, seconds: float | None, records: EpisodeRecords) -> int | None:
+        return None if seconds is None else max(1, int(round(seconds / records.dt)))
+
+
+def _skip(fn, *args, **kwargs):
+    """Run one analysis; an InputError (data that cannot support it) becomes a skip reason."""
+    try:
+        return fn(*args, **kwargs), None
+    except InputError as err:
+        return None, str(err)
+
+
+def _grid_of(records: EpisodeRecords, grid: tuple[int, int] | None) -> tuple[int, int]:
+    if grid is not None:
+        return int(grid[0]), int(grid[1])
+    g = records.meta.get("grid")
+    if isinstance(g, list | tuple) and len(g) == 2:
+        return int(g[0]), int(g[1])
+    raise InputError(
+        f"grid: policy {records.meta['policy']!r} records have no meta.grid; give the placement "
+        "grid (nx, ny) explicitly"
+    )
+
+
+def evaluate_records(
+    records_by_condition: Mapping[str, EpisodeRecords],
+    out_dir: str | os.PathLike,
+    *,
+    grid: tuple[int, int] | None = None,
+    trial_marks: Mapping[str, TrialMarks] | None = None,
+    exploration: Mapping[str, EpisodeRecords] | None = None,
+    coverage_grid: tuple[int, int] = (10, 10),
+) -> dict:
+    """Success, P(encounter) and P(wrap | encounter) over the workspace; coverage of policies.
+
+    Args:
+      records_by_condition: condition name (e.g. "IIP / cylinder r=4 cm") -> its episodes, with
+        objects placed on a grid over the workspace.
+      out_dir: folder for success_maps.png, exploration.png, report.md and metrics.json.
+      grid: (nx, ny) placement cells; by default each record set's meta.grid.
+      trial_marks: condition name -> real-robot trials drawn as marks on its success map.
+      exploration: policy name (IIP, MLP, RNN, raster) -> episodes whose tip paths show its
+        exploration and give its coverage rate.
+      coverage_grid: (nx, ny) cells of the coverage rate.
+
+    Returns:
+      The `eval` section of metrics.json.
+    """
+    if not records_by_condition:
+        raise InputError("eval: no record sets given")
+    marks = dict(trial_marks or {})
+    unknown = sorted(set(marks) - set(records_by_condition))
+    if unknown:
+        raise InputError(f"eval: trial marks for unknown condition(s) {', '.join(unknown)}")
+    os.makedirs(out_dir, exist_ok=True)
+    conditions, maps_by, rates_by = {}, {}, {}
+    for name, records in records_by_condition.items():
+        g = _grid_of(records, grid)
+        maps = outcome_maps(records, g)
+        rates = overall_rates(records)
+        maps_by[name], rates_by[name] = maps, rates
+        conditions[name] = {
+            "meta": records.meta,
+            "n_episodes": records.n_episodes,
+            "grid": list(g),
+            "rates": rates,
+            "cells": {
+                "success": maps.success,
+                "encounter": maps.encounter,
+                "wrap_given_encounter": maps.wrap_given_encounter,
+                "n_trials": maps.n_trials,
+                "n_encounters": maps.n_encounters,
+            },
+        }
+    figures = ["success_maps.png"]
+    plots.save_figure(
+        plots.outcome_map_figure(maps_by, rates_by, marks), os.path.join(out_dir, figures[0])
+    )
+    section = {
+        "conditions": conditions,
+        "marks": {
+            name: {"n": int(m.success.size), "success_rate": float(m.success.mean())}
+            for name, m in marks.items()
+        },
+        "coverage": {},
+        "coverage_grid": list(coverage_grid),
+        "figures": figures,
+    }
+    if exploration:
+        rates = {}
+        for name, records in exploration.items():
+            cr = coverage_rate(records, coverage_grid)
+            pre = pre_encounter_coverage_rate(records, coverage_grid)
+            rates[name] = float(cr.mean())
+            section["coverage"][name] = {
+                "n": records.n_episodes,
+                "mean": float(cr.mean()),
+                "sd": float(cr.std(ddof=1)) if cr.size > 1 else 0.0,
+                "pre_encounter_mean": float(pre.mean()),
+            }
+        fig = plots.exploration_figure(exploration, rates, coverage_grid)
+        plots.save_figure(fig, os.path.join(out_dir, "exploration.png"))
+        figures.append("exploration.png")
+    update_outputs(out_dir, "eval", section)
+    return section
+
+
+def _encounter_section(records: EpisodeRecords) -> tuple[dict, dict, dict]:
+    times = first_encounter_times(records)
+    locs = encounter_locations(records)
+    regions: dict[str, int] = {}
+    for name in ("base side", "middle", "mid-tip", "tip"):
+        regions[name] = int(sum(arm_location_name(v) == name for v in locs))
+    return quartiles(times), quartiles(locs), regions
+
+
+def _checkpoint_rows(checkpoints: Mapping[int, EpisodeRecords], coverage_grid) -> list[dict]:
+    rows = []
+    for step in sorted(checkpoints):
+        r = checkpoints[step]
+        rates = overall_rates(r)
+        # show the checkpoint's typical outcome: a success where most succeed, else a failure
+        # after contact (an early policy losing the object), else any episode
+        ok = np.flatnonzero(r.success)
+        failed = np.flatnonzero(r.encountered & ~r.success)
+        if ok.size and r.success.mean() >= 0.5:
+            rep = int(ok[0])
+        elif failed.size:
+            rep = int(failed[0])
+        else:
+            rep = int(ok[0]) if ok.size else 0
+        rows.append(
+            {
+                "step": int(step),
+                "n_episodes": r.n_episodes,
+                "success": rates["success"]["rate"],
+                "encounter": rates["encounter"]["rate"],
+                "wrap_given_encounter": rates["wrap_given_encounter"]["rate"],
+                "coverage": float(coverage_rate(r, coverage_grid).mean()),
+                "representative": rep,
+            }
+        )
+    return rows
+
+
+def analyze_records(
+    records: EpisodeRecords,
+    out_dir: str | os.PathLike,
+    *,
+    settings: AnalysisSettings | None = None,
+    checkpoints: Mapping[int, EpisodeRecords] | None = None,
+    coverage_grid: tuple[int, int] = (10, 10),
+    placement_grid: tuple[int, int] | None = None,
+) -> dict:
+    """The interaction analyses of one policy's episodes (paper Figs. 4, 5 and 7B).
+
+    Args:
+      records: the episodes (one policy and object).
+      out_dir: folder for contact_behaviour.png, latent_probe.png, wrapping_modes.png,
+        checkpoints.png, report.md and metrics.json.
+      settings: analysis choices; defaults if None.
+      checkpoints: training step -> episodes of that checkpoint, for the behaviour over
+        training.
+      coverage_grid: (nx, ny) cells of the coverage rate.
+      placement_grid: (nx, ny) cells drawn under the mode map; meta.grid, else 8 x 8.
+
+    Returns:
+      The `analyze` section of metrics.json.
+    """
+    s = settings or AnalysisSettings()
+    os.makedirs(out_dir, exist_ok=True)
+    try:
+        grid = _grid_of(records, placement_grid)
+    except InputError:
+        grid = (8, 8)
+    enc = records.encountered
+    section: dict = {
+        "meta": records.meta,
+        "n_episodes": records.n_episodes,
+        "n_encountered": int(enc.sum()),
+        "rates": overall_rates(records),
+        "settings": {k: v for k, v in dataclasses.asdict(s).items()},
+        "figures": [],
+    }
+    figures = section["figures"]
+
+    div, why = _skip(
+        action_divergence,
+        records,
+        window=s.steps(s.kde_window_s, records),
+        n_resamples=s.n_resamples,
+        confidence=s.confidence,
+        seed=s.seed,
+    )
+    if div is None:
+        section["action_divergence"] = {"skipped": why}
+    else:
+        section["action_divergence"] = {
+            "per_dimension": dict(zip(ACTION_NAMES, div.per_dimension, strict=True)),
+            "mean": div.mean,
+            "ci": div.interval.as_dict() if div.interval is not None else None,
+            "base": 2,
+            "n_pre_steps": div.n_pre,
+            "n_post_steps": div.n_post,
+        }
+    w_disp = s.steps(s.displacement_window_s, records)
+    disp = action_displacement(records, w_disp)
+    section["action_displacement"] = (
+        {**quartiles(disp), "window_steps": w_disp}
+        if disp.size
+        else {"skipped": "no episode has steps on both sides of an encounter"}
+    )
+    t_q, loc_q, regions = _encounter_section(records)
+    section["encounter_time_s"], section["encounter_location"] = t_q, loc_q
+    section["encounter_regions"] = regions
+
+    before = s.steps(s.align_before_s, records)
+    after = s.steps(s.align_after_s, records)
+    if div is not None and enc.any():
+        aligned, offsets = align(
+            records.actions[enc], records.encounter_step[enc], records.valid[enc], before, after
+        )
+        disp_q = section["action_displacement"] if disp.size else quartiles(disp)
+        fig = plots.contact_behaviour_figure(
+            div,
+            aligned,
+            offsets,
+            records.dt,
+            first_encounter_times(records),
+            encounter_locations(records),
+            disp_q,
+        )
+        plots.save_figure(fig, os.path.join(out_dir, "contact_behaviour.png"))
+        figures.append("contact_behaviour.png")
+
+    probe, why = _skip(
+        probe_records,
+        records,
+        window=s.steps(s.probe_window_s, records),
+        test_fraction=s.probe_test_fraction,
+        seed=s.seed,
+    )
+    if probe is None:
+        section["latent_probe"] = {"skipped": why}
+    else:
+        section["latent_probe"] = probe.summary()
+        test = probe.test_groups
+        proj, offsets = align(
+            probe.project(records.latents[test]),
+            records.encounter_step[test],
+            records.valid[test],
+            before,
+            after,
+        )
+        plots.save_figure(
+            plots.latent_probe_figure(proj, offsets, records.dt, probe.summary()),
+            os.path.join(out_dir, "latent_probe.png"),
+        )
+        figures.append("latent_probe.png")
+
+    w_mode = s.steps(s.mode_window_s, records)
+    modes, why = _skip(
+        wrapping_modes, records, window=w_mode, n_times=s.mode_times, k_range=s.k_range, seed=s.seed
+    )
+    if modes is None:
+        section["modes"] = {"skipped": why}
+    else:
+        section["modes"] = {
+            "k": modes.k,
+            "criterion": "maximum silhouette score",
+            "silhouette": {str(k): v for k, v in modes.silhouette.items()},
+            "window_steps": w_mode,
+            "n_times": s.mode_times,
+            "modes": [
+                {
+                    "mode": m + 1,
+                    "count": int(modes.count[m]),
+                    "success_rate": float(modes.success_rate[m]),
+                    "direction": modes.direction[m],
+                    "encounter_location": float(modes.encounter_location[m]),
+                    "representative_episode": int(modes.representative[m]),
+                    "object_xy_mean": records.object_xy[modes.episodes[modes.labels == m]].mean(
+                        axis=0
+                    ),
+                }
+                for m in range(modes.k)
+            ],
+        }
+        ee = np.flatnonzero(enc)
+        progress, offs = align(
+            np.abs(records.wrap_angle[ee]) / (2 * np.pi),
+            records.encounter_step[ee],
+            records.valid[ee],
+            0,
+            w_mode,
+        )
+        force, _ = align(
+            records.contact_force[ee], records.encounter_step[ee], records.valid[ee], 0, w_mode
+        )
+        import warnings
+
+        with warnings.catch_warnings():
+            # a late offset that no episode reached is NaN for all; the map shows it blank
+            warnings.simplefilter("ignore", RuntimeWarning)
+            force_mean = np.nanmean(force, axis=0)
+        fig = plots.wrapping_modes_figure(records, modes, progress, force_mean, offs, grid, w_mode)
+        plots.save_figure(fig, os.path.join(out_dir, "wrapping_modes.png"))
+        figures.append("wrapping_modes.png")
+
+    if checkpoints:
+        rows = _checkpoint_rows(checkpoints, coverage_grid)
+        section["checkpoints"] = rows
+        fig = plots.checkpoints_figure(checkpoints, {r["step"]: r for r in rows}, w_mode)
+        plots.save_figure(fig, os.path.join(out_dir, "checkpoints.png"))
+        figures.append("checkpoints.png")
+    update_outputs(out_dir, "analyze", section)
+    return section
