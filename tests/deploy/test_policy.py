@@ -94,9 +94,11 @@ def _make(tmp_path, gru=(32, 24), mlp=(16,), act="relu", mapper=None, prev_actio
     rng = np.random.default_rng(seed)
     offset = rng.normal(0, 0.1, OBS).astype(np.float32)
     scale = rng.uniform(0.5, 2.0, OBS).astype(np.float32)
-    params = model.init(jax.random.PRNGKey(seed), carry, jnp.zeros(OBS), offset, scale)["params"]
-    # default inits zero the biases: draw every parameter so that biases are exercised too
-    leaves, tree = jax.tree_util.tree_flatten(params)
+    # only the parameter shapes are needed (eval_shape traces, compiles nothing); every parameter
+    # is then drawn at random so that the biases, zero at flax's init, are exercised too
+    shapes = jax.eval_shape(model.init, jax.random.PRNGKey(seed), carry, jnp.zeros(OBS), offset,
+                            scale)["params"]
+    leaves, tree = jax.tree_util.tree_flatten(shapes)
     params = jax.tree_util.tree_unflatten(
         tree, [rng.normal(0, 0.4, np.shape(v)).astype(np.float32) for v in leaves]
     )
