@@ -48,6 +48,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="episodes of one policy for the coverage comparison (repeatable)",
     )
     parser.add_argument(
+        "--exploration-checkpoint",
+        metavar="NAME=FILE.npz",
+        action="append",
+        help="episodes of one policy at one training checkpoint (meta.checkpoint_step set), "
+        "for the coverage rate over training (repeatable)",
+    )
+    parser.add_argument(
         "--coverage-grid",
         type=int,
         nargs=2,
@@ -83,6 +90,19 @@ def run(args: argparse.Namespace) -> int:
         name, path = split_named(spec)
         records = load_records(path)
         exploration[name or records.meta["policy"]] = records
+    over: dict[str, dict[int, object]] = {}
+    for spec in args.exploration_checkpoint or []:
+        name, path = split_named(spec)
+        records = load_records(path)
+        name = name or records.meta["policy"]
+        step = records.meta["checkpoint_step"]
+        if step is None:
+            raise InputError(
+                f"{path}: meta.checkpoint_step is null; a checkpoint's records need it"
+            )
+        if step in over.setdefault(name, {}):
+            raise InputError(f"{path}: a second record set for {name!r} at step {step}")
+        over[name][step] = records
     progress(f"evaluating {len(conditions)} condition(s) into {args.out}")
     evaluate_records(
         conditions,
@@ -90,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
         grid=check_pair(args.grid, "--grid"),
         trial_marks=marks,
         exploration=exploration or None,
+        exploration_checkpoints=over or None,
         coverage_grid=check_pair(args.coverage_grid, "--coverage-grid"),
     )
     print(f"wrote {args.out}/report.md, metrics.json and figures")

@@ -25,7 +25,7 @@ from jaxiil.analysis.encounters import (
     first_encounter_times,
     quartiles,
 )
-from jaxiil.analysis.maps import TrialMarks, outcome_maps, overall_rates
+from jaxiil.analysis.maps import TrialMarks, outcome_maps, overall_rates, rate_map
 from jaxiil.analysis.modes import wrapping_modes
 from jaxiil.analysis.probes import probe_records
 from jaxiil.analysis.records import ACTION_NAMES, EpisodeRecords
@@ -95,6 +95,7 @@ def evaluate_records(
     grid: tuple[int, int] | None = None,
     trial_marks: Mapping[str, TrialMarks] | None = None,
     exploration: Mapping[str, EpisodeRecords] | None = None,
+    exploration_checkpoints: Mapping[str, Mapping[int, EpisodeRecords]] | None = None,
     coverage_grid: tuple[int, int] = (10, 10),
 ) -> dict:
     """Success, P(encounter) and P(wrap | encounter) over the workspace; coverage of policies.
@@ -107,6 +108,8 @@ def evaluate_records(
       trial_marks: condition name -> real-robot trials drawn as marks on its success map.
       exploration: policy name (IIP, MLP, RNN, raster) -> episodes whose tip paths show its
         exploration and give its coverage rate.
+      exploration_checkpoints: policy name -> training step -> episodes of that checkpoint,
+        for the coverage rate over training (Fig. 7D).
       coverage_grid: (nx, ny) cells of the coverage rate.
 
     Returns:
@@ -167,8 +170,33 @@ def evaluate_records(
         fig = plots.exploration_figure(exploration, rates, coverage_grid)
         plots.save_figure(fig, os.path.join(out_dir, "exploration.png"))
         figures.append("exploration.png")
+    if exploration_checkpoints:
+        over = {}
+        for name, by_step in exploration_checkpoints.items():
+            over[name] = [
+                {
+                    "step": int(step),
+                    "coverage": float(coverage_rate(by_step[step], coverage_grid).mean()),
+                    "n": by_step[step].n_episodes,
+                }
+                for step in sorted(by_step)
+            ]
+        section["coverage_over_training"] = over
+        plots.save_figure(
+            plots.coverage_training_figure(over), os.path.join(out_dir, "exploration_training.png")
+        )
+        figures.append("exploration_training.png")
     update_outputs(out_dir, "eval", section)
     return section
+
+
+def _mode_share(records: EpisodeRecords, modes, m: int, grid: tuple[int, int]) -> np.ndarray:
+    in_mode = np.zeros(records.n_episodes, dtype=bool)
+    in_mode[modes.episodes[modes.labels == m]] = True
+    clustered = np.zeros(records.n_episodes, dtype=bool)
+    clustered[modes.episodes] = True
+    share, _ = rate_map(records.object_xy, in_mode, records.workspace, grid, where=clustered)
+    return share
 
 
 def _encounter_section(records: EpisodeRecords) -> tuple[dict, dict, dict]:
@@ -348,6 +376,8 @@ def analyze_records(
                     "object_xy_mean": records.object_xy[modes.episodes[modes.labels == m]].mean(
                         axis=0
                     ),
+                    # share of each placement cell's clustered episodes that fall in this mode
+                    "cell_share": _mode_share(records, modes, m, grid),
                 }
                 for m in range(modes.k)
             ],

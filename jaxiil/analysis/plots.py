@@ -205,6 +205,25 @@ def exploration_figure(
     return fig
 
 
+def coverage_training_figure(over: Mapping):
+    """Fig. 7D: workspace coverage rate at successive checkpoints, one line per policy.
+
+    Args:
+      over: policy name -> list of {"step", "coverage"} dicts in step order.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    for name, rows in over.items():
+        ax.plot([r["step"] for r in rows], [r["coverage"] for r in rows], marker="o", label=name)
+    ax.set_xlabel("training step")
+    ax.set_ylabel("coverage rate")
+    ax.set_ylim(0, 1.02)
+    ax.set_title("workspace exploration over training")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def contact_behaviour_figure(div, aligned_actions, offsets, dt, times_s, locations, displacement):
     """Fig. 4B, C: action KDEs before/after the encounter, encounter-aligned actions, and the
     distributions of first-encounter time and arm location.

@@ -139,6 +139,7 @@ def probe_records(
     *,
     window: int | None = None,
     test_fraction: float = 0.3,
+    max_samples: int | None = 100_000,
     seed: int = 0,
 ) -> ProbeResult:
     """Fit the pre/post probe on the latents of the encountered episodes of `records`.
@@ -147,16 +148,20 @@ def probe_records(
       records: episodes with latents (H ≥ 1).
       window: use only the `window` steps on each side of the encounter; all steps if None.
       test_fraction: share of episodes held out.
-      seed: split seed.
+      max_samples: at most this many steps, drawn uniformly without replacement (a full
+        evaluation holds ~10^6 steps of 512 latents, gigabytes for a linear probe that is well
+        determined by far fewer); None uses all.
+      seed: split and subsampling seed.
     """
     if records.latent_dim == 0:
         raise InputError(
             f"probe: policy {records.meta['policy']!r} recorded no latent state (H = 0)"
         )
     pre, post = pre_post_steps(records, window)
-    e_pre, k_pre = np.nonzero(pre)
-    e_post, k_post = np.nonzero(post)
-    x = np.concatenate([records.latents[e_pre, k_pre], records.latents[e_post, k_post]])
-    y = np.concatenate([np.zeros(e_pre.size), np.ones(e_post.size)])
-    groups = np.concatenate([e_pre, e_post])
-    return fit_probe(x, y, groups, test_fraction=test_fraction, seed=seed)
+    e = np.concatenate([np.nonzero(pre)[0], np.nonzero(post)[0]])
+    k = np.concatenate([np.nonzero(pre)[1], np.nonzero(post)[1]])
+    y = np.concatenate([np.zeros(int(pre.sum())), np.ones(int(post.sum()))])
+    if max_samples is not None and e.size > max_samples:
+        keep = np.sort(np.random.default_rng(seed).choice(e.size, max_samples, replace=False))
+        e, k, y = e[keep], k[keep], y[keep]
+    return fit_probe(records.latents[e, k], y, e, test_fraction=test_fraction, seed=seed)

@@ -115,11 +115,14 @@ def _render_eval(ev: dict) -> list[str]:
     rows = []
     for name, c in ev["conditions"].items():
         r = c["rates"]
+        size, mass = c["meta"].get("object_radius"), c["meta"].get("object_mass")
         rows.append(
             [
                 name,
                 c["meta"]["policy"],
                 c["meta"]["object"],
+                "–" if size is None else f"{size * 100:.1f}",
+                "–" if mass is None else f"{mass * 1000:.0f}",
                 str(c["n_episodes"]),
                 _rate(r["success"]),
                 _rate(r["encounter"]),
@@ -131,6 +134,8 @@ def _render_eval(ev: dict) -> list[str]:
             "condition",
             "policy",
             "object",
+            "radius (cm)",
+            "mass (g)",
             "episodes",
             "success",
             "P(encounter)",
@@ -168,6 +173,13 @@ def _render_eval(ev: dict) -> list[str]:
                 [n, str(c["n"]), f"{_f(c['mean'])} ± {_f(c['sd'])}", _f(c["pre_encounter_mean"])]
                 for n, c in ev["coverage"].items()
             ],
+        )
+        out.append("")
+    for name, rows in (ev.get("coverage_over_training") or {}).items():
+        out += [f"Coverage rate of **{name}** over training:", ""]
+        out += _table(
+            ["step", "episodes", "coverage rate"],
+            [[str(r["step"]), str(r["n"]), _f(r["coverage"])] for r in rows],
         )
         out.append("")
     out += [f"![{f}]({f})" for f in ev["figures"]] + [""]

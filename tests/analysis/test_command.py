@@ -1,4 +1,5 @@
 import argparse
+import json
 import subprocess
 import sys
 
@@ -66,12 +67,17 @@ def test_eval_command_end_to_end(saved, tmp_path):
             f"cyl={saved / 'iip.npz'}",
             "--exploration",
             f"IIP={saved / 'iip.npz'}",
+            "--exploration-checkpoint",
+            f"IIP={saved / 'ck.npz'}",
             "--out",
             str(tmp_path),
         ],
     )
     assert eval_command.run(args) == 0
     assert (tmp_path / "success_maps.png").exists() and (tmp_path / "exploration.png").exists()
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert list(metrics["eval"]["conditions"]) == ["cyl"]
+    assert metrics["eval"]["coverage_over_training"]["IIP"][0]["step"] == 500
 
 
 def test_run_dir_is_refused_clearly(tmp_path):

@@ -65,6 +65,20 @@ def outputs(tmp_path_factory):
         out,
         trial_marks={"cylinder": marks},
         exploration=explore,
+        exploration_checkpoints={
+            "IIP": {
+                s: synthetic_records(
+                    grid=(1, 2),
+                    per_cell=1,
+                    n_steps=80,
+                    p_encounter=0.0,
+                    exploration=kind,
+                    checkpoint_step=s,
+                    seed=7,
+                )[0]
+                for s, kind in ((100, "confined"), (900, "raster"))
+            }
+        },
     )
     an = analyze_records(records, out, settings=FAST, checkpoints=checkpoints)
     return out, records, truth, ev, an
@@ -79,6 +93,7 @@ def test_all_outputs_written(outputs):
         "latent_probe.png",
         "wrapping_modes.png",
         "checkpoints.png",
+        "exploration_training.png",
     ):
         assert _is_png(out / name), name
     assert not list(out.glob("*.tmp")), "an atomic write left its temporary file"
@@ -104,6 +119,11 @@ def test_metrics_hold_both_sections_and_the_known_answers(outputs):
     assert np.nanmax(bottle[:2]) == 0.0 and np.nanmin(bottle[2:]) == 1.0
     assert ev["coverage"]["raster"]["mean"] > ev["coverage"]["confined"]["mean"]
     assert ev["marks"]["cylinder"]["n"] == 3
+    over = ev["coverage_over_training"]["IIP"]
+    assert [r["step"] for r in over] == [100, 900] and over[1]["coverage"] > over[0]["coverage"]
+    share = np.array([m["cell_share"] for m in an["modes"]["modes"]], dtype=float)
+    # every clustered cell's episodes are split among the modes: shares add up to one
+    np.testing.assert_allclose(np.nansum(share, axis=0)[~np.isnan(share[0])], 1.0)
     assert [c["step"] for c in an["checkpoints"]] == [1000, 5000]
 
 
@@ -123,7 +143,10 @@ def test_report_quotes_the_metrics(outputs):
 
 def test_rerunning_one_section_keeps_the_other(outputs, tmp_path):
     out, records, *_ = outputs
-    small = records.subset(np.arange(20))
+    # no encounter and no latents: the analyze section is cheap (nothing to draw)
+    small, _ = synthetic_records(
+        grid=(2, 2), per_cell=5, n_steps=30, latent_dim=0, p_encounter=0.0, seed=1
+    )
     evaluate_records({"first": records}, tmp_path)
     analyze_records(small, tmp_path, settings=FAST)
     evaluate_records({"second": small}, tmp_path)

@@ -82,3 +82,12 @@ def test_no_latents_is_a_clear_error():
     records, _ = synthetic_records(grid=(2, 2), per_cell=2, n_steps=40, latent_dim=0, seed=0)
     with pytest.raises(InputError, match="no latent state"):
         probe_records(records)
+
+
+def test_subsampling_caps_the_steps_and_keeps_the_answer():
+    records, _ = synthetic_records(
+        grid=(3, 3), per_cell=3, n_steps=50, latent_separation=6.0, seed=6
+    )
+    r = probe_records(records, max_samples=300)
+    assert r.n_train + r.n_test == 300
+    assert r.accuracy > 0.95
