@@ -96,7 +96,8 @@ def rotation_fault(obs: np.ndarray, tol: float = ROTATION_TOL) -> str | None:
 def _check_meta(path, value: Any) -> dict:
     arr = np.asarray(value)
     if arr.shape != () or arr.dtype.kind not in "US":
-        raise _fail(path, "meta", f"must be a 0-d string array of JSON, got {arr.dtype} {arr.shape}")
+        got = f"{arr.dtype} {arr.shape}"
+        raise _fail(path, "meta", f"must be a 0-d string array of JSON, got {got}")
     try:
         meta = json.loads(str(arr[()]))
     except json.JSONDecodeError as err:
@@ -151,7 +152,8 @@ def validate_trial(arrays: dict[str, Any], path: str | os.PathLike | None = None
     out["base_position"] = base
     has_t, has_raw = "imu_t" in arrays, "imu_raw" in arrays
     if has_t != has_raw:
-        raise _fail(path, "imu_raw" if has_t else "imu_t", "missing: imu_t and imu_raw come together")
+        missing = "imu_raw" if has_t else "imu_t"
+        raise _fail(path, missing, "missing: imu_t and imu_raw come together")
     if has_t:
         imu_t = _float_array(path, "imu_t", arrays["imu_t"], (None,))
         if np.any(np.diff(imu_t) < 0):

@@ -148,7 +148,8 @@ class UdpBase:
         try:
             self._sock.sendto(json.dumps(msg).encode(), self.addr)
         except OSError as err:
-            raise HardwareFault(f"UDP base {self.addr[0]}:{self.addr[1]}: send failed ({err})") from None
+            where = f"{self.addr[0]}:{self.addr[1]}"
+            raise HardwareFault(f"UDP base {where}: send failed ({err})") from None
 
     def open(self) -> None:
         try:

@@ -20,7 +20,7 @@ from jaxiil.errors import InputError
 
 @dataclass(frozen=True)
 class LiftConfig:
-    """The scripted lift after the trial: base z rises by `height_m` over `duration_s`, then holds."""
+    """The scripted lift after the trial: base z rises by `height_m` in `duration_s`, then holds."""
 
     height_m: float = 0.15
     duration_s: float = 5.0
@@ -242,7 +242,8 @@ def load_config(path: str | os.PathLike) -> RobotConfig:
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
-        raise InputError(f"robot config {path}: not valid YAML ({err})".replace("\n", " ")) from None
+        msg = f"robot config {path}: not valid YAML ({err})".replace("\n", " ")
+        raise InputError(msg) from None
     try:
         return parse_config(data, str(path))
     except InputError as err:

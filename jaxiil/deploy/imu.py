@@ -55,7 +55,7 @@ _CRC_TABLE = _crc_table()
 
 
 def crc16(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection); crc16(b"123456789") = 0x29B1."""
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, unreflected): crc16(b"123456789") = 0x29B1."""
     crc = 0xFFFF
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[((crc >> 8) ^ b) & 0xFF]

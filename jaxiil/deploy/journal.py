@@ -52,6 +52,7 @@ class Journal:
         self.fsync_s = fsync_s
         self._last_sync = time.monotonic()
         self._lock = threading.Lock()
+        self.counts: dict[str, int] = {}
 
     def write(self, kind: str, /, **fields) -> None:
         """Appends one record and flushes it (`fields` must be JSON-able; arrays are converted)."""
@@ -64,6 +65,7 @@ class Journal:
                 return
             self._f.write(line)
             self._f.flush()
+            self.counts[kind] = self.counts.get(kind, 0) + 1
             now = time.monotonic()
             if now - self._last_sync >= self.fsync_s:
                 os.fsync(self._f.fileno())

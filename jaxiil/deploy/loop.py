@@ -133,7 +133,8 @@ def run_trial(
 
     Raises:
       InputError: the output already exists.
-      HardwareFault: a device cannot be opened or calibrated (nothing moved yet).
+      HardwareFault: the trial ended before its first control step (a device did not open or
+        calibrate); the journal is kept. Later faults end the trial and are in the result.
     """
     out_path = Path(out_path)
     if out_path.exists():
@@ -168,8 +169,7 @@ def run_trial(
         return None
 
     wd = Watchdog(actions=[motors.release, base.stop], checks=[imu_check])
-    steps = 0
-    reason = None
+    failure: BaseException | None = None
     t = _Clock(clock, wd)
     try:
         reader.start()
@@ -193,7 +193,7 @@ def run_trial(
         if abs(policy.control_hz - cfg.trial.control_hz) > 1e-9:
             journal.write("event", t=0.0, kind="note", msg=(
                 f"policy trained at {policy.control_hz} Hz, run at {cfg.trial.control_hz} Hz"))
-        steps, last_base = _policy_phase(cfg, policy, est, motors, base, journal, wd, t)
+        last_base = _policy_phase(cfg, policy, est, motors, base, journal, wd, t)
         if not wd.tripped.is_set():
             _lift_phase(cfg, motors, base, journal, wd, t, last_base)
     except _Abort:
@@ -201,9 +201,10 @@ def run_trial(
     except HardwareFault as err:
         wd.trip(str(err))
     except BaseException as err:
-        # a bug or a bad observation: make the hardware safe before anything else
+        # a bug, a bad observation or an early Ctrl-C: make the hardware safe and keep the
+        # record first, then let it propagate
         wd.trip(f"{type(err).__name__}: {err}")
-        raise
+        failure = err
     finally:
         reason = wd.reason or COMPLETED
         if wd.tripped.is_set():
@@ -220,11 +221,13 @@ def run_trial(
                  "servo_missed": motors.missed.tolist()}
         journal.write("end", t=round(t.now(), 6), reason=reason, stats=stats)
         journal.close()
-    trial_path = None
-    if steps:
-        trial_path = journal_to_trial(journal.path, out_path)
-    else:
-        log.error("no control step was made: only the journal %s is kept", journal.path)
+    steps = journal.counts.get("step", 0)
+    trial_path = journal_to_trial(journal.path, out_path) if steps else None
+    if failure is not None:
+        raise failure
+    if trial_path is None and reason != COMPLETED and "Ctrl-C" not in reason:
+        # nothing moved yet (a device did not open or calibrate): one clear error, no trial
+        raise HardwareFault(f"{reason} (no control step was made; journal: {journal.path})")
     return TrialResult(reason, trial_path, journal.path, steps, stats)
 
 
@@ -247,7 +250,7 @@ def _policy_phase(cfg, policy, est, motors, base, journal, wd, t: _Clock):
     """The policy at control_hz, the servos at send_hz, until duration_s.
 
     Returns:
-      (number of control steps, the last base target (3,)).
+      (3,) the last base target.
     """
     period = 1.0 / cfg.trial.control_hz
     send_period = 1.0 / cfg.motors.send_hz
@@ -275,7 +278,7 @@ def _policy_phase(cfg, policy, est, motors, base, journal, wd, t: _Clock):
             j += 1
         else:
             t.sleep_until(min(x for x in (next_step, next_send) if x < cfg.trial.duration_s))
-    return k, target
+    return target
 
 
 def _lift_phase(cfg, motors, base, journal, wd, t: _Clock, start: np.ndarray) -> None:

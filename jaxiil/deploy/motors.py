@@ -241,7 +241,9 @@ class TendonMotors:
         except Exception as err:  # noqa: BLE001 - pyserial raises several types here
             raise HardwareFault(f"servo port {self.cfg.port}: cannot open ({err})") from None
         if not opened or not self._port.setBaudRate(self.cfg.baudrate):
-            raise HardwareFault(f"servo port {self.cfg.port}: baud rate {self.cfg.baudrate} refused")
+            raise HardwareFault(
+                f"servo port {self.cfg.port}: baud rate {self.cfg.baudrate} refused"
+            )
         for servo in self.cfg.servos:
             model, result, error = self._packet.ping(self._port, servo.id)
             if result != COMM_SUCCESS:

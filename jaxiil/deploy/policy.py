@@ -36,7 +36,12 @@ _ACTIVATIONS = {
 
 
 def gru_step(
-    x: np.ndarray, h: np.ndarray, w_x: np.ndarray, b_x: np.ndarray, w_h: np.ndarray, b_hn: np.ndarray
+    x: np.ndarray,
+    h: np.ndarray,
+    w_x: np.ndarray,
+    b_x: np.ndarray,
+    w_h: np.ndarray,
+    b_hn: np.ndarray,
 ) -> np.ndarray:
     """One GRU cell step (docs/policy_format.md; `flax.linen.GRUCell`).
 
@@ -173,7 +178,7 @@ class NumpyPolicy:
         return action
 
     def run(self, obs_seq: np.ndarray) -> np.ndarray:
-        """Steps through a sequence from the current hidden state (call `reset()` first for a trial).
+        """Steps through a sequence from the current hidden state (`reset()` first for a trial).
 
         Args:
           obs_seq: (K, obs_dim) observations.

@@ -70,7 +70,7 @@ def check_header(header: Any, path: str | os.PathLike | None = "<header>") -> di
         raise InputError(f"policy {path}: header 'prev_action' must be true or false")
     hz = header.get("control_hz", 1.0)
     if not isinstance(hz, int | float) or isinstance(hz, bool) or not hz > 0:
-        raise InputError(f"policy {path}: header 'control_hz' must be a positive number, got {hz!r}")
+        raise InputError(f"policy {path}: header 'control_hz' must be a number > 0, got {hz!r}")
     mapper = header.get("mapper")
     if mapper is not None:
         if not isinstance(mapper, dict):
@@ -141,9 +141,11 @@ def check_arrays(
             raise InputError(f"policy {path}: array '{key}' is missing (the header implies it)")
         arr = np.asarray(arrays[key])
         if not np.issubdtype(arr.dtype, np.floating):
-            raise InputError(f"policy {path}: array '{key}' has dtype {arr.dtype}, expected float32")
+            raise InputError(f"policy {path}: array '{key}' has dtype {arr.dtype}, not float32")
         if arr.shape != shape:
-            raise InputError(f"policy {path}: array '{key}' has shape {arr.shape}, expected {shape}")
+            raise InputError(
+                f"policy {path}: array '{key}' has shape {arr.shape}, expected {shape}"
+            )
         if not np.all(np.isfinite(arr)):
             raise InputError(f"policy {path}: array '{key}' holds non-finite values")
         out[key] = arr.astype(np.float32)

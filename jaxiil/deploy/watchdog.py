@@ -1,4 +1,4 @@
-"""The safety watchdog: on an IMU stall, a motor fault or Ctrl-C, release the tendons, stop the base.
+"""The safety watchdog: on an IMU stall, a servo fault or Ctrl-C, release tendons, stop the base.
 
 `trip(reason)` may be called from any thread or a signal handler: it only records the reason and
 sets an event. The watchdog's own thread then runs the safe-stop actions once (release the

@@ -45,7 +45,8 @@ def test_missing_array_is_named(tmp_path):
 
 def test_wrong_shape_and_format_and_file(tmp_path):
     path = _resave(random_policy(tmp_path / "p.npz"), tmp_path / "s.npz", {"gru_sizes": [16, 8]})
-    with pytest.raises(InputError, match=r"'actor/gru1/w_x' has shape \(16, 48\), expected \(16, 24\)"):
+    msg = r"'actor/gru1/w_x' has shape \(16, 48\), expected \(16, 24\)"
+    with pytest.raises(InputError, match=msg):
         read_policy_npz(path)
     path = _resave(random_policy(tmp_path / "p.npz"), tmp_path / "f.npz", {"format": "other"})
     with pytest.raises(InputError, match="format is 'other'"):
