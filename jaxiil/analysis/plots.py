@@ -247,7 +247,8 @@ def contact_behaviour_figure(div, aligned_actions, offsets, dt, times_s, locatio
             div.grid[d], div.density_post[d], color=POST_COLOUR, alpha=0.4, label="post"
         )
         ax.set_xlim(-1.1, 1.1)
-        ax.set_title(f"{ACTION_NAMES[d]}  JS = {div.per_dimension[d]:.3f}")
+        tag = "B1 " if d == 0 else ""
+        ax.set_title(f"{tag}{ACTION_NAMES[d]}  JS = {div.per_dimension[d]:.3f}")
         ax.set_xlabel("action")
         if d == 0:
             ax.set_ylabel("density")
@@ -258,21 +259,17 @@ def contact_behaviour_figure(div, aligned_actions, offsets, dt, times_s, locatio
         vals = aligned_actions[:, :, d]
         for row in vals[: min(10, len(vals))]:
             ax.plot(t, row, color="0.75", lw=0.4, alpha=0.7)
+        # only offsets that some episode reached: an all-NaN column has no percentile
         have = np.sum(np.isfinite(vals), axis=0) > 0
-        with np.errstate(all="ignore"):
-            import warnings
-
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                q25, med, q75 = np.nanpercentile(vals[:, have], [25, 50, 75], axis=0)
+        q25, med, q75 = np.nanpercentile(vals[:, have], [25, 50, 75], axis=0)
         ax.fill_between(t[have], q25, q75, color=PRE_COLOUR, alpha=0.35, lw=0, label="IQR")
         ax.plot(t[have], med, color="k", lw=1.2)
         ax.axvline(0, color=FAIL_COLOUR, lw=0.8, ls="--")
         ax.set_ylim(-1.05, 1.05)
         ax.set_xlabel("time from encounter (s)")
-        ax.set_title(ACTION_NAMES[d])
+        ax.set_title(("B2 " if d == 0 else "") + ACTION_NAMES[d])
     iv = div.interval
-    ci = f" (95% CI {iv.low:.3f}–{iv.high:.3f})" if iv is not None else ""
+    ci = f" ({iv.confidence:.0%} CI {iv.low:.3f}–{iv.high:.3f})" if iv is not None else ""
     fig.suptitle(
         f"mean JS = {div.mean:.3f}{ci};  median pre-to-post displacement = "
         f"{displacement['median']:.2f} (IQR {displacement['q25']:.2f}–{displacement['q75']:.2f})",
@@ -283,11 +280,11 @@ def contact_behaviour_figure(div, aligned_actions, offsets, dt, times_s, locatio
     ax.hist(times_s, bins=20, color=PRE_COLOUR, alpha=0.8)
     ax.set_xlabel("first-encounter time (s)")
     ax.set_ylabel("episodes")
-    ax.set_title("when the first encounter happens")
+    ax.set_title("C1 when the first encounter happens")
     ax = fig.add_subplot(gs[2, 2:4])
     ax.hist(locations, bins=np.linspace(0, 1, 21), color=POST_COLOUR, alpha=0.8)
     ax.set_xlabel("arc-length fraction of first contact (0 base, 1 tip)")
-    ax.set_title("where along the arm")
+    ax.set_title("C2 where along the arm")
     return fig
 
 
@@ -306,11 +303,7 @@ def latent_probe_figure(projection, offsets, dt, summary):
     for row in projection[: min(40, len(projection))]:
         ax.plot(t, row, color="0.75", lw=0.4)
     have = np.sum(np.isfinite(projection), axis=0) > 0
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        med = np.nanmedian(projection[:, have], axis=0)
+    med = np.nanmedian(projection[:, have], axis=0)
     ax.plot(t[have], med, color="k", lw=1.5, label="median")
     ax.axvline(0, color=FAIL_COLOUR, lw=0.8, ls="--", label="encounter")
     ax.axhline(0, color="0.4", lw=0.6, ls=":", label="decision boundary")
