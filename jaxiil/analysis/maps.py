@@ -9,7 +9,6 @@ episodes are NaN (drawn blank). Overall rates come with Wilson score intervals
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 
 import numpy as np
@@ -135,32 +134,36 @@ class TrialMarks:
 def load_trial_marks(paths: list[str]) -> TrialMarks:
     """Marks from trial logs: each log's `meta` JSON must hold `object_xy` [x, y] and `success`.
 
-    A single `.npz` with arrays `object_xy` (N, 2) and `success` (N,) is accepted as well.
+    A trial log is read and checked by `jaxiil.triallog.read_trial`. A table `.npz` with arrays
+    `object_xy` (N, 2) and `success` (N,) is accepted as well.
 
     Raises:
-      InputError: a file is unreadable or lacks the keys, naming the file and key.
+      InputError: a file is unreadable, breaks the trial-log format or lacks the keys, naming
+        the file and key.
     """
+    from jaxiil.triallog import read_trial
+
     xy, ok = [], []
     for path in paths:
         if not os.path.isfile(path):
             raise InputError(f"{path}: no such trial-log file")
         try:
             with np.load(path, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as err:
+                names = set(data.files)
+                table = {k: data[k] for k in ("object_xy", "success") if k in names}
+        except (OSError, ValueError, EOFError) as err:
             raise InputError(f"{path}: not a readable .npz ({err})") from None
-        if "object_xy" in arrays and "success" in arrays:
-            xy.extend(np.asarray(arrays["object_xy"], dtype=np.float64).reshape(-1, 2))
-            ok.extend(np.asarray(arrays["success"]).reshape(-1).astype(bool))
+        if len(table) == 2 and "meta" not in names:
+            pos, hit = np.asarray(table["object_xy"]), np.asarray(table["success"])
+            if pos.ndim != 2 or pos.shape[1] != 2 or hit.shape != (pos.shape[0],):
+                raise InputError(
+                    f"{path}: a marks table needs object_xy (N, 2) and success (N,), got "
+                    f"{pos.shape} and {hit.shape}"
+                )
+            xy.extend(pos.astype(np.float64))
+            ok.extend(hit.astype(bool))
             continue
-        if "meta" not in arrays:
-            raise InputError(
-                f"{path}: needs a 'meta' JSON (a trial log) or 'object_xy' + 'success'"
-            )
-        try:
-            meta = json.loads(str(arrays["meta"]))
-        except json.JSONDecodeError as err:
-            raise InputError(f"{path}: key 'meta' is not valid JSON ({err})") from None
+        meta = read_trial(path)["meta"]
         for key in ("object_xy", "success"):
             if meta.get(key) is None:
                 raise InputError(f"{path}: meta has no {key!r} (needed to mark it on the map)")

@@ -180,6 +180,13 @@ def concatenate(parts: Sequence[EpisodeRecords], meta: dict | None = None) -> Ep
     """
     if not parts:
         raise InputError("concatenate: no record sets given")
+    # joining different policies, objects or workspaces would silently mislabel episodes
+    for key in ("policy", "object", "control_hz", "workspace", "checkpoint_step"):
+        values = {json.dumps(p.meta[key]) for p in parts}
+        if len(values) > 1:
+            raise InputError(
+                f"concatenate: the record sets differ in meta.{key} ({', '.join(sorted(values))})"
+            )
     k_max = max(p.n_steps for p in parts)
     fields = {}
     for name in FIELDS:

@@ -87,3 +87,14 @@ def test_resampling_weights_equal_duplicated_units():
     dup = np.concatenate([x[unit == 0], x[unit == 0], x[unit == 2]])
     direct = binned_kde(bin_samples(dup, np.zeros(len(dup), int), 1, edges))
     np.testing.assert_allclose(weighted, direct, atol=1e-10)
+
+
+def test_saturated_actions_are_disjoint_spikes():
+    # a saturated tendon sits at exactly +1 before and -1 after: no Scott bandwidth exists
+    # (zero variance), yet the divergence must be the maximum, one bit
+    n = 500
+    edges = default_edges(1)
+    pre = bin_samples(np.ones((n, 1)), np.zeros(n, int), 1, edges)
+    post = bin_samples(-np.ones((n, 1)), np.zeros(n, int), 1, edges)
+    assert js_per_dimension(pre, post)[0] == pytest.approx(1.0, abs=1e-9)
+    assert np.all(np.isfinite(binned_kde(pre)))

@@ -57,12 +57,25 @@ def test_placements_outside_workspace_are_refused():
         outcome_maps(dataclasses.replace(records, meta=meta), grid=(2, 2))
 
 
-def test_trial_marks_from_logs_and_table(tmp_path):
-    import json
+def _write_log(path, meta):
+    from jaxiil.triallog import write_trial
 
+    k = 3
+    obs = np.tile(np.eye(3).ravel(), (k, 4))  # four identity rotations a step
+    write_trial(
+        path,
+        meta=meta,
+        t=np.arange(k, dtype=float),
+        actions=np.zeros((k, 4)),
+        obs=obs,
+        base_position=np.zeros((k, 3)),
+    )
+
+
+def test_trial_marks_from_logs_and_table(tmp_path):
     for i, (xy, ok) in enumerate([([0.1, 0.0], True), ([-0.1, 0.05], False)]):
         meta = {"source": "robot", "object": "cylinder", "object_xy": xy, "success": ok}
-        np.savez(tmp_path / f"trial{i}.npz", t=np.zeros(3), meta=np.array(json.dumps(meta)))
+        _write_log(tmp_path / f"trial{i}.npz", meta)
     marks = load_trial_marks([str(tmp_path / "trial0.npz"), str(tmp_path / "trial1.npz")])
     np.testing.assert_array_equal(marks.success, [True, False])
     np.testing.assert_allclose(marks.object_xy, [[0.1, 0.0], [-0.1, 0.05]])
@@ -70,8 +83,17 @@ def test_trial_marks_from_logs_and_table(tmp_path):
     np.savez(tmp_path / "table.npz", object_xy=np.zeros((3, 2)), success=np.array([1, 0, 1]))
     assert load_trial_marks([str(tmp_path / "table.npz")]).success.sum() == 2
 
-    np.savez(tmp_path / "nometa.npz", t=np.zeros(3), meta=np.array(json.dumps({"success": True})))
-    with pytest.raises(InputError, match="object_xy"):
-        load_trial_marks([str(tmp_path / "nometa.npz")])
+
+def test_trial_marks_errors(tmp_path):
+    _write_log(tmp_path / "unknown.npz", {"source": "robot", "success": None, "object_xy": [0, 0]})
+    with pytest.raises(InputError, match="success"):
+        load_trial_marks([str(tmp_path / "unknown.npz")])
+    # a log that breaks the trial-log format is refused by its reader
+    np.savez(tmp_path / "broken.npz", t=np.zeros(3), meta=np.array('{"source": "robot"}'))
+    with pytest.raises(InputError, match="broken.npz"):
+        load_trial_marks([str(tmp_path / "broken.npz")])
+    np.savez(tmp_path / "table.npz", object_xy=np.zeros((2, 3)), success=np.ones(2))
+    with pytest.raises(InputError, match=r"object_xy \(N, 2\)"):
+        load_trial_marks([str(tmp_path / "table.npz")])
     with pytest.raises(InputError, match="success must be"):
         TrialMarks(np.zeros((2, 2)), np.zeros(3))

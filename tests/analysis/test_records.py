@@ -122,3 +122,10 @@ def test_subset_and_concatenate(small_set):
     assert both.n_episodes == 10 + int(records.encountered.sum())
     np.testing.assert_array_equal(both.success[:10], records.success[:10])
     assert json.dumps(both.meta) == json.dumps(a.meta)
+
+
+def test_concatenate_refuses_mixed_conditions(small_set):
+    records, _ = small_set
+    other = dataclasses.replace(records, meta=dict(records.meta, object="bottle"))
+    with pytest.raises(InputError, match="meta.object"):
+        concatenate([records, other])
