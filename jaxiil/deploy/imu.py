@@ -25,7 +25,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,7 +36,6 @@ SYNC = b"\xa5\x5a"
 FRAME_LEN = 33
 _BODY = struct.Struct("<BI6f")  # id, timestamp, accel xyz, gyro xyz: bytes 2..30
 N_SENSORS = 4
-NOMINAL_HZ = 38.0
 # beyond the LSM6DSOX's full-scale ranges (16 g, 2000 deg/s): a decoding fault, not a reading
 _MAX_ACCEL, _MAX_GYRO = 20 * 9.81, 40.0
 
@@ -331,23 +330,27 @@ def calibrate(
     return out
 
 
-@dataclass
 class OrientationEstimator:
     """Per-sensor Madgwick filters fed by frames; thread-safe; gives the 36-number observation.
 
-    Until `calibrate_from` is called it only collects frames. Each sensor's step is the time
-    between its consecutive board timestamps, clamped to `max_dt` after a gap.
+    Until `calibrate_from_collected` is called it only collects frames. Each sensor's filter step
+    is the time between its consecutive board timestamps, clamped to `max_dt` after a gap (a gap
+    is counted in `gaps`).
+
+    Args:
+      n_sensors: number of IMUs.
+      beta: Madgwick gain, rad/s.
+      max_dt: longest filter step, seconds.
     """
 
-    n_sensors: int = N_SENSORS
-    beta: float = DEFAULT_BETA
-    max_dt: float = 0.2
-    _collected: list = field(default_factory=list)
-    _filters: list | None = None
-    _bias: list | None = None
-    _last_stamp: dict = field(default_factory=dict)
-    _lock: threading.Lock = field(default_factory=threading.Lock)
-    gaps: int = 0
+    def __init__(self, n_sensors: int = N_SENSORS, beta: float = DEFAULT_BETA, max_dt: float = 0.2):
+        self.n_sensors, self.beta, self.max_dt = n_sensors, beta, max_dt
+        self.gaps = 0
+        self._collected: list[Frame] = []
+        self._filters: list[Madgwick] | None = None
+        self._bias: list[np.ndarray] | None = None
+        self._last_stamp: dict[int, int] = {}
+        self._lock = threading.Lock()
 
     def on_frame(self, frame: Frame) -> None:
         """Collects (before calibration) or filters (after) one frame."""

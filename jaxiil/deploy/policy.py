@@ -191,6 +191,7 @@ class NumpyPolicy:
             raise InputError(
                 f"policy: observation sequence shape {obs_seq.shape}, expected (K, {self.obs_dim})"
             )
-        return np.stack([self.step(o) for o in obs_seq]) if len(obs_seq) else np.zeros(
-            (0, self.act_dim), np.float32
-        )
+        out = np.zeros((len(obs_seq), self.act_dim), np.float32)
+        for k, obs in enumerate(obs_seq):
+            out[k] = self.step(obs)
+        return out

@@ -170,3 +170,31 @@ def test_calibration_refuses_motion_missing_sensors_and_wrong_units():
     in_g = [Frame(f.sensor, f.stamp_us, (0, 0, 1.0), f.gyro) for f in still]
     with pytest.raises(HardwareFault, match="units or scale"):
         calibrate(in_g)
+
+
+def test_estimator_removes_bias_uses_board_time_and_clamps_gaps():
+    from jaxiil.deploy.imu import Frame
+
+    bias = np.array([0.02, -0.01, 0.03])
+    est = OrientationEstimator(beta=0.05, max_dt=0.2)
+    for k in range(20):  # at rest, level
+        for s in range(4):
+            est.on_frame(Frame(s, 26_000 * k, (0, 0, G), tuple(bias)))
+    est.calibrate_from_collected(min_samples=10)
+    rate, stamp = 0.5, 26_000 * 19  # yaw at 0.5 rad/s for 2 s of board time, 26 ms steps
+    for _ in range(77):
+        stamp += 26_000
+        for s in range(4):
+            est.on_frame(Frame(s, stamp, (0, 0, G), tuple(bias + [0, 0, rate])))
+    def yaws():
+        mats = est.observation().reshape(4, 3, 3)
+        return np.arctan2(mats[:, 1, 0], mats[:, 0, 0])
+
+    yaw = yaws()
+    np.testing.assert_allclose(yaw, rate * 77 * 0.026, atol=1e-6)
+    assert est.gaps == 0
+    for s in range(4):  # a 5 s hole in the stream: integrated as max_dt, and counted
+        est.on_frame(Frame(s, stamp + 5_000_000, (0, 0, G), tuple(bias + [0, 0, rate])))
+    yaw2 = yaws()
+    np.testing.assert_allclose(yaw2 - yaw, rate * 0.2, atol=1e-6)
+    assert est.gaps == 4
