@@ -91,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     progress(f"analysing {records.n_episodes} episodes into {args.out}")
-    analyze_records(records, args.out, settings=settings, checkpoints=checkpoints or None)
+    analyze_records(
+        records, args.out, settings=settings, checkpoints=checkpoints or None, log=progress
+    )
     print(f"wrote {args.out}/report.md, metrics.json and figures")
     return 0

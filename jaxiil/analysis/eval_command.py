@@ -112,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         exploration=exploration or None,
         exploration_checkpoints=over or None,
         coverage_grid=check_pair(args.coverage_grid, "--coverage-grid"),
+        log=progress,
     )
     print(f"wrote {args.out}/report.md, metrics.json and figures")
     return 0

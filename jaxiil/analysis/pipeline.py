@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Mapping
+import warnings
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -76,6 +77,12 @@ def _skip(fn, *args, **kwargs):
         return None, str(err)
 
 
+def _save(fig, out_dir, name: str, figures: list[str]) -> None:
+    """Write `fig` as out_dir/name and list it among the section's figures."""
+    plots.save_figure(fig, os.path.join(out_dir, name))
+    figures.append(name)
+
+
 def _grid_of(records: EpisodeRecords, grid: tuple[int, int] | None) -> tuple[int, int]:
     if grid is not None:
         return int(grid[0]), int(grid[1])
@@ -88,6 +95,35 @@ def _grid_of(records: EpisodeRecords, grid: tuple[int, int] | None) -> tuple[int
     )
 
 
+def _condition_entry(records: EpisodeRecords, grid: tuple[int, int]) -> tuple[dict, object, dict]:
+    maps = outcome_maps(records, grid)
+    rates = overall_rates(records)
+    entry = {
+        "meta": records.meta,
+        "n_episodes": records.n_episodes,
+        "grid": list(grid),
+        "rates": rates,
+        "cells": {
+            "success": maps.success,
+            "encounter": maps.encounter,
+            "wrap_given_encounter": maps.wrap_given_encounter,
+            "n_trials": maps.n_trials,
+            "n_encounters": maps.n_encounters,
+        },
+    }
+    return entry, maps, rates
+
+
+def _coverage_entry(records: EpisodeRecords, coverage_grid: tuple[int, int]) -> dict:
+    cr = coverage_rate(records, coverage_grid)
+    return {
+        "n": records.n_episodes,
+        "mean": float(cr.mean()),
+        "sd": float(cr.std(ddof=1)) if cr.size > 1 else 0.0,
+        "pre_encounter_mean": float(pre_encounter_coverage_rate(records, coverage_grid).mean()),
+    }
+
+
 def evaluate_records(
     records_by_condition: Mapping[str, EpisodeRecords],
     out_dir: str | os.PathLike,
@@ -97,56 +133,38 @@ def evaluate_records(
     exploration: Mapping[str, EpisodeRecords] | None = None,
     exploration_checkpoints: Mapping[str, Mapping[int, EpisodeRecords]] | None = None,
     coverage_grid: tuple[int, int] = (10, 10),
+    log: Callable[[str], None] | None = None,
 ) -> dict:
     """Success, P(encounter) and P(wrap | encounter) over the workspace; coverage of policies.
 
     Args:
       records_by_condition: condition name (e.g. "IIP / cylinder r=4 cm") -> its episodes, with
         objects placed on a grid over the workspace.
-      out_dir: folder for success_maps.png, exploration.png, report.md and metrics.json.
+      out_dir: folder for success_maps.png, exploration.png, exploration_training.png,
+        report.md and metrics.json.
       grid: (nx, ny) placement cells; by default each record set's meta.grid.
       trial_marks: condition name -> real-robot trials drawn as marks on its success map.
       exploration: policy name (IIP, MLP, RNN, raster) -> episodes whose tip paths show its
-        exploration and give its coverage rate.
+        exploration and give its coverage rate (Fig. 7A).
       exploration_checkpoints: policy name -> training step -> episodes of that checkpoint,
         for the coverage rate over training (Fig. 7D).
       coverage_grid: (nx, ny) cells of the coverage rate.
+      log: called with a short message as each stage starts.
 
     Returns:
       The `eval` section of metrics.json.
     """
     if not records_by_condition:
         raise InputError("eval: no record sets given")
+    say = log or (lambda message: None)
     marks = dict(trial_marks or {})
     unknown = sorted(set(marks) - set(records_by_condition))
     if unknown:
         raise InputError(f"eval: trial marks for unknown condition(s) {', '.join(unknown)}")
     os.makedirs(out_dir, exist_ok=True)
-    conditions, maps_by, rates_by = {}, {}, {}
-    for name, records in records_by_condition.items():
-        g = _grid_of(records, grid)
-        maps = outcome_maps(records, g)
-        rates = overall_rates(records)
-        maps_by[name], rates_by[name] = maps, rates
-        conditions[name] = {
-            "meta": records.meta,
-            "n_episodes": records.n_episodes,
-            "grid": list(g),
-            "rates": rates,
-            "cells": {
-                "success": maps.success,
-                "encounter": maps.encounter,
-                "wrap_given_encounter": maps.wrap_given_encounter,
-                "n_trials": maps.n_trials,
-                "n_encounters": maps.n_encounters,
-            },
-        }
-    figures = ["success_maps.png"]
-    plots.save_figure(
-        plots.outcome_map_figure(maps_by, rates_by, marks), os.path.join(out_dir, figures[0])
-    )
-    section = {
-        "conditions": conditions,
+    figures: list[str] = []
+    section: dict = {
+        "conditions": {},
         "marks": {
             name: {"n": int(m.success.size), "success_rate": float(m.success.mean())}
             for name, m in marks.items()
@@ -155,25 +173,23 @@ def evaluate_records(
         "coverage_grid": list(coverage_grid),
         "figures": figures,
     }
+    maps_by, rates_by = {}, {}
+    for name, records in records_by_condition.items():
+        say(f"maps of {name}")
+        entry, maps_by[name], rates_by[name] = _condition_entry(records, _grid_of(records, grid))
+        section["conditions"][name] = entry
+    _save(plots.outcome_map_figure(maps_by, rates_by, marks), out_dir, "success_maps.png", figures)
     if exploration:
-        rates = {}
+        say(f"coverage of {len(exploration)} policies")
         for name, records in exploration.items():
-            cr = coverage_rate(records, coverage_grid)
-            pre = pre_encounter_coverage_rate(records, coverage_grid)
-            rates[name] = float(cr.mean())
-            section["coverage"][name] = {
-                "n": records.n_episodes,
-                "mean": float(cr.mean()),
-                "sd": float(cr.std(ddof=1)) if cr.size > 1 else 0.0,
-                "pre_encounter_mean": float(pre.mean()),
-            }
+            section["coverage"][name] = _coverage_entry(records, coverage_grid)
+        rates = {name: c["mean"] for name, c in section["coverage"].items()}
         fig = plots.exploration_figure(exploration, rates, coverage_grid)
-        plots.save_figure(fig, os.path.join(out_dir, "exploration.png"))
-        figures.append("exploration.png")
+        _save(fig, out_dir, "exploration.png", figures)
     if exploration_checkpoints:
-        over = {}
-        for name, by_step in exploration_checkpoints.items():
-            over[name] = [
+        say("coverage over training")
+        over = {
+            name: [
                 {
                     "step": int(step),
                     "coverage": float(coverage_rate(by_step[step], coverage_grid).mean()),
@@ -181,11 +197,10 @@ def evaluate_records(
                 }
                 for step in sorted(by_step)
             ]
+            for name, by_step in exploration_checkpoints.items()
+        }
         section["coverage_over_training"] = over
-        plots.save_figure(
-            plots.coverage_training_figure(over), os.path.join(out_dir, "exploration_training.png")
-        )
-        figures.append("exploration_training.png")
+        _save(plots.coverage_training_figure(over), out_dir, "exploration_training.png", figures)
     update_outputs(out_dir, "eval", section)
     return section
 
@@ -197,15 +212,6 @@ def _mode_share(records: EpisodeRecords, modes, m: int, grid: tuple[int, int]) -
     clustered[modes.episodes] = True
     share, _ = rate_map(records.object_xy, in_mode, records.workspace, grid, where=clustered)
     return share
-
-
-def _encounter_section(records: EpisodeRecords) -> tuple[dict, dict, dict]:
-    times = first_encounter_times(records)
-    locs = encounter_locations(records)
-    regions: dict[str, int] = {}
-    for name in ("base side", "middle", "mid-tip", "tip"):
-        regions[name] = int(sum(arm_location_name(v) == name for v in locs))
-    return quartiles(times), quartiles(locs), regions
 
 
 def _checkpoint_rows(checkpoints: Mapping[int, EpisodeRecords], coverage_grid) -> list[dict]:
@@ -237,6 +243,140 @@ def _checkpoint_rows(checkpoints: Mapping[int, EpisodeRecords], coverage_grid) -
     return rows
 
 
+def _actions_section(records: EpisodeRecords, s: AnalysisSettings, out_dir, figures) -> dict:
+    """Fig. 4B, C: KDEs and JS divergence, displacement, encounter timing and place."""
+    out: dict = {}
+    div, why = _skip(
+        action_divergence,
+        records,
+        window=s.steps(s.kde_window_s, records),
+        n_resamples=s.n_resamples,
+        confidence=s.confidence,
+        seed=s.seed,
+    )
+    if div is None:
+        out["action_divergence"] = {"skipped": why}
+    else:
+        out["action_divergence"] = {
+            "per_dimension": dict(zip(ACTION_NAMES, div.per_dimension, strict=True)),
+            "mean": div.mean,
+            "ci": div.interval.as_dict() if div.interval is not None else None,
+            "base": 2,
+            "n_pre_steps": div.n_pre,
+            "n_post_steps": div.n_post,
+        }
+    w_disp = s.steps(s.displacement_window_s, records)
+    disp = action_displacement(records, w_disp)
+    out["action_displacement"] = (
+        {**quartiles(disp), "window_steps": w_disp}
+        if disp.size
+        else {"skipped": "no episode has steps on both sides of an encounter"}
+    )
+    out["encounter_time_s"] = quartiles(first_encounter_times(records))
+    locs = encounter_locations(records)
+    out["encounter_location"] = quartiles(locs)
+    names = [arm_location_name(v) for v in locs]
+    out["encounter_regions"] = {
+        r: names.count(r) for r in ("base side", "middle", "mid-tip", "tip")
+    }
+    if div is not None:
+        enc = records.encountered
+        aligned, offsets = align(
+            records.actions[enc],
+            records.encounter_step[enc],
+            records.valid[enc],
+            s.steps(s.align_before_s, records),
+            s.steps(s.align_after_s, records),
+        )
+        fig = plots.contact_behaviour_figure(
+            div,
+            aligned,
+            offsets,
+            records.dt,
+            first_encounter_times(records),
+            locs,
+            quartiles(disp),
+        )
+        _save(fig, out_dir, "contact_behaviour.png", figures)
+    return out
+
+
+def _probe_section(records: EpisodeRecords, s: AnalysisSettings, out_dir, figures) -> dict:
+    """Fig. 7B: the pre/post latent probe and its encounter-aligned projection."""
+    probe, why = _skip(
+        probe_records,
+        records,
+        window=s.steps(s.probe_window_s, records),
+        test_fraction=s.probe_test_fraction,
+        seed=s.seed,
+    )
+    if probe is None:
+        return {"skipped": why}
+    test = probe.test_groups
+    proj, offsets = align(
+        probe.project(records.latents[test]),
+        records.encounter_step[test],
+        records.valid[test],
+        s.steps(s.align_before_s, records),
+        s.steps(s.align_after_s, records),
+    )
+    _save(
+        plots.latent_probe_figure(proj, offsets, records.dt, probe.summary()),
+        out_dir,
+        "latent_probe.png",
+        figures,
+    )
+    return probe.summary()
+
+
+def _modes_section(
+    records: EpisodeRecords, s: AnalysisSettings, grid: tuple[int, int], out_dir, figures
+) -> dict:
+    """Fig. 5A-C: grasp progress, contact force along the arm, and the wrapping modes."""
+    w_mode = s.steps(s.mode_window_s, records)
+    modes, why = _skip(
+        wrapping_modes,
+        records,
+        window=w_mode,
+        n_times=s.mode_times,
+        k_range=s.k_range,
+        seed=s.seed,
+    )
+    if modes is None:
+        return {"skipped": why}
+    ee = np.flatnonzero(records.encountered)
+    args = (records.encounter_step[ee], records.valid[ee], 0, w_mode)
+    progress, offsets = align(np.abs(records.wrap_angle[ee]) / (2 * np.pi), *args)
+    force, _ = align(records.contact_force[ee], *args)
+    with warnings.catch_warnings():
+        # a late offset that no episode reached is NaN for all; the map shows it blank
+        warnings.simplefilter("ignore", RuntimeWarning)
+        force_mean = np.nanmean(force, axis=0)
+    fig = plots.wrapping_modes_figure(records, modes, progress, force_mean, offsets, grid, w_mode)
+    _save(fig, out_dir, "wrapping_modes.png", figures)
+    return {
+        "k": modes.k,
+        "criterion": "maximum silhouette score",
+        "silhouette": {str(k): v for k, v in modes.silhouette.items()},
+        "window_steps": w_mode,
+        "n_times": s.mode_times,
+        "modes": [
+            {
+                "mode": m + 1,
+                "count": int(modes.count[m]),
+                "success_rate": float(modes.success_rate[m]),
+                "direction": modes.direction[m],
+                "encounter_location": float(modes.encounter_location[m]),
+                "representative_episode": int(modes.representative[m]),
+                "object_xy_mean": records.object_xy[modes.episodes[modes.labels == m]].mean(0),
+                # share of each placement cell's clustered episodes that fall in this mode
+                "cell_share": _mode_share(records, modes, m, grid),
+            }
+            for m in range(modes.k)
+        ],
+    }
+
+
 def analyze_records(
     records: EpisodeRecords,
     out_dir: str | os.PathLike,
@@ -245,6 +385,7 @@ def analyze_records(
     checkpoints: Mapping[int, EpisodeRecords] | None = None,
     coverage_grid: tuple[int, int] = (10, 10),
     placement_grid: tuple[int, int] | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> dict:
     """The interaction analyses of one policy's episodes (paper Figs. 4, 5 and 7B).
 
@@ -257,157 +398,40 @@ def analyze_records(
         training.
       coverage_grid: (nx, ny) cells of the coverage rate.
       placement_grid: (nx, ny) cells drawn under the mode map; meta.grid, else 8 x 8.
+      log: called with a short message as each stage starts (the command prints them).
 
     Returns:
       The `analyze` section of metrics.json.
     """
     s = settings or AnalysisSettings()
+    say = log or (lambda message: None)
     os.makedirs(out_dir, exist_ok=True)
     try:
         grid = _grid_of(records, placement_grid)
     except InputError:
         grid = (8, 8)
-    enc = records.encountered
+    figures: list[str] = []
     section: dict = {
         "meta": records.meta,
         "n_episodes": records.n_episodes,
-        "n_encountered": int(enc.sum()),
+        "n_encountered": int(records.encountered.sum()),
         "rates": overall_rates(records),
-        "settings": {k: v for k, v in dataclasses.asdict(s).items()},
-        "figures": [],
+        "settings": dataclasses.asdict(s),
+        "figures": figures,
     }
-    figures = section["figures"]
-
-    div, why = _skip(
-        action_divergence,
-        records,
-        window=s.steps(s.kde_window_s, records),
-        n_resamples=s.n_resamples,
-        confidence=s.confidence,
-        seed=s.seed,
-    )
-    if div is None:
-        section["action_divergence"] = {"skipped": why}
-    else:
-        section["action_divergence"] = {
-            "per_dimension": dict(zip(ACTION_NAMES, div.per_dimension, strict=True)),
-            "mean": div.mean,
-            "ci": div.interval.as_dict() if div.interval is not None else None,
-            "base": 2,
-            "n_pre_steps": div.n_pre,
-            "n_post_steps": div.n_post,
-        }
-    w_disp = s.steps(s.displacement_window_s, records)
-    disp = action_displacement(records, w_disp)
-    section["action_displacement"] = (
-        {**quartiles(disp), "window_steps": w_disp}
-        if disp.size
-        else {"skipped": "no episode has steps on both sides of an encounter"}
-    )
-    t_q, loc_q, regions = _encounter_section(records)
-    section["encounter_time_s"], section["encounter_location"] = t_q, loc_q
-    section["encounter_regions"] = regions
-
-    before = s.steps(s.align_before_s, records)
-    after = s.steps(s.align_after_s, records)
-    if div is not None and enc.any():
-        aligned, offsets = align(
-            records.actions[enc], records.encounter_step[enc], records.valid[enc], before, after
-        )
-        disp_q = section["action_displacement"] if disp.size else quartiles(disp)
-        fig = plots.contact_behaviour_figure(
-            div,
-            aligned,
-            offsets,
-            records.dt,
-            first_encounter_times(records),
-            encounter_locations(records),
-            disp_q,
-        )
-        plots.save_figure(fig, os.path.join(out_dir, "contact_behaviour.png"))
-        figures.append("contact_behaviour.png")
-
-    probe, why = _skip(
-        probe_records,
-        records,
-        window=s.steps(s.probe_window_s, records),
-        test_fraction=s.probe_test_fraction,
-        seed=s.seed,
-    )
-    if probe is None:
-        section["latent_probe"] = {"skipped": why}
-    else:
-        section["latent_probe"] = probe.summary()
-        test = probe.test_groups
-        proj, offsets = align(
-            probe.project(records.latents[test]),
-            records.encounter_step[test],
-            records.valid[test],
-            before,
-            after,
-        )
-        plots.save_figure(
-            plots.latent_probe_figure(proj, offsets, records.dt, probe.summary()),
-            os.path.join(out_dir, "latent_probe.png"),
-        )
-        figures.append("latent_probe.png")
-
-    w_mode = s.steps(s.mode_window_s, records)
-    modes, why = _skip(
-        wrapping_modes, records, window=w_mode, n_times=s.mode_times, k_range=s.k_range, seed=s.seed
-    )
-    if modes is None:
-        section["modes"] = {"skipped": why}
-    else:
-        section["modes"] = {
-            "k": modes.k,
-            "criterion": "maximum silhouette score",
-            "silhouette": {str(k): v for k, v in modes.silhouette.items()},
-            "window_steps": w_mode,
-            "n_times": s.mode_times,
-            "modes": [
-                {
-                    "mode": m + 1,
-                    "count": int(modes.count[m]),
-                    "success_rate": float(modes.success_rate[m]),
-                    "direction": modes.direction[m],
-                    "encounter_location": float(modes.encounter_location[m]),
-                    "representative_episode": int(modes.representative[m]),
-                    "object_xy_mean": records.object_xy[modes.episodes[modes.labels == m]].mean(
-                        axis=0
-                    ),
-                    # share of each placement cell's clustered episodes that fall in this mode
-                    "cell_share": _mode_share(records, modes, m, grid),
-                }
-                for m in range(modes.k)
-            ],
-        }
-        ee = np.flatnonzero(enc)
-        progress, offs = align(
-            np.abs(records.wrap_angle[ee]) / (2 * np.pi),
-            records.encounter_step[ee],
-            records.valid[ee],
-            0,
-            w_mode,
-        )
-        force, _ = align(
-            records.contact_force[ee], records.encounter_step[ee], records.valid[ee], 0, w_mode
-        )
-        import warnings
-
-        with warnings.catch_warnings():
-            # a late offset that no episode reached is NaN for all; the map shows it blank
-            warnings.simplefilter("ignore", RuntimeWarning)
-            force_mean = np.nanmean(force, axis=0)
-        fig = plots.wrapping_modes_figure(records, modes, progress, force_mean, offs, grid, w_mode)
-        plots.save_figure(fig, os.path.join(out_dir, "wrapping_modes.png"))
-        figures.append("wrapping_modes.png")
-
+    say(f"actions around the encounter ({s.n_resamples} bootstrap resamples)")
+    section.update(_actions_section(records, s, out_dir, figures))
+    say("latent probe")
+    section["latent_probe"] = _probe_section(records, s, out_dir, figures)
+    say("wrapping modes")
+    section["modes"] = _modes_section(records, s, grid, out_dir, figures)
     if checkpoints:
+        say(f"{len(checkpoints)} checkpoints")
         rows = _checkpoint_rows(checkpoints, coverage_grid)
         section["checkpoints"] = rows
-        fig = plots.checkpoints_figure(checkpoints, {r["step"]: r for r in rows}, w_mode)
-        plots.save_figure(fig, os.path.join(out_dir, "checkpoints.png"))
-        figures.append("checkpoints.png")
+        fig = plots.checkpoints_figure(
+            checkpoints, {r["step"]: r for r in rows}, s.steps(s.mode_window_s, records)
+        )
+        _save(fig, out_dir, "checkpoints.png", figures)
     update_outputs(out_dir, "analyze", section)
     return section
