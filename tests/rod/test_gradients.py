@@ -3,7 +3,6 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from jaxiil.rod.boundary import base_at_rest
 from jaxiil.rod.geometry import straight_rod
@@ -19,24 +18,21 @@ def tip_after(E, force, n_saves=10, save_every=100):
     return final.x[:, -1]
 
 
-@pytest.mark.parametrize("component", [0, 1, 2])
-def test_gradient_of_tip_wrt_youngs_modulus_and_tip_force_matches_finite_differences(x64, component):
+def test_gradient_of_tip_wrt_youngs_modulus_and_tip_force_matches_finite_differences(x64):
     E0 = jnp.asarray(1e6)
     f0 = jnp.asarray([0.02, -0.01, 0.0])
-
-    def objective(E, f):
-        return tip_after(E, f)[component]
-
-    gE, gf = jax.jit(jax.grad(objective, argnums=(0, 1)))(E0, f0)
-    f = jax.jit(objective)
+    # reverse mode, one backward pass per tip component
+    dE, df = jax.jit(jax.jacrev(tip_after, argnums=(0, 1)))(E0, f0)
+    f = jax.jit(tip_after)
     hE = 1e-3 * 1e6
     fdE = (f(E0 + hE, f0) - f(E0 - hE, f0)) / (2 * hE)
-    np.testing.assert_allclose(float(gE), float(fdE), rtol=1e-4, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(dE), np.asarray(fdE), rtol=1e-4, atol=1e-14)
+    assert np.max(np.abs(np.asarray(dE))) > 0
     for j in range(3):
         h = 1e-4
-        df = jnp.zeros(3).at[j].set(h)
-        fd = (f(E0, f0 + df) - f(E0, f0 - df)) / (2 * h)
-        np.testing.assert_allclose(float(gf[j]), float(fd), rtol=1e-4, atol=1e-10)
+        step = jnp.zeros(3).at[j].set(h)
+        fd = (f(E0, f0 + step) - f(E0, f0 - step)) / (2 * h)
+        np.testing.assert_allclose(np.asarray(df[:, j]), np.asarray(fd), rtol=1e-4, atol=1e-10)
 
 
 def test_gradients_are_finite_through_contact():
