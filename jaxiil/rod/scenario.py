@@ -137,11 +137,6 @@ def parse_scenario(data: Any) -> Scenario:
         gravity=_vector(s, "gravity", "sim", default=[0.0, 0.0, -9.81]),
         damping=_number(s, "damping", "sim", default=0.0, nonnegative=True),
     )
-    if sim.n_saves < 1:
-        raise InputError(
-            f"sim.duration ({sim.duration} s) must cover at least one sim.save_every "
-            f"({sim.save_every} substeps of {sim.dt} s)"
-        )
     boundary = data.get("boundary", "clamped")
     if boundary not in BOUNDARIES:
         raise InputError(f"boundary must be one of {', '.join(BOUNDARIES)}, got {boundary!r}")
@@ -154,6 +149,11 @@ def parse_scenario(data: Any) -> Scenario:
         raise InputError("contact.friction_damping must be in (0, 1] (a fraction of m / dt)")
     scenario = Scenario(rod, sim, boundary, loads, obstacles, contact)
     _check_stability(scenario)
+    if sim.n_saves < 1:
+        raise InputError(
+            f"sim.duration ({sim.duration} s) must cover at least one sim.save_every "
+            f"({sim.save_every} substeps of {sim.dt} s)"
+        )
     return scenario
 
 
