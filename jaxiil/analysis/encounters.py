@@ -47,6 +47,31 @@ def align(
     return out, offsets
 
 
+def imu_rotation_from_encounter(
+    records: EpisodeRecords, before: int, after: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """How far each IMU has turned from its orientation just before the encounter.
+
+    The reference of an episode is its orientation at step enc - 1 (enc when the encounter is
+    the first step); the angle of the relative rotation R_refᵀ R_k is arccos((tr - 1) / 2).
+
+    Args:
+      records: the episodes.
+      before, after: window around the encounter, as in `align`.
+
+    Returns:
+      angles: (E_enc, before + after, 4) degrees, NaN outside episodes; IMUs base to tip.
+      offsets: (before + after,) step offsets.
+    """
+    enc = records.encountered
+    rot = records.obs[enc].reshape(int(enc.sum()), records.n_steps, 4, 3, 3).astype(np.float64)
+    steps = records.encounter_step[enc]
+    ref = rot[np.arange(steps.size), np.maximum(steps - 1, 0)]  # (E_enc, 4, 3, 3)
+    trace = np.einsum("eiab,ekiab->eki", ref, rot)  # tr(ref^T R) = sum of elementwise products
+    angles = np.degrees(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
+    return align(angles, steps, records.valid[enc], before, after)
+
+
 def first_encounter_times(records: EpisodeRecords) -> np.ndarray:
     """(E_enc,) seconds from the episode start to the first contact, encountered episodes only."""
     return records.encounter_step[records.encountered].astype(np.float64) * records.dt

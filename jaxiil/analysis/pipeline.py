@@ -24,6 +24,7 @@ from jaxiil.analysis.encounters import (
     arm_location_name,
     encounter_locations,
     first_encounter_times,
+    imu_rotation_from_encounter,
     quartiles,
 )
 from jaxiil.analysis.maps import TrialMarks, outcome_maps, overall_rates, rate_map
@@ -276,6 +277,7 @@ def _actions_section(records: EpisodeRecords, s: AnalysisSettings, out_dir, figu
     locs = encounter_locations(records)
     out["encounter_location"] = quartiles(locs)
     names = [arm_location_name(v) for v in locs]
+    names_arr = np.array(names)
     out["encounter_regions"] = {
         r: names.count(r) for r in ("base side", "middle", "mid-tip", "tip")
     }
@@ -298,6 +300,20 @@ def _actions_section(records: EpisodeRecords, s: AnalysisSettings, out_dir, figu
             quartiles(disp),
         )
         _save(fig, out_dir, "contact_behaviour.png", figures)
+    if records.encountered.any():
+        # the proprioceptive response: how far each IMU turned within the window after contact
+        w = s.steps(s.displacement_window_s, records)
+        angles, offsets = imu_rotation_from_encounter(
+            records, s.steps(s.align_before_s, records), s.steps(s.align_after_s, records)
+        )
+        at = int(np.searchsorted(offsets, w - 1))
+        out["imu_rotation_after_window_deg"] = {
+            region: np.nanmedian(angles[names_arr == region, at], axis=0)
+            for region in out["encounter_regions"]
+            if np.any(names_arr == region) and np.any(np.isfinite(angles[names_arr == region, at]))
+        }
+        fig = plots.imu_response_figure(angles, offsets, records.dt, locs)
+        _save(fig, out_dir, "imu_response.png", figures)
     return out
 
 

@@ -288,6 +288,43 @@ def contact_behaviour_figure(div, aligned_actions, offsets, dt, times_s, locatio
     return fig
 
 
+def imu_response_figure(angles, offsets, dt, locations):
+    """Fig. 4A(b): IMU response to the encounter, grouped by where along the arm it happened.
+
+    Args:
+      angles: (E_enc, W, 4) rotation of each IMU from its pre-encounter orientation, degrees.
+      offsets: (W,) step offsets.
+      dt: seconds per step.
+      locations: (E_enc,) arc-length fractions of the first contact.
+    """
+    from jaxiil.analysis.encounters import arm_location_name
+
+    plt = _plt()
+    names = np.array([arm_location_name(v) for v in locations])
+    groups = [g for g in ("base side", "middle", "mid-tip", "tip") if np.any(names == g)]
+    colours = dict(zip(groups, _mode_colours(len(groups)), strict=True))
+    fig, axes = plt.subplots(1, 4, figsize=(11, 3.0), sharey=True)
+    t = offsets * dt
+    for i, ax in enumerate(axes):
+        for g in groups:
+            vals = angles[names == g, :, i]
+            have = np.sum(np.isfinite(vals), axis=0) > 0
+            q25, med, q75 = np.nanpercentile(vals[:, have], [25, 50, 75], axis=0)
+            ax.fill_between(t[have], q25, q75, color=colours[g], alpha=0.2, lw=0)
+            ax.plot(t[have], med, color=colours[g], lw=1.3, label=f"{g} (n = {len(vals)})")
+        ax.axvline(0, color=FAIL_COLOUR, lw=0.8, ls="--")
+        ax.set_title(
+            ("A " if i == 0 else "")
+            + f"IMU {i + 1}"
+            + (" (base)" if i == 0 else " (tip)" if i == 3 else "")
+        )
+        ax.set_xlabel("time from encounter (s)")
+    axes[0].set_ylabel("rotation from pre-encounter pose (deg)")
+    axes[-1].legend(fontsize=6, title="first contact at", title_fontsize=6)
+    fig.tight_layout()
+    return fig
+
+
 def latent_probe_figure(projection, offsets, dt, summary):
     """Fig. 7B: latent states projected on the probe's discriminative direction, aligned.
 

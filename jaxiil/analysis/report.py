@@ -268,6 +268,19 @@ def _render_analyze(an: dict) -> list[str]:
         )
         out.append("")
 
+    imu = an.get("imu_rotation_after_window_deg")
+    if imu:
+        out += [
+            f"IMU rotation (deg, median) {an['action_displacement'].get('window_steps', '')} "
+            "steps after the encounter, relative to the pose just before it, by where the "
+            "first contact was:",
+            "",
+        ]
+        out += _table(
+            ["first contact at", "IMU 1 (base)", "IMU 2", "IMU 3", "IMU 4 (tip)"],
+            [[region] + [_f(v, 1) for v in vals] for region, vals in imu.items()],
+        )
+        out.append("")
     out += ["### Latent state around the encounter", ""]
     p = an["latent_probe"]
     if "skipped" in p:

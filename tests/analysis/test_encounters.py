@@ -40,3 +40,26 @@ def test_times_in_seconds_and_masks_disjoint(small_set):
     assert not np.any(pre & post)
     assert not np.any((pre | post)[~records.encountered])
     assert np.all(records.phase[post] == 1) and np.all(records.phase[pre] == 0)
+
+
+def test_imu_rotation_from_encounter_measures_a_known_turn(small_set):
+    import dataclasses
+
+    from jaxiil.analysis.encounters import imu_rotation_from_encounter
+
+    records, _ = small_set
+    # every IMU turns about z by 0.05 rad a step; relative to step enc - 1 the angle at offset j
+    # is 0.05 (j + 1) rad, whatever the episode
+    k = np.arange(records.n_steps) * 0.05
+    c, s = np.cos(k), np.sin(k)
+    rz = np.zeros((records.n_steps, 3, 3))
+    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1.0
+    obs = np.broadcast_to(np.tile(rz.reshape(records.n_steps, 9), (1, 4)), records.obs.shape)
+    turned = dataclasses.replace(records, obs=obs.copy())
+    angles, offsets = imu_rotation_from_encounter(turned, before=0, after=5)
+    want = np.degrees(0.05 * (offsets + 1))
+    finite = np.isfinite(angles)
+    assert finite.mean() > 0.9
+    np.testing.assert_allclose(
+        np.where(finite, angles, 0), np.where(finite, want[None, :, None], 0), atol=1e-3
+    )

@@ -90,6 +90,7 @@ def test_all_outputs_written(outputs):
         "success_maps.png",
         "exploration.png",
         "contact_behaviour.png",
+        "imu_response.png",
         "latent_probe.png",
         "wrapping_modes.png",
         "checkpoints.png",
@@ -113,6 +114,8 @@ def test_metrics_hold_both_sections_and_the_known_answers(outputs):
     assert an["action_displacement"]["median"] == pytest.approx(1.0, abs=0.1)
     assert an["latent_probe"]["accuracy"] > 0.9
     assert an["latent_probe"]["n_test_episodes"] > 0
+    imu = an["imu_rotation_after_window_deg"]
+    assert imu and all(len(v) == 4 for v in imu.values())
     ev = metrics["eval"]
     bottle = np.array(ev["conditions"]["bottle"]["cells"]["wrap_given_encounter"], dtype=float)
     # the bottle condition wraps only in the upper half (rows are y from y_min up)
