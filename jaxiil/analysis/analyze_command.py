@@ -23,7 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "happen, a linear probe of the latent state, wrapping modes by K-means, and behaviour "
         "at successive checkpoints."
     )
-    add_common(parser, "analysis")
+    add_common(
+        parser, "analysis", "saved episode records of one policy (repeatable: the files are joined)"
+    )
     parser.add_argument(
         "--checkpoint",
         metavar="FILE.npz",
@@ -59,6 +61,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_run(args)
+    # bad numbers are reported before any file is read
+    k_range = check_pair(args.k_range, "--k-range")
+    if k_range[0] < 2 or k_range[1] < k_range[0]:
+        raise InputError(f"--k-range: expected 2 <= KMIN <= KMAX, got {list(k_range)}")
+    if args.bootstrap < 0:
+        raise InputError(f"--bootstrap: expected a non-negative count, got {args.bootstrap}")
+    if args.mode_window <= 0:
+        raise InputError(
+            f"--mode-window: expected a positive number of seconds, got {args.mode_window}"
+        )
     from jaxiil.analysis.pipeline import AnalysisSettings, analyze_records
     from jaxiil.analysis.records import concatenate, load_records
 
@@ -78,14 +90,8 @@ def run(args: argparse.Namespace) -> int:
         if step in checkpoints:
             raise InputError(f"{path}: a second record set for checkpoint step {step}")
         checkpoints[step] = r
-    if args.bootstrap < 0:
-        raise InputError(f"--bootstrap: expected a non-negative count, got {args.bootstrap}")
-    if args.mode_window <= 0:
-        raise InputError(
-            f"--mode-window: expected a positive number of seconds, got {args.mode_window}"
-        )
     settings = AnalysisSettings(
-        k_range=check_pair(args.k_range, "--k-range"),
+        k_range=k_range,
         mode_window_s=args.mode_window,
         n_resamples=args.bootstrap,
         seed=args.seed,

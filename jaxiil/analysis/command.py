@@ -21,13 +21,14 @@ RUN_NOT_READY = (
 )
 
 
-def add_common(parser: argparse.ArgumentParser, default_out: str) -> None:
+def add_common(parser: argparse.ArgumentParser, default_out: str, records_help: str) -> None:
+    """The options both commands share: where the episodes come from and where outputs go."""
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument(
         "--records",
         metavar="FILE.npz",
         action="append",
-        help="saved episode records (repeatable); see docs/analysis.md for the schema",
+        help=records_help + "; the schema is in docs/analysis.md",
     )
     src.add_argument("--run", metavar="DIR", help="a training run folder (needs the rollout glue)")
     parser.add_argument(

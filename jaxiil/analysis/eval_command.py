@@ -23,7 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "map, and the workspace coverage rate of several policies. Give a condition a name with "
         "NAME=FILE.npz (default: 'policy / object' from the file's meta)."
     )
-    add_common(parser, "eval")
+    add_common(
+        parser, "eval", "saved episode records of one condition, as [NAME=]FILE.npz (repeatable)"
+    )
     parser.add_argument(
         "--grid",
         type=int,
@@ -66,6 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_run(args)
+    # bad numbers are reported before any file is read
+    grid = check_pair(args.grid, "--grid")
+    coverage_grid = check_pair(args.coverage_grid, "--coverage-grid")
     from jaxiil.analysis.maps import load_trial_marks
     from jaxiil.analysis.pipeline import evaluate_records
     from jaxiil.analysis.records import load_records
@@ -107,11 +112,11 @@ def run(args: argparse.Namespace) -> int:
     evaluate_records(
         conditions,
         args.out,
-        grid=check_pair(args.grid, "--grid"),
+        grid=grid,
         trial_marks=marks,
         exploration=exploration or None,
         exploration_checkpoints=over or None,
-        coverage_grid=check_pair(args.coverage_grid, "--coverage-grid"),
+        coverage_grid=coverage_grid,
         log=progress,
     )
     print(f"wrote {args.out}/report.md, metrics.json and figures")

@@ -67,6 +67,7 @@ class AnalysisSettings:
     seed: int = 0
 
     def steps(self, seconds: float | None, records: EpisodeRecords) -> int | None:
+        """`seconds` as a whole number of control steps of `records` (at least 1; None stays)."""
         return None if seconds is None else max(1, int(round(seconds / records.dt)))
 
 
@@ -306,7 +307,7 @@ def _actions_section(records: EpisodeRecords, s: AnalysisSettings, out_dir, figu
         angles, offsets = imu_rotation_from_encounter(
             records, s.steps(s.align_before_s, records), s.steps(s.align_after_s, records)
         )
-        at = int(np.searchsorted(offsets, w - 1))
+        at = min(int(np.searchsorted(offsets, w - 1)), offsets.size - 1)
         out["imu_rotation_after_window_deg"] = {
             region: np.nanmedian(angles[names_arr == region, at], axis=0)
             for region in out["encounter_regions"]

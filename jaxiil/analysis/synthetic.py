@@ -4,8 +4,10 @@ Nothing here is simulated: arm shapes, forces, actions and latents are drawn fro
 hand-written models so that every analysis has an answer known in advance (the planted wrapping
 mode of each episode, the action shift at the encounter, the latent direction that separates
 pre- from post-encounter steps, the outcome probability at each object position). The tests use
-them to check that the analyses recover what was planted, and the command can render a report
-from them to show the layout. Never report numbers computed from these records as findings.
+them to check that the analyses recover what was planted, and
+`python -m jaxiil.analysis.synthetic --out demo.npz` writes a file for trying the `jaxiil eval`
+and `jaxiil analyze` commands (its report says it is synthetic). Never report numbers computed
+from these records as findings.
 
 The model of one episode, in control steps k = 0 .. length - 1:
 - the object sits at `object_xy`; the base starts at the workspace centre and follows an
@@ -368,3 +370,45 @@ def synthetic_records(
         latent_direction=direction_h,
     )
     return records, truth
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write a synthetic record file (test data) for trying the commands."""
+    import argparse
+
+    from jaxiil.analysis.records import save_records
+
+    parser = argparse.ArgumentParser(
+        prog="python -m jaxiil.analysis.synthetic",
+        description="Write synthetic episode records (TEST DATA, not results) to try the "
+        "`jaxiil eval` and `jaxiil analyze` commands.",
+    )
+    parser.add_argument("--out", required=True, metavar="FILE.npz", help="where to write")
+    parser.add_argument("--grid", type=int, nargs=2, default=[6, 6], metavar=("NX", "NY"))
+    parser.add_argument("--per-cell", type=int, default=4, help="episodes per placement cell")
+    parser.add_argument("--steps", type=int, default=120, help="control steps per episode")
+    parser.add_argument("--exploration", default="sweep", choices=("sweep", "raster", "confined"))
+    parser.add_argument("--policy", default="synthetic")
+    parser.add_argument("--checkpoint-step", type=int, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    try:
+        records, _ = synthetic_records(
+            grid=tuple(args.grid),
+            per_cell=args.per_cell,
+            n_steps=args.steps,
+            exploration=args.exploration,
+            policy=args.policy,
+            checkpoint_step=args.checkpoint_step,
+            seed=args.seed,
+        )
+        save_records(records, args.out)
+    except InputError as err:
+        print(f"synthetic: error: {err}")
+        return 2
+    print(f"wrote {records.n_episodes} synthetic episodes to {args.out} (test data, not results)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -106,3 +106,26 @@ def test_checkpoint_without_step_is_refused(saved, tmp_path):
     )
     with pytest.raises(InputError, match="checkpoint_step"):
         analyze_command.run(args)
+
+
+def test_bad_numbers_are_refused_before_reading(tmp_path):
+    args = _parse(
+        analyze_command, ["--records", str(tmp_path / "absent.npz"), "--k-range", "1", "4"]
+    )
+    with pytest.raises(InputError, match="--k-range"):
+        analyze_command.run(args)
+    args = _parse(eval_command, ["--records", str(tmp_path / "absent.npz"), "--grid", "0", "3"])
+    with pytest.raises(InputError, match="--grid"):
+        eval_command.run(args)
+
+
+def test_synthetic_writer_makes_a_loadable_file(tmp_path, capsys):
+    from jaxiil.analysis import synthetic
+    from jaxiil.analysis.records import load_records
+
+    path = tmp_path / "demo.npz"
+    argv = ["--out", str(path), "--grid", "2", "2", "--per-cell", "1", "--steps", "30"]
+    assert synthetic.main(argv) == 0
+    records = load_records(path)
+    assert records.n_episodes == 4 and records.meta["synthetic"] is True
+    assert "not results" in capsys.readouterr().out
