@@ -15,10 +15,12 @@ encounter on (an episode that ended sooner holds its last state):
 - contact: log(1 + f / f₀) of each element's contact force, with f₀ the median positive force of
   the whole set (log, because a kink concentrates forces an order of magnitude above the rest).
 
-Columns are centred and each of the two blocks is scaled to unit total variance, so geometry and
-contact weigh the same whatever the element count. Columns are deliberately *not* standardised
-one by one: that would blow the sensor-noise-level wiggle of the straight upper arm up to the
-same weight as the curl of the wrapped part. PCA then keeps
+Columns are centred and each feature family is scaled to a fixed share of the total variance —
+inclination, bend and curl a sixth each, contact force a half — so geometry and contact weigh
+the same whatever the element count, and the curl (the only family that tells clockwise from
+counter-clockwise) is not drowned by the larger inclination and bend differences of the contact
+place. Columns are deliberately *not* standardised one by one: that would blow the noise-level
+wiggle of the straight upper arm up to the weight of the curl of the wrapped part. PCA then keeps
 the leading components and K-means (`sklearn`) clusters them, for each k in a range; the number
 of modes is the k with the highest silhouette score.
 """
@@ -94,14 +96,28 @@ def mode_features(
     return np.concatenate([geometry.reshape(n, -1), contact.reshape(n, -1)], axis=1), episodes
 
 
+# feature families and the share of the total variance each is given: the three shape
+# descriptors share the geometry half, contact force has the other half
+FAMILIES = ("inclination", "bend", "curl", "contact")
+FAMILY_SHARE = (1 / 6, 1 / 6, 1 / 6, 1 / 2)
+
+
+def feature_families(n_elem: int, n_times: int) -> np.ndarray:
+    """(F,) family index (into `FAMILIES`) of each column of `mode_features`."""
+    per_time = np.concatenate(
+        [np.zeros(n_elem), np.ones(n_elem - 1), np.full(n_elem - 1, 2)]
+    ).astype(np.int64)
+    return np.concatenate([np.tile(per_time, n_times), np.full(n_times * n_elem, 3)])
+
+
 def embed(
-    features: np.ndarray, n_geometry: int, n_components: int = 10, seed: int = 0
+    features: np.ndarray, families: np.ndarray, n_components: int = 10, seed: int = 0
 ) -> np.ndarray:
-    """Centre, scale the geometry and contact blocks to unit total variance, reduce with PCA.
+    """Centre, give each feature family its share of the variance, reduce with PCA.
 
     Args:
-      features: (N, F) raw features, the first `n_geometry` columns geometry.
-      n_geometry: width of the geometry block.
+      features: (N, F) raw features.
+      families: (F,) family index of each column (see `feature_families`).
       n_components: PCA components kept (at most N and F).
       seed: PCA seed (only used by its randomised solvers).
 
@@ -109,12 +125,12 @@ def embed(
       (N, n_components') embedding.
     """
     z = features - features.mean(axis=0)
-    blocks = []
-    for block in (z[:, :n_geometry], z[:, n_geometry:]):
-        total = float(np.sqrt(np.sum(block.var(axis=0))))
-        # a block without variance (e.g. no contact force recorded) carries no information
-        blocks.append(block / total if total > 0 else block)
-    z = np.concatenate(blocks, axis=1)
+    for f, share in enumerate(FAMILY_SHARE):
+        cols = families == f
+        total = float(np.sum(z[:, cols].var(axis=0)))
+        # a family without variance (e.g. no contact force recorded) carries no information
+        if total > 0:
+            z[:, cols] *= np.sqrt(share / total)
     k = int(min(n_components, z.shape[0], z.shape[1]))
     return PCA(n_components=k, random_state=seed).fit_transform(z)
 
@@ -179,8 +195,7 @@ def wrapping_modes(
 ) -> ModeResult:
     """Cluster the encountered episodes of `records` into wrapping modes (see the module doc)."""
     features, episodes = mode_features(records, window=window, n_times=n_times)
-    n_geometry = n_times * (3 * records.n_elem - 2)
-    z = embed(features, n_geometry, n_components, seed)
+    z = embed(features, feature_families(records.n_elem, n_times), n_components, seed)
     k, scores, labels_by_k = choose_k(z, k_range, seed)
     raw = labels_by_k[k]
     order = np.argsort(-np.bincount(raw, minlength=k), kind="stable")

@@ -38,8 +38,7 @@ Probability = float | Callable[[np.ndarray], np.ndarray]
 
 ARM_LENGTH = 0.30
 OBJECT_RADIUS = 0.04
-# planted modes: (direction +1 ccw / -1 cw, contact arc-length fraction, kinked); the fractions
-# sit at element centres (n_elem = 10) so the jitter never moves a contact across a node
+# planted modes: (direction +1 ccw / -1 cw, contact arc-length fraction, kinked)
 MODES = (
     (+1, 0.65, False),
     (-1, 0.65, False),
@@ -275,7 +274,11 @@ def synthetic_records(
             positions[e, :, :, 2] = -s
             continue
         direction, c_frac, kinked = MODES[int(modes[e])]
-        c_frac = float(np.clip(c_frac + rng.normal(0, 0.01), 0.3, 0.98))
+        # snap to the centre of the element holding the contact and jitter within a fifth of an
+        # element, so that no contact sits on a node (where the shape would flip between two
+        # discretisations and split a planted mode in two)
+        centre = (np.floor(c_frac * n_elem) + 0.5) / n_elem
+        c_frac = float(centre + rng.uniform(-0.2, 0.2) / n_elem)
         enc_loc[e] = c_frac
         s_c = c_frac * ARM_LENGTH
         phi0 = rng.uniform(0, 2 * np.pi)
@@ -310,7 +313,9 @@ def synthetic_records(
         force[e, k_e:] = f
 
     valid = np.arange(k_count)[None, :] < lengths[:, None]
-    positions += rng.normal(0, 0.002, positions.shape)
+    # position noise in proportion to the element length (2 mm at 10 elements), so the noise of
+    # the bend and curl angles does not grow with the discretisation
+    positions += rng.normal(0, 0.002 * 10 / n_elem, positions.shape)
     tip_xy = positions[:, :, -1, :2]
     k_idx = np.arange(k_count)[None, :]
     phase = (encountered[:, None] & (k_idx >= enc_step[:, None])).astype(np.int8)

@@ -18,10 +18,10 @@ def test_kmeans_recovers_planted_blobs():
     assert scores[4] == max(scores.values())
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_modes_recover_planted_wrapping_modes(seed):
+@pytest.mark.parametrize("seed, n_elem", [(0, 10), (1, 20)])
+def test_modes_recover_planted_wrapping_modes(seed, n_elem):
     records, truth = synthetic_records(
-        grid=(4, 4), per_cell=4, p_encounter=1.0, p_wrap=1.0, seed=seed
+        grid=(4, 4), per_cell=4, p_encounter=1.0, p_wrap=1.0, n_elem=n_elem, seed=seed
     )
     result = wrapping_modes(records, window=25, k_range=(2, 7))
     assert result.k == 5
@@ -71,3 +71,18 @@ def test_bad_k_range(small_set):
     records, _ = small_set
     with pytest.raises(InputError, match="k_min"):
         wrapping_modes(records, window=20, k_range=(1, 3))
+
+
+def test_feature_families_cover_every_column(small_set):
+    from jaxiil.analysis.modes import feature_families
+
+    records, _ = small_set
+    features, _ = mode_features(records, window=20, n_times=4)
+    families = feature_families(records.n_elem, 4)
+    assert families.shape == (features.shape[1],)
+    assert np.bincount(families).tolist() == [
+        4 * records.n_elem,
+        4 * (records.n_elem - 1),
+        4 * (records.n_elem - 1),
+        4 * records.n_elem,
+    ]
