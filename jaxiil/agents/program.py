@@ -43,6 +43,7 @@ def network_config(ctx: Context) -> dict[str, Any]:
         "critic_mlp_hidden": list(c.critic_mlp_hidden),
         "activation": c.activation, "prev_action": c.prev_action,
         "log_std_min": c.log_std_min, "log_std_max": c.log_std_max,
+        "control_hz": float(getattr(ctx.env, "control_hz", 1.0)),
         "stage": ctx.stage, "env": config_to_dict(ctx.cfg.env), "jaxiil": __version__,
     }
 

@@ -1,0 +1,100 @@
+"""Export a trained actor to the numpy policy file of docs/policy_format.md.
+
+`policy_arrays(params, network)` maps the flax actor parameters to the documented arrays:
+per GRU layer `w_x = [ir | iz | in]` kernels, `b_x` their biases, `w_h = [hr | hz | hn]` and
+`b_hn` (flax's GRUCell has a bias on `hn` only of the hidden-side gates, which is the `b_hn`
+inside `r * (.)` of the documented cell); `mlp{j}`, `mean`, `log_std` Dense layers as (w, b).
+`export_policy(run_dir, out_path)` reads a run's newest checkpoint and writes the file with
+`jaxiil.deploy.policy_format.write_policy_npz` (checked, atomic).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxiil import __version__
+from jaxiil.errors import InputError
+
+_GATES_X = ("ir", "iz", "in")
+_GATES_H = ("hr", "hz", "hn")
+
+
+def policy_arrays(params: Any, network: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The documented float32 arrays of an actor.
+
+    Args:
+        params: the actor's flax parameters (`{"params": {"gru0": ..., "mean": ...}}`).
+        network: the network config (network.json): obs_dim, gru_sizes, mlp_hidden, ...
+
+    Returns:
+        key -> array, with identity observation scaling (`obs_offset` 0, `obs_scale` 1): the
+        learner trains on raw observations.
+    """
+    p = params["params"] if "params" in params else params
+    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    obs_dim = int(network["obs_dim"])
+    arrays = {"obs_offset": np.zeros(obs_dim, np.float32),
+              "obs_scale": np.ones(obs_dim, np.float32)}
+    for layer in range(len(network["gru_sizes"])):
+        cell = p[f"gru{layer}"]
+        pre = f"actor/gru{layer}"
+        arrays[f"{pre}/w_x"] = f32(np.concatenate([cell[g]["kernel"] for g in _GATES_X], axis=1))
+        arrays[f"{pre}/b_x"] = f32(np.concatenate([cell[g]["bias"] for g in _GATES_X]))
+        arrays[f"{pre}/w_h"] = f32(np.concatenate([cell[g]["kernel"] for g in _GATES_H], axis=1))
+        arrays[f"{pre}/b_hn"] = f32(cell["hn"]["bias"])
+    names = [f"mlp{j}" for j in range(len(network["mlp_hidden"]))] + ["mean", "log_std"]
+    for name in names:
+        arrays[f"actor/{name}/w"] = f32(p[name]["kernel"])
+        arrays[f"actor/{name}/b"] = f32(p[name]["bias"])
+    return arrays
+
+
+def policy_header(network: dict[str, Any], source: dict[str, Any]) -> dict[str, Any]:
+    """The documented header of an actor without observation mapper."""
+    return {
+        "obs_dim": int(network["obs_dim"]), "act_dim": int(network["act_dim"]),
+        "gru_sizes": [int(h) for h in network["gru_sizes"]],
+        "mlp_hidden": [int(h) for h in network["mlp_hidden"]],
+        "activation": network["activation"], "prev_action": bool(network["prev_action"]),
+        "mapper": None, "control_hz": float(network.get("control_hz", 1.0)), "source": source,
+    }
+
+
+def _pick_stage(run_dir: Path, stage: str | None) -> str:
+    stages = [stage] if stage else ["iil", "exploration"]
+    for s in stages:
+        ckpts = run_dir / s / "checkpoints"
+        if ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir()):
+            return s
+    raise InputError(f"{run_dir}: no checkpoint of stage {' or '.join(stages)} to export")
+
+
+def export_policy(run_dir: str | Path, out_path: str | Path, stage: str | None = None) -> Path:
+    """Write the newest actor of a run (its iil stage if any, else exploration) as policy.npz.
+
+    Raises:
+        InputError: no run or checkpoint there, or a feedforward actor (the deployed format is
+            recurrent).
+    """
+    from jaxiil.agents.checkpoint import restore_actor
+    from jaxiil.deploy.policy_format import write_policy_npz
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"run directory {run_dir} does not exist")
+    stage = _pick_stage(run_dir, stage)
+    net_path = run_dir / stage / "network.json"
+    if not net_path.exists():
+        raise InputError(f"{net_path} is missing: not a jaxiil run directory")
+    network = json.loads(net_path.read_text())
+    if not network["gru_sizes"]:
+        raise InputError(f"{run_dir}: the actor is feedforward (gru_sizes: []); "
+                         "docs/policy_format.md holds recurrent actors only")
+    params, step = restore_actor(run_dir / stage / "checkpoints")
+    source = {"run": str(run_dir), "stage": stage, "step": step, "jaxiil": __version__}
+    return write_policy_npz(Path(out_path), policy_header(network, source),
+                            policy_arrays(params, network))

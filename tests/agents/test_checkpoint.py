@@ -1,0 +1,113 @@
+"""Checkpoints: a restored run continues bit for bit; resume after a crash or a kill -9."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+import yaml
+
+from jaxiil.agents import checkpoint, metrics, program
+from jaxiil.agents.config import config_to_dict
+from jaxiil.errors import InputError
+
+from .conftest import make_cfg
+
+REPO = Path(__file__).resolve().parents[2]
+TIMING = {"wall_s", "env_steps_per_s", "updates_per_s"}
+
+
+def _csv(path):
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k not in TIMING} for r in csv.DictReader(f)]
+
+
+def _assert_same_state(a, b):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x, y = jax.random.key_data(x), jax.random.key_data(y)
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_restored_checkpoint_continues_bit_for_bit(tmp_path, monkeypatch):
+    cfg = make_cfg(loop={"exploration_iters": 8, "checkpoint_every": 3, "eval_every": 4})
+    full = program.train(cfg, tmp_path / "full", ("exploration",))["exploration"]["state"]
+
+    # a run that dies at iteration 5, after its checkpoint at 3
+    real_write = metrics.CsvLog.write
+
+    def dying_write(self, row):
+        real_write(self, row)
+        if row["iteration"] == 5:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(metrics.CsvLog, "write", dying_write)
+    with pytest.raises(KeyboardInterrupt):
+        program.train(cfg, tmp_path / "cut", ("exploration",))
+    monkeypatch.setattr(metrics.CsvLog, "write", real_write)
+    ckpt_dir = tmp_path / "cut/exploration/checkpoints"
+    assert checkpoint.Checkpointer(ckpt_dir, 2).latest_step() == 3
+    assert len(_csv(tmp_path / "cut/exploration/metrics.csv")) == 5
+
+    with pytest.raises(InputError, match="--resume"):
+        program.train(cfg, tmp_path / "cut", ("exploration",))
+    resumed = program.train(cfg, tmp_path / "cut", ("exploration",), resume=True)
+    _assert_same_state(full, resumed["exploration"]["state"])
+    assert _csv(tmp_path / "full/exploration/metrics.csv") == \
+        _csv(tmp_path / "cut/exploration/metrics.csv")
+    # only the newest keep_checkpoints are kept, and the network config sits beside them
+    assert checkpoint.Checkpointer(ckpt_dir, 2).all_steps() == [6, 8]
+    assert (tmp_path / "cut/exploration/network.json").exists()
+
+
+def test_resume_refuses_a_changed_config(tmp_path):
+    cfg = make_cfg(loop={"exploration_iters": 3})
+    program.train(cfg, tmp_path, ("exploration",))
+    with pytest.raises(InputError, match="sac.gamma"):
+        program.train(make_cfg(loop={"exploration_iters": 3}, sac={"gamma": 0.5}), tmp_path,
+                      ("exploration",), resume=True)
+
+
+@pytest.mark.slow
+def test_resume_after_kill_9(tmp_path):
+    """A training process killed with SIGKILL resumes from its newest complete checkpoint."""
+    cfg = make_cfg(loop={"exploration_iters": 100000, "checkpoint_every": 2})
+    path = tmp_path / "cfg.yaml"
+    path.write_text(yaml.safe_dump(config_to_dict(cfg)))
+    run = tmp_path / "run"
+    code = ("import sys, argparse; from jaxiil.agents import command; p = argparse.ArgumentParser();"
+            " command.add_arguments(p); sys.exit(command.run(p.parse_args(sys.argv[1:])))")
+    proc = subprocess.Popen([sys.executable, "-c", code, "--config", str(path), "--out", str(run),
+                             "--no-progress"], cwd=REPO, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    ckpts = run / "exploration/checkpoints"
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline:
+            steps = [int(p.name) for p in ckpts.glob("*") if p.name.isdigit()] \
+                if ckpts.exists() else []
+            if max(steps, default=0) >= 6:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the training process wrote no checkpoint in time")
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    latest = checkpoint.Checkpointer(ckpts, 2).latest_step()
+    assert latest is not None and latest >= 6
+    # continue a little past the newest checkpoint, and compare with an uninterrupted run
+    longer = make_cfg(loop={"exploration_iters": latest + 3, "checkpoint_every": 2})
+    resumed = program.train(longer, run, ("exploration",), resume=True)["exploration"]["state"]
+    full = program.train(longer, tmp_path / "full", ("exploration",))["exploration"]["state"]
+    _assert_same_state(full, resumed)
