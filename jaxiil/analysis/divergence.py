@@ -23,6 +23,9 @@ import scipy.ndimage
 import scipy.spatial.distance
 import scipy.stats
 
+from jaxiil.analysis.bootstrap import Interval, bootstrap_ci
+from jaxiil.analysis.encounters import pre_post_steps
+from jaxiil.analysis.records import EpisodeRecords
 from jaxiil.errors import InputError
 
 
@@ -193,7 +196,7 @@ class ActionDivergence:
 
     per_dimension: np.ndarray
     mean: float
-    interval: object
+    interval: Interval | None
     grid: np.ndarray
     density_pre: np.ndarray
     density_post: np.ndarray
@@ -202,7 +205,7 @@ class ActionDivergence:
 
 
 def action_divergence(
-    records,
+    records: EpisodeRecords,
     *,
     window: int | None = None,
     n_resamples: int = 1000,
@@ -216,16 +219,13 @@ def action_divergence(
     steps of an episode are not independent.
 
     Args:
-      records: an `EpisodeRecords`.
+      records: the episodes.
       window: use only this many steps on each side of the encounter; all if None.
       n_resamples: bootstrap resamples (0 skips the interval).
       confidence: interval coverage.
       base: logarithm base of the divergence.
       seed: bootstrap seed.
     """
-    from jaxiil.analysis.bootstrap import bootstrap_ci
-    from jaxiil.analysis.encounters import pre_post_steps
-
     pre, post = pre_post_steps(records, window)
     episodes = np.flatnonzero(pre.any(axis=1) & post.any(axis=1))
     if episodes.size < 2:

@@ -27,8 +27,8 @@ from jaxiil.analysis.encounters import (
     imu_rotation_from_encounter,
     quartiles,
 )
-from jaxiil.analysis.maps import TrialMarks, outcome_maps, overall_rates, rate_map
-from jaxiil.analysis.modes import wrapping_modes
+from jaxiil.analysis.maps import OutcomeMaps, TrialMarks, outcome_maps, overall_rates, rate_map
+from jaxiil.analysis.modes import ModeResult, wrapping_modes
 from jaxiil.analysis.probes import probe_records
 from jaxiil.analysis.records import ACTION_NAMES, EpisodeRecords
 from jaxiil.analysis.report import update_outputs
@@ -97,7 +97,9 @@ def _grid_of(records: EpisodeRecords, grid: tuple[int, int] | None) -> tuple[int
     )
 
 
-def _condition_entry(records: EpisodeRecords, grid: tuple[int, int]) -> tuple[dict, object, dict]:
+def _condition_entry(
+    records: EpisodeRecords, grid: tuple[int, int]
+) -> tuple[dict, OutcomeMaps, dict]:
     maps = outcome_maps(records, grid)
     rates = overall_rates(records)
     entry = {
@@ -207,7 +209,9 @@ def evaluate_records(
     return section
 
 
-def _mode_share(records: EpisodeRecords, modes, m: int, grid: tuple[int, int]) -> np.ndarray:
+def _mode_share(
+    records: EpisodeRecords, modes: ModeResult, m: int, grid: tuple[int, int]
+) -> np.ndarray:
     in_mode = np.zeros(records.n_episodes, dtype=bool)
     in_mode[modes.episodes[modes.labels == m]] = True
     clustered = np.zeros(records.n_episodes, dtype=bool)
