@@ -1,0 +1,539 @@
+"""The blind-grasp task: a tendon-driven soft arm on a moving base, a rigid object on the floor.
+
+Follows docs/env_contract.md (gymnax style): a stateless `BlindGraspEnv` with pure
+`reset(key, params) -> (obs, state)` and
+`step(key, state, action, params) -> (obs, state, reward, terminated, truncated, info)`,
+jit- and vmap-able, auto-resetting, with every number the physics uses in `EnvParams` (so a
+vmap over params randomises the domain) and sizes, rates and the object's shape static in the
+env object.
+
+One control step (1 / control_hz seconds) holds the action and runs `substeps` rod substeps,
+in `samples_per_step` chunks; the privileged measures (contact per element, coverage, wrap,
+tilt, lift) are taken at the end of each chunk. A substep, in order:
+
+    base PID -> servos -> tendon loads (midpoint configuration) -> object parts as cylinders
+    (midpoint pose) -> rod substep (elastic, gravity, tendons, object and ground contact)
+    -> object velocity from the rod's reaction and the ground -> object pose
+
+The tendon loads are evaluated at the substep's midpoint configuration (a kinematic half step
+ahead), as the rod's own forces are: evaluated at the start instead, a stiff tendon
+(k = 1e4 N/m) pumps energy into the arm's axial mode at a rate ~ omega^2 dt / 2, faster than
+the damping removes it.
+
+An episode: `task_steps` control steps in which the policy moves the base target in x, y
+(velocity commands) and pulls the tendons; then the lift test (`lift_steps`): the base target
+rises by lift_height over lift_time and holds for hold_time, the policy's tendon commands
+still applied and its base commands ignored. Success: the object's centre of mass rose by at
+least lift_height / 2 at every sample of the hold (and at the end). The episode then
+terminates (`terminated`); a blown-up simulation is reset with `truncated` and reward 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxiil import rod
+from jaxiil.arm import base as base_mod
+from jaxiil.arm import coverage, imu, interaction, objects, rewards, tendons
+from jaxiil.arm.config import ArmEnvConfig, _as_range
+from jaxiil.rod import integrator
+from jaxiil.rod import math as rm
+from jaxiil.rod.types import RodParams, RodState
+
+KNOCK_COS = math.cos(math.radians(45.0))  # tilted beyond 45 degrees: knocked over
+WRAP_MARGIN = 0.01  # m beyond arm + object radius still counted as wrapping
+PLACEMENT_TRIES = 16  # candidates drawn per reset; the first clear of the hanging arm is used
+ARM_GROUND_FRICTION = 0.5
+SETTLE_DAMPING = 20.0  # 1/s while the cached rest state settles (about critical for mode 1)
+
+
+@struct.dataclass
+class Ranges:
+    """Randomised quantities as [lo, hi] pairs, each (2,); drawn uniformly per env at reset."""
+
+    youngs_modulus: jax.Array
+    damping: jax.Array
+    tendon_stiffness: jax.Array
+    object_radius: jax.Array
+    object_height: jax.Array
+    object_mass: jax.Array
+    object_friction: jax.Array
+    ground_friction: jax.Array
+
+
+@struct.dataclass
+class EnvParams:
+    """Every number of the task (a pytree: vmap over it for per-env physics).
+
+    Attributes:
+      ranges: the randomised quantities.
+      rod_unit: the arm with E = 1 Pa (stiffnesses scale with the drawn E), a RodParams.
+      rest_rod: the cached rest state (hanging, settled), a RodState.
+      tendon_offsets: (2, 3, n) material offsets; tendon_anchors: (2, 3) base-frame offsets.
+      tendon_rest_length: natural tendon lengths (path at rest + slack), (2,) m.
+      max_pull, spool_speed: servo range (m) and speed (m/s), ().
+      kp, ki, kd: base PID gains, ().
+      workspace_lo, workspace_hi: base x, y bounds, (2,) each; base_speed: m/s at |a| = 1.
+      base_start: (3,) start position of the base; base_directors: (3, 3) its frame.
+      region_lo, region_hi: object placement bounds, (2,) each; clearance: m from the arm.
+      lift_height: m; contact_threshold: N per element counting as contact.
+      contact: the rod's penalty contact constants.
+      gravity: (3,) m/s^2.
+      weights: reward weights.
+    """
+
+    ranges: Ranges
+    rod_unit: RodParams
+    rest_rod: RodState
+    tendon_offsets: jax.Array
+    tendon_anchors: jax.Array
+    tendon_rest_length: jax.Array
+    max_pull: jax.Array
+    spool_speed: jax.Array
+    kp: jax.Array
+    ki: jax.Array
+    kd: jax.Array
+    workspace_lo: jax.Array
+    workspace_hi: jax.Array
+    base_speed: jax.Array
+    base_start: jax.Array
+    base_directors: jax.Array
+    region_lo: jax.Array
+    region_hi: jax.Array
+    clearance: jax.Array
+    lift_height: jax.Array
+    contact_threshold: jax.Array
+    contact: rod.ContactParams
+    gravity: jax.Array
+    weights: rewards.RewardWeights
+
+
+@struct.dataclass
+class Drawn:
+    """The values drawn from the ranges for this episode, each ()."""
+
+    youngs_modulus: jax.Array
+    damping: jax.Array
+    tendon_stiffness: jax.Array
+
+
+@struct.dataclass
+class EnvState:
+    """State of one environment.
+
+    Attributes:
+      rod: the arm; base: base and PID; spool: reeled-in tendon lengths (2,) m;
+      spool_target: (2,) m; tension: last tendon tensions (2,) N.
+      obj: the object's pose and velocity; body: its sampled geometry and mass.
+      drawn: the episode's randomised physics.
+      step: control steps done in this episode, () int32.
+      visited: coverage grid, (cells^2,) bool.
+      encounter: touched yet, () bool; encounter_time: s (-1 before); encounter_location:
+        arc-length fraction of the first contact (-1 before).
+      contact_prev: (n,) bool elements in contact at the previous step.
+      best_enclosure: best wrap so far, turns; knocked: the object has fallen over.
+      hold_min_rise: lowest rise of the object during the hold, m (inf before).
+      lift_height0: base z at the start of the lift, m.
+    """
+
+    rod: RodState
+    base: base_mod.BaseState
+    spool: jax.Array
+    spool_target: jax.Array
+    tension: jax.Array
+    obj: objects.ObjectState
+    body: objects.ObjectBody
+    drawn: Drawn
+    step: jax.Array
+    visited: jax.Array
+    encounter: jax.Array
+    encounter_time: jax.Array
+    encounter_location: jax.Array
+    contact_prev: jax.Array
+    best_enclosure: jax.Array
+    knocked: jax.Array
+    hold_min_rise: jax.Array
+
+
+class _Acc(struct.PyTreeNode):
+    """Running sums over a control step's substeps."""
+
+    v_sum: jax.Array
+    v_sq: jax.Array
+
+
+def clean_action(action: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Non-finite entries replaced by 0 (and counted), the rest clipped to [-1, 1]."""
+    finite = jnp.isfinite(action)
+    return jnp.clip(jnp.where(finite, action, 0.0), -1.0, 1.0), jnp.sum(~finite).astype(jnp.int32)
+
+
+def _draw(key, ranges: Ranges) -> dict:
+    leaves = {name: getattr(ranges, name) for name in Ranges.__dataclass_fields__}
+    keys = jax.random.split(key, len(leaves))
+    return {name: lohi[0] + jax.random.uniform(k) * (lohi[1] - lohi[0])
+            for (name, lohi), k in zip(leaves.items(), keys)}
+
+
+def _rod_params(params: EnvParams, drawn: Drawn) -> RodParams:
+    unit = params.rod_unit
+    return unit.replace(shear_stiffness=unit.shear_stiffness * drawn.youngs_modulus,
+                        bend_stiffness=unit.bend_stiffness * drawn.youngs_modulus,
+                        damping=drawn.damping)
+
+
+def _ground() -> rod.Planes:
+    return rod.Planes(point=jnp.zeros((3, 1)), normal=jnp.array([[0.0], [0.0], [1.0]]),
+                      friction=jnp.array([ARM_GROUND_FRICTION]))
+
+
+def _cylinders(body: objects.ObjectBody, obj: objects.ObjectState) -> rod.Cylinders:
+    centre, axis, velocity, omega = objects.world_cylinders(body, obj)
+    k = body.parts.radius.shape[0]
+    return rod.Cylinders(center=centre, axis=axis, radius=body.parts.radius,
+                         half_length=body.parts.half_length,
+                         friction=jnp.broadcast_to(body.friction, (k,)),
+                         velocity=velocity, omega=omega)
+
+
+@dataclass(frozen=True)
+class BlindGraspEnv:
+    """The blind-grasp env built from an `ArmEnvConfig` (static sizes and rates)."""
+
+    config: ArmEnvConfig
+
+    # ---- static sizes -------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return imu.OBS_SIZE
+
+    @property
+    def action_size(self) -> int:
+        return 4
+
+    @property
+    def n_elem(self) -> int:
+        return self.config.arm.n_elem
+
+    @property
+    def imu_elements(self) -> tuple[int, ...]:
+        return imu.sensor_elements(self.config.sensors.imu_fractions, self.n_elem)
+
+    @property
+    def dt(self) -> float:
+        return self.config.task.dt
+
+    @property
+    def default_params(self) -> EnvParams:
+        return _default_params(self.config)
+
+    # ---- reset ---------------------------------------------------------------------------
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
+        """A new episode: the arm hanging at rest (cached), the object at a sampled place.
+
+        Args:
+          key: PRNG key of this env (same key, same episode).
+          params: EnvParams (one env's; vmap both for a batch).
+        Returns:
+          (observation (36,) float32, state).
+        """
+        cfg = self.config
+        k_draw, k_xy, k_yaw = jax.random.split(key, 3)
+        d = _draw(k_draw, params.ranges)
+        body, com_h = objects.make_body(cfg.object.shape, d["object_radius"], d["object_height"],
+                                        d["object_mass"], d["object_friction"], d["ground_friction"])
+        # uniform in the region among the candidates clear of the hanging arm (rejection)
+        u = jax.random.uniform(k_xy, (PLACEMENT_TRIES, 2))
+        xy = params.region_lo + u * (params.region_hi - params.region_lo)
+        gap = jnp.linalg.norm(xy - params.base_start[:2], axis=1)
+        need = objects.footprint_radius(body) + cfg.arm.radius + params.clearance
+        ok = gap >= need
+        pick = jnp.where(jnp.any(ok), jnp.argmax(ok), jnp.argmax(gap))
+        yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2.0 * math.pi)
+        obj = objects.place(body, xy[pick], yaw, com_h)
+        gains = base_mod.PIDGains(params.kp, params.ki, params.kd)
+        b = base_mod.base_at(params.base_start, gains)
+        rod_state = params.rest_rod
+        origin, size = self._grid(params)
+        visited, _ = coverage.visit(jnp.zeros(cfg.coverage.cells**2, bool), rod_state.x[:2],
+                                    origin, size, cfg.coverage.cells)
+        n = self.n_elem
+        state = EnvState(
+            rod=rod_state, base=b, spool=jnp.zeros(2), spool_target=jnp.zeros(2),
+            tension=jnp.zeros(2), obj=obj, body=body,
+            drawn=Drawn(youngs_modulus=d["youngs_modulus"], damping=d["damping"],
+                        tendon_stiffness=d["tendon_stiffness"]),
+            step=jnp.zeros((), jnp.int32), visited=visited, encounter=jnp.zeros((), bool),
+            encounter_time=-jnp.ones(()), encounter_location=-jnp.ones(()),
+            contact_prev=jnp.zeros(n, bool), best_enclosure=jnp.zeros(()),
+            knocked=jnp.zeros((), bool), hold_min_rise=jnp.full((), jnp.inf))
+        # strong dtypes, so the state step returns has the same types (no retrace)
+        state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), state)
+        return imu.observation(rod_state, self.imu_elements), state
+
+    def _grid(self, params: EnvParams):
+        return coverage.grid_geometry(params.workspace_lo, params.workspace_hi,
+                                      self.config.coverage.margin, self.config.coverage.cells)
+
+    # ---- physics -------------------------------------------------------------------------
+    def _substep(self, params: EnvParams, rod_params: RodParams, state: EnvState, acc: _Acc):
+        dt = self.dt
+        half = 0.5 * dt
+        gains = base_mod.PIDGains(params.kp, params.ki, params.kd)
+        b_old = state.base
+        b_new = base_mod.pid_step(b_old, gains, dt)
+        pose = rod.BasePose(position=b_old.position, directors=params.base_directors,
+                            velocity=b_new.velocity, omega=jnp.zeros(3))
+        spool = tendons.servo_step(state.spool, state.spool_target, params.spool_speed, dt)
+        with jax.named_scope("tendons"):
+            mid = integrator.kinematic_half(state.rod, half)
+            base_mid = b_old.position + half * b_new.velocity
+            mid = mid.replace(x=mid.x.at[:, 0].set(base_mid))
+            lengths = tendons.path_lengths(mid, params.tendon_offsets, params.tendon_anchors,
+                                           base_mid, params.base_directors)
+            tension = tendons.tension(lengths, params.tendon_rest_length, spool,
+                                      state.drawn.tendon_stiffness)
+            f, tq = tendons.all_tendon_loads(mid, params.tendon_offsets, params.tendon_anchors,
+                                             base_mid, params.base_directors, tension)
+        obj_mid = objects.half_kinematic(state.obj, half)
+        scene = rod.Scene(params=rod_params, dt=jnp.asarray(dt), base=pose,
+                          loads=rod.Loads(element_forces=f, element_torques=tq),
+                          cylinders=_cylinders(state.body, obj_mid), planes=_ground(),
+                          contact=params.contact)
+        with jax.named_scope("rod"):
+            rod_state, info = rod.substep(scene, state.rod)
+        with jax.named_scope("object"):
+            f_arm, t_arm = objects.arm_wrench(state.body, obj_mid, *info.cylinder_reaction)
+            f_gr, t_gr = objects.ground_wrench(state.body, obj_mid, dt)
+            obj = objects.dynamic(state.body, obj_mid, f_arm + f_gr, t_arm + t_gr,
+                                  params.gravity, dt)
+            obj = objects.half_kinematic(obj, half)
+        v_rel = rod_state.v[:, -1] - b_new.velocity
+        acc = _Acc(v_sum=acc.v_sum + v_rel, v_sq=acc.v_sq + jnp.dot(v_rel, v_rel))
+        return state.replace(rod=rod_state, base=b_new, spool=spool, tension=tension, obj=obj), acc
+
+    def _sample(self, params, rod_params, state: EnvState, in_hold, visited):
+        """Privileged measures at the end of a chunk."""
+        cfg = self.config
+        forces = interaction.object_contact_forces(
+            rod_params, state.rod, _cylinders(state.body, state.obj), params.contact, self.dt)
+        origin, size = self._grid(params)
+        visited, _ = coverage.visit(visited, state.rod.x[:2], origin, size, cfg.coverage.cells)
+        rise = state.obj.position[2] - state.obj.height0
+        hold_min = jnp.where(in_hold, jnp.minimum(state.hold_min_rise, rise), state.hold_min_rise)
+        return state.replace(hold_min_rise=hold_min), visited, rm.norm(forces)
+
+    def _control_step(self, params: EnvParams, state: EnvState, action: jax.Array):
+        cfg = self.config
+        task = cfg.task
+        rod_params = _rod_params(params, state.drawn)
+        lifting = state.step >= task.task_steps
+        rise_steps = max(int(round(task.lift_time * task.control_hz)), 1)
+        k_lift = state.step - task.task_steps + 1
+        target = base_mod.move_target(state.base.target, action[2:], params.base_speed,
+                                      task.control_dt, params.workspace_lo, params.workspace_hi)
+        lift_z = params.base_start[2] + params.lift_height * jnp.clip(k_lift / rise_steps, 0.0, 1.0)
+        target = jnp.where(lifting, jnp.concatenate([state.base.target[:2], lift_z[None]]), target)
+        state = state.replace(base=state.base.replace(target=target),
+                              spool_target=tendons.spool_target(action[:2], params.max_pull))
+        in_hold = k_lift >= rise_steps
+        chunk = task.substeps // task.samples_per_step
+
+        def run_chunk(carry, _):
+            st, acc, visited, _ = carry
+            (st, acc), _ = jax.lax.scan(
+                lambda c, _: (self._substep(params, rod_params, c[0], c[1]), None),
+                (st, acc), None, length=chunk)
+            st, visited, force = self._sample(params, rod_params, st, in_hold, visited)
+            return (st, acc, visited, force), None
+
+        acc0 = _Acc(v_sum=jnp.zeros(3), v_sq=jnp.zeros(()))
+        carry0 = (state, acc0, state.visited, jnp.zeros(self.n_elem))
+        (state, acc, visited, force), _ = jax.lax.scan(run_chunk, carry0, None,
+                                                       length=task.samples_per_step)
+        # float32 Rodrigues updates let the directors drift from orthonormality by ~1e-8 per
+        # substep; one Newton step of the polar decomposition per control step undoes it
+        # (quadratic: an error of 1e-4 becomes 1e-8) and keeps the observation a rotation
+        q = state.rod.Q
+        q = 1.5 * q - 0.5 * rm.matmul(rm.matmul(q, rm.transpose(q)), q)
+        state = state.replace(rod=state.rod.replace(Q=q))
+        mean_v = acc.v_sum / task.substeps
+        tip_osc = jnp.sqrt(jnp.maximum(acc.v_sq / task.substeps - jnp.dot(mean_v, mean_v), 0.0))
+        return state, visited, force, tip_osc
+
+    # ---- step ----------------------------------------------------------------------------
+    def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
+        """One control step, auto-resetting at the end of an episode or on a blow-up.
+
+        Args:
+          key: PRNG key of this env for this step (used only by an auto-reset).
+          state: EnvState; action: (4,) in [-1, 1]: tendon 1, tendon 2, base x, base y.
+          params: EnvParams.
+        Returns:
+          (obs (36,) float32, state, reward () float32, terminated () bool,
+           truncated () bool, info: the contract's keys plus the privileged measures).
+        """
+        cfg = self.config
+        task = cfg.task
+        if not isinstance(action, jax.core.Tracer):
+            checked_action(action)  # outside jit a bad action is an error, not a silent zero
+        action = jnp.asarray(action, jnp.float32)
+        action, n_bad = clean_action(action)
+        prev = state
+        new, visited, force, tip_osc = self._control_step(params, state, action)
+        new_cells = jnp.sum(visited) - jnp.sum(prev.visited)
+        t_end = (prev.step + 1).astype(jnp.float32) * task.control_dt
+        contact = force > params.contact_threshold
+        touching = jnp.any(contact)
+        first = touching & ~prev.encounter
+        encounter = prev.encounter | touching
+        location = jnp.where(first, interaction.first_contact_location(force),
+                             prev.encounter_location)
+        enc_time = jnp.where(first, t_end, prev.encounter_time)
+        axis = objects.wrap_axis_world(new.body, new.obj)
+        reach = jnp.max(new.body.parts.radius) + cfg.arm.radius + WRAP_MARGIN
+        extent = jnp.max(jnp.abs(new.body.rim.T @ new.body.wrap_axis)) + cfg.arm.radius + WRAP_MARGIN
+        wrap = interaction.wrap_angle(new.rod.x, new.obj.position, axis, reach, extent)
+        enclosure = jnp.abs(wrap) / (2.0 * math.pi)
+        gain = jnp.maximum(enclosure - prev.best_enclosure, 0.0)
+        tilt_cos = objects.tilt_cosine(new.obj)
+        knocked_now = (tilt_cos < KNOCK_COS) & ~prev.knocked
+        done = new.step + 1 >= task.episode_steps
+        rise = new.obj.position[2] - new.obj.height0
+        half_h = 0.5 * params.lift_height
+        success = done & (rise >= half_h) & (new.hold_min_rise >= half_h)
+        w = params.weights
+        r_exp = rewards.exploration(w, new_cells, tip_osc)
+        r_grasp = rewards.grasp(w, contact, prev.contact_prev, force, gain, knocked_now, success)
+        blown = new.rod.blown_up | ~jnp.all(jnp.isfinite(new.obj.position)) | ~jnp.all(
+            jnp.isfinite(new.obj.velocity))
+        new = new.replace(
+            step=new.step + 1, visited=visited, encounter=encounter, encounter_time=enc_time,
+            encounter_location=location, contact_prev=contact,
+            best_enclosure=jnp.maximum(prev.best_enclosure, enclosure),
+            knocked=prev.knocked | knocked_now)
+        reward = w.exploration_scale * r_exp + w.grasp_scale * r_grasp
+        zero = jnp.zeros((), jnp.float32)
+        reward = jnp.where(blown, zero, reward)
+        r_exp = jnp.where(blown, zero, r_exp)
+        r_grasp = jnp.where(blown, zero, r_grasp)
+        terminated = done & ~blown
+        truncated = blown
+        obs_before = imu.observation(new.rod, self.imu_elements)
+        reset_obs, reset_state = self.reset(key, params)
+        end = terminated | truncated
+        obs = jnp.where(end, reset_obs, obs_before)
+        out_state = jax.tree.map(lambda a, b: jnp.where(end, a, b), reset_state, new)
+        info = {
+            "terminal_obs": obs_before,
+            "phase": encounter.astype(jnp.int32),
+            "reward_exploration": r_exp,
+            "reward_grasp": r_grasp,
+            "success": success & ~blown,
+            "encounter": encounter,
+            "coverage": coverage.fraction(visited),
+            "blowup": blown,
+            "nan_action": n_bad,
+            # privileged extras (never in obs)
+            "contact": contact,
+            "contact_force": force.astype(jnp.float32),
+            "encounter_time": enc_time.astype(jnp.float32),
+            "encounter_location": location.astype(jnp.float32),
+            "wrap_angle": wrap.astype(jnp.float32),
+            "enclosure": enclosure.astype(jnp.float32),
+            "tip_oscillation": tip_osc.astype(jnp.float32),
+            "object_rise": rise.astype(jnp.float32),
+            "object_tilt_cos": tilt_cos.astype(jnp.float32),
+            "knocked_over": new.knocked,
+            "lift_phase": prev.step >= task.task_steps,
+            "tension": new.tension.astype(jnp.float32),
+            "base_position": new.base.position.astype(jnp.float32),
+            "object_position": new.obj.position.astype(jnp.float32),
+            "episode_step": new.step,
+        }
+        return obs, out_state, reward.astype(jnp.float32), terminated, truncated, info
+
+
+def _range(value) -> jax.Array:
+    return jnp.asarray(_as_range(value), jnp.float32)
+
+
+def _settle(params: RodParams, state: RodState, dt: float, n_substeps: int) -> RodState:
+    """The arm hanging under gravity, run to rest once with heavy damping (cached by callers)."""
+    base = rod.base_at_rest(state)
+    heavy = params.replace(damping=jnp.asarray(SETTLE_DAMPING, params.damping.dtype))
+    scene = rod.Scene(params=heavy, dt=jnp.asarray(dt), base=base, planes=_ground(),
+                      contact=rod.default_contact())
+    settled, _ = jax.jit(rod.advance, static_argnums=2)(scene, state, n_substeps)
+    zeros_v, zeros_w = jnp.zeros_like(settled.v), jnp.zeros_like(settled.omega)
+    return settled.replace(v=zeros_v, omega=zeros_w, t=jnp.zeros_like(settled.t))
+
+
+_PARAMS_CACHE: dict = {}
+
+
+def _default_params(cfg: ArmEnvConfig) -> EnvParams:
+    """EnvParams of a config (the rest state is simulated once per config and cached)."""
+    if cfg in _PARAMS_CACHE:
+        return _PARAMS_CACHE[cfg]
+    arm, td, bc, task = cfg.arm, cfg.tendons, cfg.base, cfg.task
+    start = (bc.start[0], bc.start[1], arm.base_height)
+    e_lo, e_hi = _as_range(arm.youngs_modulus)
+    e_mid = 0.5 * (e_lo + e_hi)
+    ratio = arm.shear_ratio()
+    d_lo, d_hi = _as_range(arm.damping)
+    rod_nominal, straight = rod.straight_rod(arm.n_elem, arm.length, arm.radius, arm.density,
+                                             e_mid, ratio * e_mid, base=start,
+                                             damping=0.5 * (d_lo + d_hi))
+    rod_unit, _ = rod.straight_rod(arm.n_elem, arm.length, arm.radius, arm.density, 1.0, ratio,
+                                   base=start)
+    rest = _settle(rod_nominal, straight, task.dt, int(round(task.settle_time / task.dt)))
+    offsets, anchors = tendons.routing_offsets(td.routing, arm.n_elem, arm.length, td.offset,
+                                               td.turns, td.phase_deg)
+    offsets, anchors = jnp.asarray(offsets, jnp.float32), jnp.asarray(anchors, jnp.float32)
+    directors = straight.Q[:, :, 0]
+    rest_len = tendons.path_lengths(rest, offsets, anchors, jnp.asarray(start, jnp.float32),
+                                    directors) + td.slack
+    gains = base_mod.design_gains(bc.settling_time, bc.overshoot, bc.integral_pole_ratio)
+    o = cfg.object
+    f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    params = EnvParams(
+        ranges=Ranges(youngs_modulus=_range(arm.youngs_modulus), damping=_range(arm.damping),
+                      tendon_stiffness=_range(td.stiffness), object_radius=_range(o.radius),
+                      object_height=_range(o.height), object_mass=_range(o.mass),
+                      object_friction=_range(o.friction),
+                      ground_friction=_range(o.ground_friction)),
+        rod_unit=rod_unit, rest_rod=rest, tendon_offsets=offsets, tendon_anchors=anchors,
+        tendon_rest_length=rest_len, max_pull=f32(td.max_pull), spool_speed=f32(td.speed),
+        kp=f32(gains.kp), ki=f32(gains.ki), kd=f32(gains.kd),
+        workspace_lo=f32([bc.workspace_x[0], bc.workspace_y[0]]),
+        workspace_hi=f32([bc.workspace_x[1], bc.workspace_y[1]]),
+        base_speed=f32(bc.speed), base_start=f32(start), base_directors=directors,
+        region_lo=f32([o.region_x[0], o.region_y[0]]), region_hi=f32([o.region_x[1], o.region_y[1]]),
+        clearance=f32(o.clearance), lift_height=f32(task.lift_height),
+        contact_threshold=f32(task.contact_threshold), contact=rod.default_contact(),
+        gravity=f32([0.0, 0.0, -9.81]), weights=rewards.weights_from_config(cfg.rewards))
+    _PARAMS_CACHE[cfg] = params
+    return params
+
+
+def checked_action(action) -> np.ndarray:
+    """An action checked outside jit: (4,) finite numbers, else ValueError (inside jit a
+    non-finite entry is replaced by 0 and counted in info["nan_action"] instead)."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape[-1:] != (4,):
+        raise ValueError(f"an action is 4 numbers (tendon 1, tendon 2, base x, base y), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"non-finite action {a.tolist()}")
+    return a
+
+
+def make_env(config: ArmEnvConfig | None = None) -> BlindGraspEnv:
+    """The env of a config (the default config when None)."""
+    return BlindGraspEnv(config or ArmEnvConfig())
