@@ -13,12 +13,19 @@ d3 and `Q @ v_world` gives material-frame components.
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
-# below this squared angle the Taylor polynomials are exact to float64 round-off (next term
-# ~ theta^8 / 9! < 3e-14 for theta^2 < 1e-2), and they avoid sin, cos and atan2 entirely
-_SMALL_ANGLE_SQ = 1e-2
+# Rotations use Taylor polynomials (no sin, cos, atan2 or sqrt) when every angle in the
+# array is small enough for them to be exact to round-off, chosen with one `lax.cond` on the
+# largest angle: on the batch-minor layout that is a real branch, so the transcendental path
+# costs nothing in the usual case (per-substep rotations are ~1e-3 rad, neighbouring
+# elements of a tightly wrapped arm ~0.4 rad). Under `vmap` the cond becomes a select and
+# both paths run, which is still correct.
+_EXP_POLY_MAX_SQ = 0.25  # t^2 below this: the 7-term series err < 1e-15 (t^14 / 14!)
+_LOG_POLY_MAX_SQ = {4: 0.25, 8: 0.01}  # sin^2 t below this: 10-term asin(s)/s err < 2e-8 / 1e-20
 
 
 def dot(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -71,22 +78,40 @@ def transpose(m: jax.Array) -> jax.Array:
     return jnp.swapaxes(m, 0, 1)
 
 
+def _series(x: jax.Array, coefficients) -> jax.Array:
+    """sum_k c_k x^k by Horner's rule."""
+    out = jnp.full_like(x, coefficients[-1])
+    for c in coefficients[-2::-1]:
+        out = out * x + c
+    return out
+
+
+_COS = [(-1.0) ** k / math.factorial(2 * k) for k in range(8)]
+_SINC = [(-1.0) ** k / math.factorial(2 * k + 1) for k in range(8)]
+_COSC = [(-1.0) ** k / math.factorial(2 * k + 2) for k in range(8)]
+_ASINC = [math.factorial(2 * k) / (4**k * math.factorial(k) ** 2 * (2 * k + 1)) for k in range(11)]
+
+
 def _exp_coefficients(theta_sq: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """cos(t), sin(t)/t and (1 - cos t)/t^2 as functions of t^2, safe at t = 0."""
-    small = theta_sq < _SMALL_ANGLE_SQ
-    t2 = theta_sq
-    cos_poly = 1.0 - t2 / 2.0 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0))
-    sinc_poly = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0))
-    cosc_poly = 0.5 - t2 / 24.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0))
-    # the inner where keeps the exact branch's division away from theta = 0 (NaN gradients)
-    t2_safe = jnp.where(small, 1.0, t2)
-    t = jnp.sqrt(t2_safe)
-    cos_exact = jnp.cos(t)
-    return (
-        jnp.where(small, cos_poly, cos_exact),
-        jnp.where(small, sinc_poly, jnp.sin(t) / t),
-        jnp.where(small, cosc_poly, (1.0 - cos_exact) / t2_safe),
-    )
+
+    def series(t2):
+        return _series(t2, _COS), _series(t2, _SINC), _series(t2, _COSC)
+
+    def exact(t2):
+        small = t2 < _EXP_POLY_MAX_SQ
+        # the inner where keeps the exact branch's division away from t = 0 (NaN gradients)
+        t2_safe = jnp.where(small, 1.0, t2)
+        t = jnp.sqrt(t2_safe)
+        c = jnp.cos(t)
+        poly = series(t2)
+        return (
+            jnp.where(small, poly[0], c),
+            jnp.where(small, poly[1], jnp.sin(t) / t),
+            jnp.where(small, poly[2], (1.0 - c) / t2_safe),
+        )
+
+    return jax.lax.cond(jnp.max(theta_sq) < _EXP_POLY_MAX_SQ, series, exact, theta_sq)
 
 
 def rotation_matrix(theta: jax.Array) -> jax.Array:
@@ -142,15 +167,22 @@ def relative_rotation_vector(Q_next: jax.Array, Q_prev: jax.Array) -> jax.Array:
     vee = jnp.stack([entry(2, 1) - entry(1, 2), entry(0, 2) - entry(2, 0), entry(1, 0) - entry(0, 1)])
     sin_t_sq = 0.25 * dot(vee, vee)
     cos_t = 0.5 * (trace - 1.0)
-    small = (sin_t_sq < _SMALL_ANGLE_SQ) & (cos_t > 0.0)
-    # t / sin t as a series in sin^2 t (asin(s)/s), valid for t < pi/2
-    s2 = sin_t_sq
-    ratio_poly = 1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0 + s2 * 35.0 / 1152.0)))
-    sin_t = jnp.sqrt(jnp.where(small, 1.0, sin_t_sq))
-    # atan2 keeps full accuracy near t = 0 and t = pi, where acos of the trace does not
-    t = jnp.arctan2(sin_t, cos_t)
-    ratio_exact = t / jnp.where(sin_t < 1e-30, 1.0, sin_t)
-    ratio = jnp.where(small, ratio_poly, ratio_exact)
+    limit = _LOG_POLY_MAX_SQ[8 if vee.dtype == jnp.float64 else 4]
+
+    def series(sin_sq, cos):
+        # t / sin t = asin(s) / s as a series in s^2, valid for t < pi / 2
+        return _series(sin_sq, _ASINC)
+
+    def exact(sin_sq, cos):
+        small = (sin_sq < limit) & (cos > 0.0)
+        sin_t = jnp.sqrt(jnp.where(small, 1.0, sin_sq))
+        # atan2 keeps full accuracy near t = 0 and t = pi, where acos of the trace does not
+        t = jnp.arctan2(sin_t, cos)
+        ratio = t / jnp.where(sin_t < 1e-30, 1.0, sin_t)
+        return jnp.where(small, series(sin_sq, cos), ratio)
+
+    use_series = (jnp.max(sin_t_sq) < limit) & (jnp.min(cos_t) > 0.0)
+    ratio = jax.lax.cond(use_series, series, exact, sin_t_sq, cos_t)
     return -0.5 * ratio * vee
 
 

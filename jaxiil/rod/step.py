@@ -126,55 +126,86 @@ def _select(flag: jax.Array, on_true: RodState, on_false: RodState) -> RodState:
     return jax.tree.map(lambda a, b: jnp.where(flag, a, b), on_true, on_false)
 
 
+def _holds(scene: Scene):
+    """The functions that impose the clamp's pose and rates (chosen at trace time)."""
+    if scene.rigid_clamp:
+        return boundary.clamp_pose, boundary.clamp_rates
+    return boundary.clamp_node, boundary.clamp_node_rate
+
+
+def _drift(scene: Scene, state: RodState, tau, base_after: BasePose | None) -> RodState:
+    """Positions and directors advanced by tau at constant velocities, then the clamp."""
+    with jax.named_scope("drift"):
+        new = integrator.kinematic_half(state, tau)
+        if base_after is not None:
+            new = _holds(scene)[0](new, base_after)
+    return new
+
+
+def _kick(scene: Scene, state: RodState, base_mid: BasePose | None) -> tuple[RodState, StepInfo]:
+    """Velocities advanced by dt from the forces at the midpoint configuration `state`."""
+    forces, torques, geom, info = forces_and_torques(scene, state, base_mid)
+    with jax.named_scope("kick"):
+        new = integrator.dynamic(scene.params, state, forces, torques, geom.dilatation, scene.dt)
+        new = integrator.damp(scene.params, new, scene.dt)
+        if base_mid is not None:
+            new = _holds(scene)[1](new, base_mid)
+    return new, info
+
+
+def _freeze_if_bad(scene: Scene, old: RodState, new: RodState) -> RodState:
+    """Keep `old` (flagged) wherever `new` is non-finite or runaway; other rods untouched."""
+    bad = _is_bad(scene.params, new) | old.blown_up
+    return _select(bad, old, new).replace(blown_up=bad, t=new.t)
+
+
+def _base_after(scene: Scene, tau) -> BasePose | None:
+    return None if scene.base is None else boundary.advance_base(scene.base, tau)
+
+
 def substep(scene: Scene, state: RodState) -> tuple[RodState, StepInfo]:
-    """Advance the rod by one substep of position Verlet.
+    """Advance the rod by one substep of position Verlet (drift dt/2, kick dt, drift dt/2).
 
     A rod whose new state is non-finite or runaway keeps its previous state, with
     `blown_up` set; other rods in the batch are unaffected (every operation is per rod).
     """
-    dt, half = scene.dt, 0.5 * scene.dt
-    base_mid = base_end = None
-    if scene.base is not None:
-        base_mid = boundary.advance_base(scene.base, half)
-        base_end = boundary.advance_base(scene.base, dt)
-    if scene.rigid_clamp:
-        hold_pose, hold_rates = boundary.clamp_pose, boundary.clamp_rates
-    else:
-        hold_pose, hold_rates = boundary.clamp_node, boundary.clamp_node_rate
-    new = integrator.kinematic_half(state, half)
-    if base_mid is not None:
-        new = hold_pose(new, base_mid)
-    forces, torques, geom, info = forces_and_torques(scene, new, base_mid)
-    new = integrator.dynamic(scene.params, new, forces, torques, geom.dilatation, dt)
-    new = integrator.damp(scene.params, new, dt)
-    if base_mid is not None:
-        new = hold_rates(new, base_mid)
-    new = integrator.kinematic_half(new, half)
-    if base_end is not None:
-        new = hold_pose(new, base_end)
-    new = new.replace(t=state.t + dt)
-    bad = _is_bad(scene.params, new) | state.blown_up
-    new = _select(bad, state, new).replace(blown_up=bad, t=state.t + dt)
-    return new, info
+    half = 0.5 * scene.dt
+    base_mid = _base_after(scene, half)
+    mid = _drift(scene, state, half, base_mid)
+    mid, info = _kick(scene, mid, base_mid)
+    new = _drift(scene, mid, half, _base_after(scene, scene.dt))
+    return _freeze_if_bad(scene, state, new.replace(t=state.t + scene.dt)), info
 
 
 def advance(scene: Scene, state: RodState, n_substeps: int) -> tuple[RodState, StepInfo]:
-    """n_substeps substeps in a scan (the base moves at its velocity); info of the last one.
+    """n_substeps substeps (the base moving at its velocity); the info of the last one.
+
+    The closing half drift of one substep and the opening half drift of the next use the same
+    velocities, so they are merged into one full drift (exactly: rotations about one axis
+    compose by adding angles): the scan runs on midpoint states and pays for one rotation of
+    the directors per substep instead of two. The blow-up test runs once, at the end: a rod
+    that blew up anywhere inside is returned as it was at the start, flagged.
 
     The scan body is rematerialised (`jax.checkpoint`), so reverse-mode gradients through a
-    long advance store one state per substep rather than every intermediate of the forces.
+    long advance store one midpoint state per substep, not every intermediate of the forces.
     """
+    dt, half = scene.dt, 0.5 * scene.dt
+    base_mid = _base_after(scene, half)
+    mid = _drift(scene, state, half, base_mid)
 
     def body(carry, _):
-        st, sc = carry
-        st, info = substep(sc, st)
-        if sc.base is not None:
-            sc = sc.replace(base=boundary.advance_base(sc.base, sc.dt))
-        return (st, sc), info
+        mid, base_mid = carry
+        mid, _ = _kick(scene, mid, base_mid)
+        base_next = None if base_mid is None else boundary.advance_base(base_mid, dt)
+        return (_drift(scene, mid, dt, base_next), base_next), None
 
-    body = jax.checkpoint(body)
-    (state, _), infos = jax.lax.scan(body, (state, scene), None, length=n_substeps)
-    return state, jax.tree.map(lambda a: a[-1], infos)
+    (mid, base_mid), _ = jax.lax.scan(
+        jax.checkpoint(body), (mid, base_mid), None, length=n_substeps - 1
+    )
+    mid, info = _kick(scene, mid, base_mid)
+    new = _drift(scene, mid, half, _base_after(scene, n_substeps * dt))
+    new = new.replace(t=state.t + n_substeps * dt)
+    return _freeze_if_bad(scene, state, new), info
 
 
 def simulate(
