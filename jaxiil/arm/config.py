@@ -211,6 +211,12 @@ _POSITIVE = {
 
 
 def _number(where: str, value: Any) -> float:
+    if isinstance(value, str):
+        # YAML 1.1 (PyYAML) reads 1.0e6 without a sign in the exponent as a string
+        try:
+            value = float(value)
+        except ValueError:
+            raise InputError(f"{where}: expected a number, got {value!r}") from None
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f"{where}: expected a number, got {value!r}")
     if not math.isfinite(value):
