@@ -1,0 +1,161 @@
+"""Throughput of the blind-grasp env: control steps per second at several batch sizes.
+
+    python benchmarks/env_throughput.py                 # B in 1, 256, 1024, 4096
+    python benchmarks/env_throughput.py --quick         # B in 1, 8, 32 (a minute on 2 cores)
+    python benchmarks/env_throughput.py --json out.json
+
+Brax-style: each measured function is `jit(vmap(...))`, the first (compiling) call is timed
+apart from the measured ones, every result is `block_until_ready`-ed, and the device kind is
+printed. Besides the whole control step, the parts of its substeps are timed on their own, at
+the same batch size and the same number of calls a control step makes:
+
+- rod: the rod's substep without obstacles (internal forces, gravity, integration);
+- contact: the rod's substep with the object and the ground, minus `rod`;
+- tendons: midpoint configuration, path lengths, tensions and loads of both tendons;
+- object: the object's ground contact and rigid-body update;
+- sensors: observation and the privileged samples (contact per element, coverage, wrap);
+
+and their share of the whole step is reported (the rest is the glue: base, servo, rewards,
+auto-reset, the scans).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+
+from jaxiil import rod
+from jaxiil.arm import config as arm_config
+from jaxiil.arm import env as arm_env
+from jaxiil.arm import imu, interaction, objects, tendons
+from jaxiil.rod import integrator
+
+
+def _timed(fn, *args, repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        out = fn(*args)
+    jax.block_until_ready(out)
+    return compile_s, (time.perf_counter() - t0) / repeats
+
+
+def _batch(tree, n):
+    return jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), tree)
+
+
+def _parts(env, params, substeps, samples):
+    """Per-env functions each doing one control step's worth of one part."""
+
+    def rod_only(state):
+        rp = arm_env._rod_params(params, state.drawn)
+        scene = rod.Scene(params=rp, dt=jnp.asarray(env.dt), base=rod.base_at_rest(state.rod))
+        return rod.advance(scene, state.rod, substeps)[0].x
+
+    def rod_contact(state):
+        rp = arm_env._rod_params(params, state.drawn)
+        scene = rod.Scene(params=rp, dt=jnp.asarray(env.dt), base=rod.base_at_rest(state.rod),
+                          cylinders=arm_env._cylinders(state.body, state.obj),
+                          planes=arm_env._ground(), contact=params.contact)
+        return rod.advance(scene, state.rod, substeps)[0].x
+
+    def tendon_part(state):
+        def body(acc, _):
+            mid = integrator.kinematic_half(state.rod, 0.5 * env.dt)
+            lengths = tendons.path_lengths(mid, params.tendon_offsets, params.tendon_anchors,
+                                           params.base_start, params.base_directors)
+            tension = tendons.tension(lengths, params.tendon_rest_length, acc[:2], 1e4)
+            f, t = tendons.all_tendon_loads(mid, params.tendon_offsets, params.tendon_anchors,
+                                            params.base_start, params.base_directors, tension)
+            return acc + 1e-9 * (jnp.sum(f) + jnp.sum(t)), None
+
+        return jax.lax.scan(body, jnp.zeros(2), None, length=substeps)[0]
+
+    def object_part(state):
+        def body(obj, _):
+            mid = objects.half_kinematic(obj, 0.5 * env.dt)
+            f, t = objects.ground_wrench(state.body, mid, env.dt)
+            obj = objects.dynamic(state.body, mid, f, t, params.gravity, env.dt)
+            return objects.half_kinematic(obj, 0.5 * env.dt), None
+
+        return jax.lax.scan(body, state.obj, None, length=substeps)[0].position
+
+    def sensor_part(state):
+        def body(acc, _):
+            rp = arm_env._rod_params(params, state.drawn)
+            f = interaction.object_contact_forces(rp, state.rod, arm_env._cylinders(state.body, state.obj),
+                                                  params.contact, env.dt)
+            w = interaction.wrap_angle(state.rod.x, state.obj.position, jnp.array([0.0, 0.0, 1.0]),
+                                       0.06, 0.1)
+            return acc + jnp.sum(f) + w, None
+
+        s = jax.lax.scan(body, jnp.zeros(()), None, length=samples)[0]
+        return s + jnp.sum(imu.observation(state.rod, env.imu_elements))
+
+    return {"rod": rod_only, "rod+contact": rod_contact, "tendons": tendon_part,
+            "object": object_part, "sensors": sensor_part}
+
+
+def run(batches, repeats, cfg):
+    env = arm_env.make_env(cfg)
+    params = env.default_params
+    task = cfg.task
+    rows = []
+    for b in batches:
+        keys = jax.random.split(jax.random.PRNGKey(0), b)
+        pb = _batch(params, b)
+        _, states = jax.jit(jax.vmap(env.reset))(keys, pb)
+        actions = jax.random.uniform(jax.random.PRNGKey(1), (b, 4), minval=-1.0, maxval=1.0)
+        step = jax.jit(jax.vmap(env.step))
+        compile_s, step_s = _timed(lambda s: step(keys, s, actions, pb)[0], states,
+                                   repeats=repeats)
+        parts = {}
+        for name, fn in _parts(env, params, task.substeps, task.samples_per_step).items():
+            _, parts[name] = _timed(jax.jit(jax.vmap(fn)), states, repeats=repeats)
+        contact = max(parts["rod+contact"] - parts["rod"], 0.0)
+        shares = {"rod": parts["rod"] / step_s, "contact": contact / step_s,
+                  "tendons": parts["tendons"] / step_s, "object": parts["object"] / step_s,
+                  "sensors": parts["sensors"] / step_s}
+        rows.append({"batch": b, "compile_s": compile_s, "step_s": step_s,
+                     "control_steps_per_s": b / step_s,
+                     "substeps_per_s": b * task.substeps / step_s, "share": shares})
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small batches (1, 8, 32)")
+    parser.add_argument("--batches", type=int, nargs="*", help="batch sizes to measure")
+    parser.add_argument("--repeats", type=int, default=2, help="timed calls per measurement")
+    parser.add_argument("--config", help="arm config YAML (default: the built-in defaults)")
+    parser.add_argument("--json", help="write the results here as JSON")
+    args = parser.parse_args(argv)
+    batches = args.batches or ([1, 8, 32] if args.quick else [1, 256, 1024, 4096])
+    cfg = arm_config.load(args.config) if args.config else arm_config.ArmEnvConfig()
+    device = jax.devices()[0]
+    rows = run(batches, args.repeats, cfg)
+    print(f"device: {device.platform} {device.device_kind}  control {cfg.task.control_hz} Hz, "
+          f"{cfg.task.substeps} substeps of {cfg.task.dt} s, n_elem {cfg.arm.n_elem}")
+    print(f"{'B':>6} {'compile s':>10} {'step s':>9} {'ctrl steps/s':>13} {'substeps/s':>12} "
+          f"{'rod':>5} {'contact':>8} {'tendons':>8} {'object':>7} {'sensors':>8}")
+    for r in rows:
+        s = r["share"]
+        print(f"{r['batch']:>6} {r['compile_s']:>10.1f} {r['step_s']:>9.3f} "
+              f"{r['control_steps_per_s']:>13.1f} {r['substeps_per_s']:>12.3g} "
+              f"{s['rod']:>5.0%} {s['contact']:>8.0%} {s['tendons']:>8.0%} {s['object']:>7.0%} "
+              f"{s['sensors']:>8.0%}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"device": f"{device.platform} {device.device_kind}",
+                       "config": arm_config.to_dict(cfg), "rows": rows}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
