@@ -20,8 +20,10 @@ def grid_geometry(lo_xy, hi_xy, margin, cells: int) -> tuple[jax.Array, jax.Arra
 
 def cell_indices(points_xy: jax.Array, origin: jax.Array, size: jax.Array, cells: int) -> jax.Array:
     """Flat cell index of each point, (m,) int32; -1 for points outside the grid."""
-    ij = jnp.floor((points_xy - origin[:, None]) / size[:, None]).astype(jnp.int32)
-    inside = jnp.all((ij >= 0) & (ij < cells), axis=0)
+    u = (points_xy - origin[:, None]) / size[:, None]
+    inside = jnp.all((u >= 0.0) & (u <= cells), axis=0)
+    # a point on the grid's far edge belongs to the last cell
+    ij = jnp.minimum(jnp.floor(u).astype(jnp.int32), cells - 1)
     return jnp.where(inside, ij[0] * cells + ij[1], -1)
 
 
