@@ -1,9 +1,9 @@
 """Export a trained actor to the numpy policy file of docs/policy_format.md.
 
-`policy_arrays(params, network)` maps the flax actor parameters to the documented arrays:
-per GRU layer `w_x = [ir | iz | in]` kernels, `b_x` their biases, `w_h = [hr | hz | hn]` and
-`b_hn` (flax's GRUCell has a bias on `hn` only of the hidden-side gates, which is the `b_hn`
-inside `r * (.)` of the documented cell); `mlp{j}`, `mean`, `log_std` Dense layers as (w, b).
+`policy_arrays(params, network)` maps the flax actor parameters to the documented arrays: the
+actor's GRU layers (`jaxiil.agents.networks.GRUCell`) already hold `w_x`, `b_x`, `w_h`, `b_hn`
+in the documented layout (gates r, z, n); the `mlp{j}`, `mean`, `log_std` Dense layers become
+(w, b) = (kernel, bias).
 `export_policy(run_dir, out_path)` reads a run's newest checkpoint and writes the file with
 `jaxiil.deploy.policy_format.write_policy_npz` (checked, atomic).
 """
@@ -18,9 +18,6 @@ import numpy as np
 
 from jaxiil import __version__
 from jaxiil.errors import InputError
-
-_GATES_X = ("ir", "iz", "in")
-_GATES_H = ("hr", "hz", "hn")
 
 
 def policy_arrays(params: Any, network: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -41,11 +38,8 @@ def policy_arrays(params: Any, network: dict[str, Any]) -> dict[str, np.ndarray]
               "obs_scale": np.ones(obs_dim, np.float32)}
     for layer in range(len(network["gru_sizes"])):
         cell = p[f"gru{layer}"]
-        pre = f"actor/gru{layer}"
-        arrays[f"{pre}/w_x"] = f32(np.concatenate([cell[g]["kernel"] for g in _GATES_X], axis=1))
-        arrays[f"{pre}/b_x"] = f32(np.concatenate([cell[g]["bias"] for g in _GATES_X]))
-        arrays[f"{pre}/w_h"] = f32(np.concatenate([cell[g]["kernel"] for g in _GATES_H], axis=1))
-        arrays[f"{pre}/b_hn"] = f32(cell["hn"]["bias"])
+        for name in ("w_x", "b_x", "w_h", "b_hn"):
+            arrays[f"actor/gru{layer}/{name}"] = f32(cell[name])
     names = [f"mlp{j}" for j in range(len(network["mlp_hidden"]))] + ["mean", "log_std"]
     for name in names:
         arrays[f"actor/{name}/w"] = f32(p[name]["kernel"])

@@ -1,7 +1,7 @@
 """Recurrent SAC losses and the IIL actor objective (paper Eq. 1-3).
 
-`make_losses(nets, cfg, stage)` returns pure closures, each `(params, ..., batch, key) ->
-(loss, metrics)`:
+`make_losses(nets, cfg, stage)` returns `prepare` (everything without gradient, in one fused
+pass) and pure loss closures, each `(params, ..., batch, key) -> (loss, metrics)`:
 
 - `critic_loss`: twin-Q Bellman regression (Haarnoja et al. 2018) with target critics and the
   entropy-regularised target `r + gamma (1 - terminated) (min_i Q'_i(h'_{t+1}, a') - alpha log pi)`.
@@ -11,8 +11,9 @@
 - `alpha_loss`: temperature regression towards the target entropy `-scale * act_dim`.
 
 Every network is unrolled along the sampled window from the window's stored recurrent state:
-the first `burn_in` steps under `stop_gradient` (R2D2), then the trained steps with
-backpropagation through time. The recurrent state that follows step t on the next observation,
+the first `burn_in` steps under `stop_gradient` (R2D2, in `prepare`), then the trained steps
+with backpropagation through time. The actor loss uses the critics from before the update (as
+Brax's SAC does), so their encodings come from the same no-gradient pass. The recurrent state that follows step t on the next observation,
 `h'_{t+1} = f(x_{t+1}, h_t)`, is one extra cell step on `next_obs` (= info["terminal_obs"]), so a
 truncated episode bootstraps from its true last observation, not from the reset one.
 """
@@ -29,7 +30,7 @@ from flax import struct
 
 from jaxiil.agents import distributions
 from jaxiil.agents.config import TrainConfig
-from jaxiil.agents.networks import Networks, RecurrentState, unroll
+from jaxiil.agents.networks import Networks, RecurrentState, reset_carry, unroll
 from jaxiil.agents.replay import Transition
 
 Metrics = dict[str, jax.Array]
@@ -108,30 +109,95 @@ def unroll_window(step: Callable, params: Any, carry: Any, batch: Batch, burn_in
     return carries, ys
 
 
+@struct.dataclass
+class Precomputed:
+    """What the losses need without gradient, from one fused pass over the window.
+
+    Computed by `prepare` with the parameters before the update, all under stop_gradient.
+    Leaves are (T, B, ...) over the trained steps unless noted.
+
+    Attributes:
+        actor_in, critic_in: actor and online-critic carries entering the first trained step
+            (after the burn-in), leaves (B, ...).
+        next_mean, next_log_std: (T, B, act_dim) the actor on the next observation.
+        next_target_feature: (T, B, 2, F) the target critics' encoding of the next observation.
+        critic_feature: (T, B, 2, F) the online critics' encoding (for the actor loss).
+        reference_mean: (T, B, act_dim) the frozen reference's pre-squash mean (iil stage).
+    """
+
+    actor_in: Any
+    critic_in: Any
+    next_mean: jax.Array
+    next_log_std: jax.Array
+    next_target_feature: jax.Array
+    critic_feature: jax.Array
+    reference_mean: jax.Array
+
+
 def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable, ...]:
-    """The critic, actor and temperature losses of one stage ("exploration" or "iil")."""
+    """The losses of one stage ("exploration" or "iil").
+
+    Returns:
+        prepare(actor, critic, target_critic, reference, batch) -> Precomputed;
+        critic_loss(critic, pre, log_alpha, batch, key) -> (loss, metrics);
+        actor_loss(actor, critic, pre, log_alpha, batch, masks, key) -> (loss, (metrics, logp));
+        alpha_loss(log_alpha, logp, m_grasp) -> (loss, metrics).
+    """
     burn = cfg.replay.burn_in
     gamma = cfg.sac.gamma
     target_entropy = -cfg.sac.target_entropy_scale * nets.act_dim
     iil_stage = stage == "iil"
     w_exp, w_grasp = cfg.iil.exploration_weight, cfg.iil.grasp_weight
 
-    def critic_loss(critic_params, target_params, actor_params, log_alpha, batch: Batch, key):
-        alpha = jnp.exp(log_alpha)
-        _, feat = unroll_window(nets.critic_encode, critic_params, batch.start.critic, batch, burn)
-        q = nets.critic_q(critic_params, feat, batch.actions)  # (T, B, 2)
+    def prepare(actor_params, critic_params, target_params, reference_params, batch: Batch):
+        # one scan runs every network that needs no gradient (the burn-in of the trained ones
+        # included): far fewer scans to compile and run than one unroll per network and loss
+        actor_params, critic_params, target_params, reference_params = jax.lax.stop_gradient(
+            (actor_params, critic_params, target_params, reference_params))
+        start = batch.start
 
-        # the bootstrap: target critics and the current actor, one step on the next observation
-        t_carries, _ = unroll_window(nets.critic_encode, target_params, batch.start.critic,
-                                     batch, burn)
-        _, next_feat = nets.critic_encode(target_params, t_carries, batch.next_xs)
-        a_carries, _ = unroll_window(nets.actor_step, actor_params, batch.start.actor, batch, burn)
-        _, (next_mean, next_log_std) = nets.actor_step(actor_params, a_carries, batch.next_xs)
-        next_action, next_logp = distributions.sample(key, next_mean, next_log_std)
-        next_q = jnp.min(nets.critic_q(target_params, next_feat, next_action), axis=-1)
+        def step(carry, inp):
+            x, reset = inp
+            a, c, t, r = (reset_carry(h, reset) for h in carry)
+            a, _ = nets.actor_step(actor_params, a, x)
+            c, feature = nets.critic_encode(critic_params, c, x)
+            t, _ = nets.critic_encode(target_params, t, x)
+            ref_mean = jnp.zeros(x.shape[:-1] + (nets.act_dim,))
+            if iil_stage:
+                r, (ref_mean, _) = nets.actor_step(reference_params, r, x)
+            return (a, c, t, r), (a, c, t, feature, ref_mean)
+
+        init = (start.actor, start.critic, start.critic, start.reference)
+        _, (a_seq, c_seq, t_seq, feature, ref_mean) = jax.lax.scan(
+            step, init, (batch.xs, batch.resets))
+        if burn:
+            entering = jax.tree.map(lambda x: x[burn - 1], (a_seq, c_seq))
+        else:
+            entering = (start.actor, start.critic)
+        trained = lambda x: x[burn:]  # noqa: E731
+        a_seq, t_seq = jax.tree.map(trained, (a_seq, t_seq))
+        # the state after step t on the next observation of the same episode: one more step
+        _, (next_mean, next_log_std) = nets.actor_step(actor_params, a_seq, batch.next_xs)
+        _, next_feature = nets.critic_encode(target_params, t_seq, batch.next_xs)
+        return jax.lax.stop_gradient(Precomputed(
+            actor_in=entering[0], critic_in=entering[1], next_mean=next_mean,
+            next_log_std=next_log_std, next_target_feature=next_feature,
+            critic_feature=trained(feature), reference_mean=trained(ref_mean)))
+
+    def trained_unroll(step, params, carry, batch: Batch):
+        _, _, ys = unroll(partial(step, params), carry, batch.xs[burn:], batch.resets[burn:])
+        return ys
+
+    def critic_loss(critic_params, target_params, pre: Precomputed, log_alpha, batch: Batch,
+                    key):
+        alpha = jnp.exp(log_alpha)
+        feature = trained_unroll(nets.critic_encode, critic_params, pre.critic_in, batch)
+        q = nets.critic_q(critic_params, feature, batch.actions)  # (T, B, 2)
+        next_action, next_logp = distributions.sample(key, pre.next_mean, pre.next_log_std)
+        next_q = jnp.min(nets.critic_q(target_params, pre.next_target_feature, next_action),
+                         axis=-1)
         target = batch.rewards + gamma * (1.0 - batch.terminated) * (next_q - alpha * next_logp)
         target = jax.lax.stop_gradient(target)
-
         err = jnp.square(q - target[..., None]).sum(-1)  # sum over the twins
         loss = 0.5 * masked_mean(err, batch.valid)
         return loss, {
@@ -140,25 +206,21 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             "target_q": masked_mean(target, batch.valid),
         }
 
-    def actor_loss(actor_params, critic_params, log_alpha, reference_params, batch: Batch,
+    def actor_loss(actor_params, critic_params, pre: Precomputed, log_alpha, batch: Batch,
                    masks: tuple[jax.Array, jax.Array], key):
         m_exp, m_grasp = masks
         alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
-        _, (mean, log_std) = unroll_window(nets.actor_step, actor_params, batch.start.actor,
-                                           batch, burn)
+        mean, log_std = trained_unroll(nets.actor_step, actor_params, pre.actor_in, batch)
         action, logp = distributions.sample(key, mean, log_std)
-        critic_params = jax.lax.stop_gradient(critic_params)
-        _, feat = unroll_window(nets.critic_encode, critic_params, batch.start.critic, batch, burn)
-        q = jnp.min(nets.critic_q(critic_params, feat, action), axis=-1)
+        # the critics as they were before this update (their encodings come from `prepare`)
+        q = jnp.min(nets.critic_q(jax.lax.stop_gradient(critic_params), pre.critic_feature,
+                                  action), axis=-1)
         l_grasp = alpha * logp - q  # Eq. 3
         grasp = masked_mean(l_grasp, m_grasp)
         metrics = {"actor_grasp_loss": grasp, "entropy": -masked_mean(logp, m_grasp)}
         loss = w_grasp * grasp
         if iil_stage:
-            _, (ref_mean, _) = unroll_window(nets.actor_step,
-                                             jax.lax.stop_gradient(reference_params),
-                                             batch.start.reference, batch, burn)
-            diff = distributions.mode(mean) - jax.lax.stop_gradient(distributions.mode(ref_mean))
+            diff = distributions.mode(mean) - distributions.mode(pre.reference_mean)
             l_exp = jnp.mean(jnp.square(diff), axis=-1)  # Eq. 2: |.|^2 / N_a
             exp = masked_mean(l_exp, m_exp)
             loss = loss + w_exp * exp
@@ -172,4 +234,4 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         loss = masked_mean(alpha * (-logp - target_entropy), m_grasp)
         return loss, {"alpha_loss": loss, "alpha": alpha}
 
-    return critic_loss, actor_loss, alpha_loss
+    return prepare, critic_loss, actor_loss, alpha_loss

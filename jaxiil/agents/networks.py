@@ -1,7 +1,8 @@
 """The recurrent actor (the IIP) and the twin recurrent critics.
 
 Actor (paper, "Interaction inferential policy"): a stack of GRU layers `h_k = f(x_k, h_{k-1})`
-(flax.linen.GRUCell, the cell of docs/policy_format.md, gate order r, z, n), then an MLP head on
+(`GRUCell`: flax.linen.GRUCell's cell with stacked gates, the cell of docs/policy_format.md,
+gate order r, z, n; tests/agents/test_networks.py checks it against flax's), then an MLP head on
 the last layer's state giving the mean and log-std of a tanh-squashed Gaussian. With no GRU
 layers the actor is a plain MLP on the current input (the feedforward baseline).
 
@@ -38,6 +39,42 @@ _ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
 }
 
 
+def _stacked_orthogonal(key, shape, dtype=jnp.float32):
+    """(H, 3H): one orthogonal (H, H) block per gate, as flax's GRUCell initialises its hn, hr, hz."""
+    h = shape[0]
+    keys = jax.random.split(key, 3)
+    return jnp.concatenate([nn.initializers.orthogonal()(k, (h, h), dtype) for k in keys], axis=1)
+
+
+class GRUCell(nn.Module):
+    """The cell of flax.linen.GRUCell with its gate weights stacked in the order r, z, n.
+
+    Parameters are exactly the arrays of docs/policy_format.md: `w_x` (D, 3H), `b_x` (3H,),
+    `w_h` (H, 3H), `b_hn` (H,). Stacking makes a step two matmuls instead of flax's six small
+    ones, which is what a CPU spends its time on in a recurrent update (benchmarks/).
+
+        r = sigmoid(gx_r + gh_r); z = sigmoid(gx_z + gh_z); n = tanh(gx_n + r * (gh_n + b_hn))
+        h' = (1 - z) * n + z * h,      gx = x w_x + b_x,  gh = h w_h
+    """
+
+    features: int
+
+    @nn.compact
+    def __call__(self, h: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+        size = self.features
+        w_x = self.param("w_x", nn.initializers.lecun_normal(), (x.shape[-1], 3 * size))
+        b_x = self.param("b_x", nn.initializers.zeros_init(), (3 * size,))
+        w_h = self.param("w_h", _stacked_orthogonal, (size, 3 * size))
+        b_hn = self.param("b_hn", nn.initializers.zeros_init(), (size,))
+        gx = x @ w_x + b_x
+        gh = h @ w_h
+        r = jax.nn.sigmoid(gx[..., :size] + gh[..., :size])
+        z = jax.nn.sigmoid(gx[..., size:2 * size] + gh[..., size:2 * size])
+        n = jnp.tanh(gx[..., 2 * size:] + r * (gh[..., 2 * size:] + b_hn))
+        h = (1.0 - z) * n + z * h
+        return h, h
+
+
 class Actor(nn.Module):
     """One control step of the actor: `(carry, x) -> (carry', (mean, log_std))`.
 
@@ -55,7 +92,7 @@ class Actor(nn.Module):
     def __call__(self, carry: Carry, x: jax.Array) -> tuple[Carry, tuple[jax.Array, jax.Array]]:
         new_carry = []
         for layer, size in enumerate(self.gru_sizes):
-            h, x = nn.GRUCell(size, name=f"gru{layer}")(carry[layer], x)
+            h, x = GRUCell(size, name=f"gru{layer}")(carry[layer], x)
             new_carry.append(h)
         act = _ACTIVATIONS[self.activation]
         for j, size in enumerate(self.mlp_hidden):
@@ -74,7 +111,7 @@ class Critic(nn.Module):
     activation: str = "relu"
 
     def setup(self) -> None:
-        self.cells = [nn.GRUCell(size) for size in self.gru_sizes]
+        self.cells = [GRUCell(size) for size in self.gru_sizes]
         self.layers = [nn.Dense(size) for size in self.mlp_hidden]
         self.out = nn.Dense(1)
 

@@ -241,7 +241,7 @@ def collect(ctx: Context, learner: LearnerState, reference_params: Any, collecto
     return collector, transitions, stats
 
 
-def _collect_sequences(ctx: Context, state: TrainState, key: jax.Array, mode: str):
+def collect_sequences(ctx: Context, state: TrainState, key: jax.Array, mode: str):
     """Collect one iteration and cut it into one stored sequence per env.
 
     A sequence is the previous tail (burn_in steps) followed by the T new steps; its start state
@@ -272,22 +272,27 @@ def _collect_sequences(ctx: Context, state: TrainState, key: jax.Array, mode: st
 def sgd_step(ctx: Context, learner: LearnerState, reference_params: Any, batch, key: jax.Array):
     """One gradient update of critics, actor and temperature on a batch; then the targets.
 
+    The three losses share one no-gradient pass (`prepare`) with the parameters before the
+    update; the actor loss therefore sees the critics before their update (as in Brax's SAC).
+
     Returns:
         the updated LearnerState and the update's metrics (scalars).
     """
-    critic_loss, actor_loss, alpha_loss = ctx.losses
+    prepare, critic_loss, actor_loss, alpha_loss = ctx.losses
     k_mask, k_critic, k_actor = jax.random.split(key, 3)
     share = iil.exploration_share(ctx.cfg.iil, learner.updates)
     masks = iil.assign(k_mask, batch.phase, batch.valid, share, ctx.stage == "iil")
+    pre = prepare(learner.actor_params, learner.critic_params, learner.target_critic_params,
+                  reference_params, batch)
 
     (_, c_metrics), grads = jax.value_and_grad(critic_loss, has_aux=True)(
-        learner.critic_params, learner.target_critic_params, learner.actor_params,
-        learner.log_alpha, batch, k_critic)
+        learner.critic_params, learner.target_critic_params, pre, learner.log_alpha, batch,
+        k_critic)
     upd, critic_opt = ctx.critic_tx.update(grads, learner.critic_opt, learner.critic_params)
     critic_params = optax.apply_updates(learner.critic_params, upd)
 
     (_, (a_metrics, logp)), grads = jax.value_and_grad(actor_loss, has_aux=True)(
-        learner.actor_params, critic_params, learner.log_alpha, reference_params, batch, masks,
+        learner.actor_params, learner.critic_params, pre, learner.log_alpha, batch, masks,
         k_actor)
     upd, actor_opt = ctx.actor_tx.update(grads, learner.actor_opt, learner.actor_params)
     actor_params = optax.apply_updates(learner.actor_params, upd)
@@ -314,10 +319,12 @@ def _episode_metrics(stats: EpisodeStats) -> Metrics:
             "coverage": nan_if_none(stats.coverage), "episode_length": nan_if_none(stats.length)}
 
 
-def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
-    """One iteration: collect, store, `updates_per_iter` sgd steps (all inside one jit)."""
-    key, k_collect, k_update = jax.random.split(state.key, 3)
-    state, stats = _collect_sequences(ctx, state, k_collect, "sample")
+def update_many(ctx: Context, state: TrainState, key: jax.Array) -> tuple[LearnerState, Metrics]:
+    """`updates_per_iter` sgd steps (lax.scan), each on a fresh batch sampled from the buffer.
+
+    Returns:
+        the new LearnerState and the metrics averaged over the updates.
+    """
     cfg = ctx.cfg
 
     def update(learner, k):
@@ -327,8 +334,15 @@ def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
         return sgd_step(ctx, learner, state.reference_params, batch, k_sgd)
 
     learner, metrics = jax.lax.scan(update, state.learner,
-                                    jax.random.split(k_update, cfg.loop.updates_per_iter))
-    metrics = jax.tree.map(jnp.mean, metrics)
+                                    jax.random.split(key, cfg.loop.updates_per_iter))
+    return learner, jax.tree.map(jnp.mean, metrics)
+
+
+def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
+    """One iteration: collect, store, `updates_per_iter` sgd steps (all inside one jit)."""
+    key, k_collect, k_update = jax.random.split(state.key, 3)
+    state, stats = collect_sequences(ctx, state, k_collect, "sample")
+    learner, metrics = update_many(ctx, state, k_update)
     state = state.replace(learner=learner, key=key, iteration=state.iteration + 1)
     return state, {**metrics, **_episode_metrics(stats)}
 
@@ -336,7 +350,7 @@ def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
 def warmup_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
     """One warm-up iteration: uniform random actions, stored; no update."""
     key, k_collect = jax.random.split(state.key)
-    state, stats = _collect_sequences(ctx, state, k_collect, "random")
+    state, stats = collect_sequences(ctx, state, k_collect, "random")
     state = state.replace(key=key, iteration=state.iteration + 1)
     return state, _episode_metrics(stats)
 

@@ -1,13 +1,14 @@
 from __future__ import annotations
 
 import chex
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxiil.agents import distributions
 from jaxiil.agents.config import NetworkConfig
-from jaxiil.agents.networks import Networks, unroll
+from jaxiil.agents.networks import GRUCell, Networks, unroll
 
 
 def _nets(gru=(8, 6), critic_gru=(5,), prev_action=False):
@@ -20,24 +21,33 @@ def _sigmoid(x):
     return 1.0 / (1.0 + np.exp(-x))
 
 
-def test_gru_layer_is_the_cell_of_policy_format():
-    """The documented equations (gate order r, z, n; b_hn inside r * (.)) on flax's params."""
-    nets = _nets(gru=(8,))
-    params = nets.init_actor(jax.random.key(0))
-    p = jax.tree.map(np.asarray, params["params"]["gru0"])
-    w_x = np.concatenate([p[g]["kernel"] for g in ("ir", "iz", "in")], axis=1)
-    b_x = np.concatenate([p[g]["bias"] for g in ("ir", "iz", "in")])
-    w_h = np.concatenate([p[g]["kernel"] for g in ("hr", "hz", "hn")], axis=1)
-    b_hn = p["hn"]["bias"]
+def test_gru_cell_is_flax_grucell_and_the_documented_equations():
+    """Our stacked cell equals flax.linen.GRUCell given the same weights, and the equations of
+    docs/policy_format.md (gate order r, z, n; b_hn inside r * (.))."""
+    size, d = 8, 3
+    params = GRUCell(size).init(jax.random.key(0), jnp.zeros(size), jnp.zeros(d))["params"]
+    p = jax.tree.map(np.asarray, params)
+    w_x, b_x, w_h, b_hn = p["w_x"], p["b_x"], p["w_h"], p["b_hn"]
     rng = np.random.default_rng(0)
-    x, h = rng.normal(size=3).astype(np.float32), rng.normal(size=8).astype(np.float32)
+    x, h = rng.normal(size=(4, d)).astype(np.float32), rng.normal(size=(4, size)).astype(np.float32)
+    ours, _ = GRUCell(size).apply({"params": params}, jnp.asarray(h), jnp.asarray(x))
+
     gx, gh = x @ w_x + b_x, h @ w_h
-    r = _sigmoid(gx[:8] + gh[:8])
-    z = _sigmoid(gx[8:16] + gh[8:16])
-    n = np.tanh(gx[16:] + r * (gh[16:] + b_hn))
-    expected = (1 - z) * n + z * h
-    (h_new,), _ = nets.actor_step(params, (jnp.asarray(h),), jnp.asarray(x))
-    np.testing.assert_allclose(np.asarray(h_new), expected, atol=1e-5)
+    r = _sigmoid(gx[:, :size] + gh[:, :size])
+    z = _sigmoid(gx[:, size:2 * size] + gh[:, size:2 * size])
+    n = np.tanh(gx[:, 2 * size:] + r * (gh[:, 2 * size:] + b_hn))
+    np.testing.assert_allclose(np.asarray(ours), (1 - z) * n + z * h, atol=1e-5)
+
+    split = lambda w: np.split(w, 3, axis=-1)  # noqa: E731
+    (ir, iz, in_), (hr, hz, hn), (bir, biz, bin_) = split(w_x), split(w_h), split(b_x)
+    flax_params = {"ir": {"kernel": ir, "bias": bir}, "iz": {"kernel": iz, "bias": biz},
+                   "in": {"kernel": in_, "bias": bin_}, "hr": {"kernel": hr},
+                   "hz": {"kernel": hz}, "hn": {"kernel": hn, "bias": b_hn}}
+    theirs, _ = nn.GRUCell(size).apply({"params": flax_params}, jnp.asarray(h), jnp.asarray(x))
+    np.testing.assert_allclose(np.asarray(ours), np.asarray(theirs), atol=1e-5)
+    # the recurrent blocks are initialised orthogonal per gate, as flax does
+    for block in split(w_h):
+        np.testing.assert_allclose(block.T @ block, np.eye(size), atol=1e-4)
 
 
 def test_unroll_reset_equals_separate_episodes():
