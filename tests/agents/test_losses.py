@@ -130,7 +130,7 @@ def test_exploration_loss_alone_makes_the_iip_reproduce_the_reference(tiny_cfg):
         lambda p, x: 4.0 * x if "mean" in jax.tree_util.keystr(p) else x, reference)
     iip = nets.init_actor(jax.random.key(11))
     prepare, _, actor_loss, _ = make_losses(nets, cfg, "iil")
-    tx = optax.adam(5e-3)
+    tx = optax.adam(1e-2)
 
     def mse(params, batch):
         burn = cfg.replay.burn_in
@@ -151,7 +151,7 @@ def test_exploration_loss_alone_makes_the_iip_reproduce_the_reference(tiny_cfg):
             upd, opt = tx.update(grads, opt, params)
             return (optax.apply_updates(params, upd), opt), None
 
-        (params, _), _ = jax.lax.scan(step, (params, tx.init(params)), jax.random.split(key, 600))
+        (params, _), _ = jax.lax.scan(step, (params, tx.init(params)), jax.random.split(key, 1000))
         return params
 
     # windows that start an episode: the two policies' stored start states would otherwise
