@@ -80,3 +80,22 @@ def test_tilted_past_its_balance_angle_it_falls_over_and_short_of_it_rights_itse
     assert float(fallen.position[2]) == pytest.approx(r, abs=2e-3)  # lying on its side
     upright, _ = _simulate(body, _tilted(body, com_h, balance - math.radians(4)), jnp.zeros((8000, 3)))
     assert float(O.tilt_cosine(upright)) > math.cos(math.radians(1))
+
+
+@pytest.mark.parametrize("shape", C.SHAPES)
+def test_every_shape_has_consistent_mass_properties(shape):
+    m = 0.1
+    body, com_h = O.make_body(shape, 0.035, 0.14, m, 0.5, 0.5)
+    p = body.parts
+    vol = np.pi * np.asarray(p.radius) ** 2 * 2 * np.asarray(p.half_length)
+    m_i = m * vol / vol.sum()
+    # the body frame sits on the centre of mass
+    np.testing.assert_allclose(np.asarray(p.offset) @ m_i, 0.0, atol=1e-8)
+    inertia = np.asarray(body.inertia)
+    np.testing.assert_allclose(inertia, inertia.T, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(inertia) > 0)
+    np.testing.assert_allclose(inertia @ np.asarray(body.inertia_inv), np.eye(3), atol=1e-4)
+    # standing on the ground: the lowest rim point at z = 0, nothing below
+    assert float(com_h) > 0 and float(jnp.min(body.rim[2])) == pytest.approx(-float(com_h))
+    assert float(O.footprint_radius(body)) >= float(jnp.max(p.radius)) - 1e-6
+    assert O.n_parts(shape) == p.radius.shape[0]
