@@ -60,19 +60,35 @@ def _parts(env, params, substeps, samples):
 
     def rod_contact(state):
         rp = arm_env._rod_params(params, state.drawn)
-        scene = rod.Scene(params=rp, dt=jnp.asarray(env.dt), base=rod.base_at_rest(state.rod),
-                          cylinders=arm_env._cylinders(state.body, state.obj),
-                          planes=arm_env._ground(), contact=params.contact)
+        scene = rod.Scene(
+            params=rp,
+            dt=jnp.asarray(env.dt),
+            base=rod.base_at_rest(state.rod),
+            cylinders=arm_env._cylinders(state.body, state.obj),
+            planes=arm_env._ground(),
+            contact=params.contact,
+        )
         return rod.advance(scene, state.rod, substeps)[0].x
 
     def tendon_part(state):
         def body(acc, _):
             mid = integrator.kinematic_half(state.rod, 0.5 * env.dt)
-            lengths = tendons.path_lengths(mid, params.tendon_offsets, params.tendon_anchors,
-                                           params.base_start, params.base_directors)
+            lengths = tendons.path_lengths(
+                mid,
+                params.tendon_offsets,
+                params.tendon_anchors,
+                params.base_start,
+                params.base_directors,
+            )
             tension = tendons.tension(lengths, params.tendon_rest_length, acc[:2], 1e4)
-            f, t = tendons.all_tendon_loads(mid, params.tendon_offsets, params.tendon_anchors,
-                                            params.base_start, params.base_directors, tension)
+            f, t = tendons.all_tendon_loads(
+                mid,
+                params.tendon_offsets,
+                params.tendon_anchors,
+                params.base_start,
+                params.base_directors,
+                tension,
+            )
             return acc + 1e-9 * (jnp.sum(f) + jnp.sum(t)), None
 
         return jax.lax.scan(body, jnp.zeros(2), None, length=substeps)[0]
@@ -89,17 +105,24 @@ def _parts(env, params, substeps, samples):
     def sensor_part(state):
         def body(acc, _):
             rp = arm_env._rod_params(params, state.drawn)
-            f = interaction.object_contact_forces(rp, state.rod, arm_env._cylinders(state.body, state.obj),
-                                                  params.contact, env.dt)
-            w = interaction.wrap_angle(state.rod.x, state.obj.position, jnp.array([0.0, 0.0, 1.0]),
-                                       0.06, 0.1)
+            f = interaction.object_contact_forces(
+                rp, state.rod, arm_env._cylinders(state.body, state.obj), params.contact, env.dt
+            )
+            w = interaction.wrap_angle(
+                state.rod.x, state.obj.position, jnp.array([0.0, 0.0, 1.0]), 0.06, 0.1
+            )
             return acc + jnp.sum(f) + w, None
 
         s = jax.lax.scan(body, jnp.zeros(()), None, length=samples)[0]
         return s + jnp.sum(imu.observation(state.rod, env.imu_elements))
 
-    return {"rod": rod_only, "rod+contact": rod_contact, "tendons": tendon_part,
-            "object": object_part, "sensors": sensor_part}
+    return {
+        "rod": rod_only,
+        "rod+contact": rod_contact,
+        "tendons": tendon_part,
+        "object": object_part,
+        "sensors": sensor_part,
+    }
 
 
 def run(batches, repeats, cfg):
@@ -113,18 +136,32 @@ def run(batches, repeats, cfg):
         _, states = jax.jit(jax.vmap(env.reset))(keys, pb)
         actions = jax.random.uniform(jax.random.PRNGKey(1), (b, 4), minval=-1.0, maxval=1.0)
         step = jax.jit(jax.vmap(env.step))
-        compile_s, step_s = _timed(lambda s: step(keys, s, actions, pb)[0], states,
-                                   repeats=repeats)
+        compile_s, step_s = _timed(
+            lambda s, step=step, keys=keys, actions=actions, pb=pb: step(keys, s, actions, pb)[0],
+            states,
+            repeats=repeats,
+        )
         parts = {}
         for name, fn in _parts(env, params, task.substeps, task.samples_per_step).items():
             _, parts[name] = _timed(jax.jit(jax.vmap(fn)), states, repeats=repeats)
         contact = max(parts["rod+contact"] - parts["rod"], 0.0)
-        shares = {"rod": parts["rod"] / step_s, "contact": contact / step_s,
-                  "tendons": parts["tendons"] / step_s, "object": parts["object"] / step_s,
-                  "sensors": parts["sensors"] / step_s}
-        rows.append({"batch": b, "compile_s": compile_s, "step_s": step_s,
-                     "control_steps_per_s": b / step_s,
-                     "substeps_per_s": b * task.substeps / step_s, "share": shares})
+        shares = {
+            "rod": parts["rod"] / step_s,
+            "contact": contact / step_s,
+            "tendons": parts["tendons"] / step_s,
+            "object": parts["object"] / step_s,
+            "sensors": parts["sensors"] / step_s,
+        }
+        rows.append(
+            {
+                "batch": b,
+                "compile_s": compile_s,
+                "step_s": step_s,
+                "control_steps_per_s": b / step_s,
+                "substeps_per_s": b * task.substeps / step_s,
+                "share": shares,
+            }
+        )
     return rows
 
 
@@ -140,20 +177,33 @@ def main(argv=None) -> int:
     cfg = arm_config.load(args.config) if args.config else arm_config.ArmEnvConfig()
     device = jax.devices()[0]
     rows = run(batches, args.repeats, cfg)
-    print(f"device: {device.platform} {device.device_kind}  control {cfg.task.control_hz} Hz, "
-          f"{cfg.task.substeps} substeps of {cfg.task.dt} s, n_elem {cfg.arm.n_elem}")
-    print(f"{'B':>6} {'compile s':>10} {'step s':>9} {'ctrl steps/s':>13} {'substeps/s':>12} "
-          f"{'rod':>5} {'contact':>8} {'tendons':>8} {'object':>7} {'sensors':>8}")
+    print(
+        f"device: {device.platform} {device.device_kind}  control {cfg.task.control_hz} Hz, "
+        f"{cfg.task.substeps} substeps of {cfg.task.dt} s, n_elem {cfg.arm.n_elem}"
+    )
+    print(
+        f"{'B':>6} {'compile s':>10} {'step s':>9} {'ctrl steps/s':>13} {'substeps/s':>12} "
+        f"{'rod':>5} {'contact':>8} {'tendons':>8} {'object':>7} {'sensors':>8}"
+    )
     for r in rows:
         s = r["share"]
-        print(f"{r['batch']:>6} {r['compile_s']:>10.1f} {r['step_s']:>9.3f} "
-              f"{r['control_steps_per_s']:>13.1f} {r['substeps_per_s']:>12.3g} "
-              f"{s['rod']:>5.0%} {s['contact']:>8.0%} {s['tendons']:>8.0%} {s['object']:>7.0%} "
-              f"{s['sensors']:>8.0%}")
+        print(
+            f"{r['batch']:>6} {r['compile_s']:>10.1f} {r['step_s']:>9.3f} "
+            f"{r['control_steps_per_s']:>13.1f} {r['substeps_per_s']:>12.3g} "
+            f"{s['rod']:>5.0%} {s['contact']:>8.0%} {s['tendons']:>8.0%} {s['object']:>7.0%} "
+            f"{s['sensors']:>8.0%}"
+        )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"device": f"{device.platform} {device.device_kind}",
-                       "config": arm_config.to_dict(cfg), "rows": rows}, f, indent=2)
+            json.dump(
+                {
+                    "device": f"{device.platform} {device.device_kind}",
+                    "config": arm_config.to_dict(cfg),
+                    "rows": rows,
+                },
+                f,
+                indent=2,
+            )
     return 0
 
 

@@ -75,8 +75,12 @@ def base_at(position: jax.Array, gains: PIDGains) -> BaseState:
     """A base at rest on its target at `position` (3,)."""
     position = jnp.asarray(position)
     zeros = jnp.zeros_like(position)
-    return BaseState(position=position, velocity=zeros,
-                     integral=position * (gains.kp / gains.ki), target=position)
+    return BaseState(
+        position=position,
+        velocity=zeros,
+        integral=position * (gains.kp / gains.ki),
+        target=position,
+    )
 
 
 def pid_step(base: BaseState, gains: PIDGains, dt) -> BaseState:
@@ -85,12 +89,14 @@ def pid_step(base: BaseState, gains: PIDGains, dt) -> BaseState:
     integral = base.integral + error * dt
     accel = gains.ki * integral - gains.kp * base.position - gains.kd * base.velocity
     velocity = base.velocity + accel * dt
-    return base.replace(position=base.position + velocity * dt, velocity=velocity,
-                        integral=integral)
+    return base.replace(
+        position=base.position + velocity * dt, velocity=velocity, integral=integral
+    )
 
 
-def move_target(target: jax.Array, command_xy: jax.Array, speed, control_dt,
-                lo_xy: jax.Array, hi_xy: jax.Array) -> jax.Array:
+def move_target(
+    target: jax.Array, command_xy: jax.Array, speed, control_dt, lo_xy: jax.Array, hi_xy: jax.Array
+) -> jax.Array:
     """Move the target's x, y by command * speed * control_dt inside the workspace; z held.
 
     Args:

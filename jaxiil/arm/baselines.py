@@ -31,8 +31,9 @@ def random_policy() -> Callable:
     return policy
 
 
-def raster_actions(cfg: ArmEnvConfig, row_spacing: float = 0.06, tendons=(-1.0, -1.0),
-                   n_steps: int | None = None) -> np.ndarray:
+def raster_actions(
+    cfg: ArmEnvConfig, row_spacing: float = 0.06, tendons=(-1.0, -1.0), n_steps: int | None = None
+) -> np.ndarray:
     """The raster scan's actions for one episode, (n_steps, 4) (default: the task steps).
 
     Args:
@@ -67,8 +68,9 @@ def raster_actions(cfg: ArmEnvConfig, row_spacing: float = 0.06, tendons=(-1.0, 
 
 def raster_policy(cfg: ArmEnvConfig, row_spacing: float = 0.06, tendons=(-1.0, -1.0)) -> Callable:
     """The raster scan as a policy `(key, k) -> action`; after the plan it holds still."""
-    plan = jnp.asarray(raster_actions(cfg, row_spacing, tendons, cfg.task.episode_steps),
-                       jnp.float32)
+    plan = jnp.asarray(
+        raster_actions(cfg, row_spacing, tendons, cfg.task.episode_steps), jnp.float32
+    )
 
     def policy(key, k):
         return plan[jnp.minimum(k, plan.shape[0] - 1)]
@@ -97,6 +99,7 @@ def rollout(env, params, key: jax.Array, policy: Callable, n_steps: int):
         return (state, k_ep), out
 
     keys = jax.random.split(k_run, n_steps)
-    (state, _), outs = jax.lax.scan(body, (state, jnp.zeros((), jnp.int32)),
-                                    (keys, jnp.arange(n_steps)))
+    (state, _), outs = jax.lax.scan(
+        body, (state, jnp.zeros((), jnp.int32)), (keys, jnp.arange(n_steps))
+    )
     return state, outs

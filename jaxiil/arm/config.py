@@ -185,8 +185,13 @@ class ArmEnvConfig:
 
 
 SECTIONS: dict[str, type] = {
-    "arm": ArmConfig, "tendons": TendonConfig, "base": BaseConfig, "sensors": SensorConfig,
-    "object": ObjectConfig, "task": TaskConfig, "coverage": CoverageConfig,
+    "arm": ArmConfig,
+    "tendons": TendonConfig,
+    "base": BaseConfig,
+    "sensors": SensorConfig,
+    "object": ObjectConfig,
+    "task": TaskConfig,
+    "coverage": CoverageConfig,
     "rewards": RewardConfig,
 }
 
@@ -265,9 +270,7 @@ def _section(name: str, cls: type, data: Any) -> Any:
     kwargs = {}
     for key, value in data.items():
         if key not in fields:
-            raise InputError(
-                f"unknown key {name}.{key}; allowed: {', '.join(sorted(fields))}"
-            )
+            raise InputError(f"unknown key {name}.{key}; allowed: {', '.join(sorted(fields))}")
         kwargs[key] = _convert(name, key, getattr(defaults, key), value)
     return cls(**kwargs)
 
@@ -282,7 +285,9 @@ def _validate(cfg: ArmEnvConfig) -> None:
     if cfg.arm.n_elem < 4:
         raise InputError(f"arm.n_elem: need at least 4 elements, got {cfg.arm.n_elem}")
     if cfg.tendons.routing not in ROUTINGS:
-        raise InputError(f"tendons.routing: {cfg.tendons.routing!r}; allowed: {', '.join(ROUTINGS)}")
+        raise InputError(
+            f"tendons.routing: {cfg.tendons.routing!r}; allowed: {', '.join(ROUTINGS)}"
+        )
     if cfg.object.shape not in SHAPES:
         raise InputError(f"object.shape: {cfg.object.shape!r}; allowed: {', '.join(SHAPES)}")
     if cfg.tendons.offset >= cfg.arm.radius:
@@ -292,8 +297,12 @@ def _validate(cfg: ArmEnvConfig) -> None:
             raise InputError(f"sensors.imu_fractions: each in [0, 1], got {f}")
     if list(cfg.sensors.imu_fractions) != sorted(cfg.sensors.imu_fractions):
         raise InputError("sensors.imu_fractions: must be ordered base to tip")
-    for section, name in (("base", "workspace_x"), ("base", "workspace_y"),
-                          ("object", "region_x"), ("object", "region_y")):
+    for section, name in (
+        ("base", "workspace_x"),
+        ("base", "workspace_y"),
+        ("object", "region_x"),
+        ("object", "region_y"),
+    ):
         lo, hi = getattr(getattr(cfg, section), name)
         if lo >= hi:
             raise InputError(f"{section}.{name}: needs lo < hi, got {[lo, hi]}")
@@ -301,7 +310,9 @@ def _validate(cfg: ArmEnvConfig) -> None:
         raise InputError(f"base.overshoot: must be in (0, 1), got {cfg.base.overshoot}")
     task = cfg.task
     if abs(task.substeps * task.dt * task.control_hz - 1.0) > 1e-6:
-        raise InputError("task.control_hz: 1 / (control_hz * dt) must be an integer number of substeps")
+        raise InputError(
+            "task.control_hz: 1 / (control_hz * dt) must be an integer number of substeps"
+        )
     if task.samples_per_step < 1 or task.substeps % task.samples_per_step:
         raise InputError(
             f"task.samples_per_step: must divide the {task.substeps} substeps of a control step"
@@ -322,7 +333,9 @@ def from_dict(data: dict | None) -> ArmEnvConfig:
     for key in data:
         if key not in SECTIONS:
             raise InputError(f"unknown key {key}; allowed: {', '.join(SECTIONS)}")
-    cfg = ArmEnvConfig(**{name: _section(name, cls, data.get(name)) for name, cls in SECTIONS.items()})
+    cfg = ArmEnvConfig(
+        **{name: _section(name, cls, data.get(name)) for name, cls in SECTIONS.items()}
+    )
     _validate(cfg)
     return cfg
 
@@ -366,5 +379,7 @@ def to_dict(cfg: ArmEnvConfig) -> dict:
     def plain(v):
         return list(v) if isinstance(v, tuple) else v
 
-    return {name: {k: plain(v) for k, v in dataclasses.asdict(getattr(cfg, name)).items()}
-            for name in SECTIONS}
+    return {
+        name: {k: plain(v) for k, v in dataclasses.asdict(getattr(cfg, name)).items()}
+        for name in SECTIONS
+    }

@@ -27,8 +27,9 @@ def cell_indices(points_xy: jax.Array, origin: jax.Array, size: jax.Array, cells
     return jnp.where(inside, ij[0] * cells + ij[1], -1)
 
 
-def visit(visited: jax.Array, points_xy: jax.Array, origin: jax.Array, size: jax.Array,
-          cells: int) -> tuple[jax.Array, jax.Array]:
+def visit(
+    visited: jax.Array, points_xy: jax.Array, origin: jax.Array, size: jax.Array, cells: int
+) -> tuple[jax.Array, jax.Array]:
     """Mark the cells under the points visited.
 
     Args:

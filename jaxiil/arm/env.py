@@ -177,29 +177,41 @@ def clean_action(action: jax.Array) -> tuple[jax.Array, jax.Array]:
 def _draw(key, ranges: Ranges) -> dict:
     leaves = {name: getattr(ranges, name) for name in Ranges.__dataclass_fields__}
     keys = jax.random.split(key, len(leaves))
-    return {name: lohi[0] + jax.random.uniform(k) * (lohi[1] - lohi[0])
-            for (name, lohi), k in zip(leaves.items(), keys)}
+    return {
+        name: lohi[0] + jax.random.uniform(k) * (lohi[1] - lohi[0])
+        for (name, lohi), k in zip(leaves.items(), keys, strict=True)
+    }
 
 
 def _rod_params(params: EnvParams, drawn: Drawn) -> RodParams:
     unit = params.rod_unit
-    return unit.replace(shear_stiffness=unit.shear_stiffness * drawn.youngs_modulus,
-                        bend_stiffness=unit.bend_stiffness * drawn.youngs_modulus,
-                        damping=drawn.damping)
+    return unit.replace(
+        shear_stiffness=unit.shear_stiffness * drawn.youngs_modulus,
+        bend_stiffness=unit.bend_stiffness * drawn.youngs_modulus,
+        damping=drawn.damping,
+    )
 
 
 def _ground() -> rod.Planes:
-    return rod.Planes(point=jnp.zeros((3, 1)), normal=jnp.array([[0.0], [0.0], [1.0]]),
-                      friction=jnp.array([ARM_GROUND_FRICTION]))
+    return rod.Planes(
+        point=jnp.zeros((3, 1)),
+        normal=jnp.array([[0.0], [0.0], [1.0]]),
+        friction=jnp.array([ARM_GROUND_FRICTION]),
+    )
 
 
 def _cylinders(body: objects.ObjectBody, obj: objects.ObjectState) -> rod.Cylinders:
     centre, axis, velocity, omega = objects.world_cylinders(body, obj)
     k = body.parts.radius.shape[0]
-    return rod.Cylinders(center=centre, axis=axis, radius=body.parts.radius,
-                         half_length=body.parts.half_length,
-                         friction=jnp.broadcast_to(body.friction, (k,)),
-                         velocity=velocity, omega=omega)
+    return rod.Cylinders(
+        center=centre,
+        axis=axis,
+        radius=body.parts.radius,
+        half_length=body.parts.half_length,
+        friction=jnp.broadcast_to(body.friction, (k,)),
+        velocity=velocity,
+        omega=omega,
+    )
 
 
 @dataclass(frozen=True)
@@ -246,8 +258,14 @@ class BlindGraspEnv:
         cfg = self.config
         k_draw, k_xy, k_yaw = jax.random.split(key, 3)
         d = _draw(k_draw, params.ranges)
-        body, com_h = objects.make_body(cfg.object.shape, d["object_radius"], d["object_height"],
-                                        d["object_mass"], d["object_friction"], d["ground_friction"])
+        body, com_h = objects.make_body(
+            cfg.object.shape,
+            d["object_radius"],
+            d["object_height"],
+            d["object_mass"],
+            d["object_friction"],
+            d["ground_friction"],
+        )
         # uniform in the region among the candidates clear of the hanging arm (rejection)
         u = jax.random.uniform(k_xy, (PLACEMENT_TRIES, 2))
         xy = params.region_lo + u * (params.region_hi - params.region_lo)
@@ -261,25 +279,48 @@ class BlindGraspEnv:
         b = base_mod.base_at(params.base_start, gains)
         rod_state = params.rest_rod
         origin, size = self._grid(params)
-        visited, _ = coverage.visit(jnp.zeros(cfg.coverage.cells**2, bool), rod_state.x[:2],
-                                    origin, size, cfg.coverage.cells)
+        visited, _ = coverage.visit(
+            jnp.zeros(cfg.coverage.cells**2, bool),
+            rod_state.x[:2],
+            origin,
+            size,
+            cfg.coverage.cells,
+        )
         n = self.n_elem
         state = EnvState(
-            rod=rod_state, base=b, spool=jnp.zeros(2), spool_target=jnp.zeros(2),
-            tension=jnp.zeros(2), obj=obj, body=body,
-            drawn=Drawn(youngs_modulus=d["youngs_modulus"], damping=d["damping"],
-                        tendon_stiffness=d["tendon_stiffness"]),
-            step=jnp.zeros((), jnp.int32), visited=visited, encounter=jnp.zeros((), bool),
-            encounter_time=-jnp.ones(()), encounter_location=-jnp.ones(()),
-            contact_prev=jnp.zeros(n, bool), best_enclosure=jnp.zeros(()),
-            knocked=jnp.zeros((), bool), hold_min_rise=jnp.full((), jnp.inf))
+            rod=rod_state,
+            base=b,
+            spool=jnp.zeros(2),
+            spool_target=jnp.zeros(2),
+            tension=jnp.zeros(2),
+            obj=obj,
+            body=body,
+            drawn=Drawn(
+                youngs_modulus=d["youngs_modulus"],
+                damping=d["damping"],
+                tendon_stiffness=d["tendon_stiffness"],
+            ),
+            step=jnp.zeros((), jnp.int32),
+            visited=visited,
+            encounter=jnp.zeros((), bool),
+            encounter_time=-jnp.ones(()),
+            encounter_location=-jnp.ones(()),
+            contact_prev=jnp.zeros(n, bool),
+            best_enclosure=jnp.zeros(()),
+            knocked=jnp.zeros((), bool),
+            hold_min_rise=jnp.full((), jnp.inf),
+        )
         # strong dtypes, so the state step returns has the same types (no retrace)
         state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), state)
         return imu.observation(rod_state, self.imu_elements), state
 
     def _grid(self, params: EnvParams):
-        return coverage.grid_geometry(params.workspace_lo, params.workspace_hi,
-                                      self.config.coverage.margin, self.config.coverage.cells)
+        return coverage.grid_geometry(
+            params.workspace_lo,
+            params.workspace_hi,
+            self.config.coverage.margin,
+            self.config.coverage.cells,
+        )
 
     # ---- physics -------------------------------------------------------------------------
     def _substep(self, params: EnvParams, rod_params: RodParams, state: EnvState, acc: _Acc):
@@ -288,31 +329,49 @@ class BlindGraspEnv:
         gains = base_mod.PIDGains(params.kp, params.ki, params.kd)
         b_old = state.base
         b_new = base_mod.pid_step(b_old, gains, dt)
-        pose = rod.BasePose(position=b_old.position, directors=params.base_directors,
-                            velocity=b_new.velocity, omega=jnp.zeros(3))
+        pose = rod.BasePose(
+            position=b_old.position,
+            directors=params.base_directors,
+            velocity=b_new.velocity,
+            omega=jnp.zeros(3),
+        )
         spool = tendons.servo_step(state.spool, state.spool_target, params.spool_speed, dt)
         with jax.named_scope("tendons"):
             mid = integrator.kinematic_half(state.rod, half)
             base_mid = b_old.position + half * b_new.velocity
             mid = mid.replace(x=mid.x.at[:, 0].set(base_mid))
-            lengths = tendons.path_lengths(mid, params.tendon_offsets, params.tendon_anchors,
-                                           base_mid, params.base_directors)
-            tension = tendons.tension(lengths, params.tendon_rest_length, spool,
-                                      state.drawn.tendon_stiffness)
-            f, tq = tendons.all_tendon_loads(mid, params.tendon_offsets, params.tendon_anchors,
-                                             base_mid, params.base_directors, tension)
+            lengths = tendons.path_lengths(
+                mid, params.tendon_offsets, params.tendon_anchors, base_mid, params.base_directors
+            )
+            tension = tendons.tension(
+                lengths, params.tendon_rest_length, spool, state.drawn.tendon_stiffness
+            )
+            f, tq = tendons.all_tendon_loads(
+                mid,
+                params.tendon_offsets,
+                params.tendon_anchors,
+                base_mid,
+                params.base_directors,
+                tension,
+            )
         obj_mid = objects.half_kinematic(state.obj, half)
-        scene = rod.Scene(params=rod_params, dt=jnp.asarray(dt), base=pose,
-                          loads=rod.Loads(element_forces=f, element_torques=tq),
-                          cylinders=_cylinders(state.body, obj_mid), planes=_ground(),
-                          contact=params.contact)
+        scene = rod.Scene(
+            params=rod_params,
+            dt=jnp.asarray(dt),
+            base=pose,
+            loads=rod.Loads(element_forces=f, element_torques=tq),
+            cylinders=_cylinders(state.body, obj_mid),
+            planes=_ground(),
+            contact=params.contact,
+        )
         with jax.named_scope("rod"):
             rod_state, info = rod.substep(scene, state.rod)
         with jax.named_scope("object"):
             f_arm, t_arm = objects.arm_wrench(state.body, obj_mid, *info.cylinder_reaction)
             f_gr, t_gr = objects.ground_wrench(state.body, obj_mid, dt)
-            obj = objects.dynamic(state.body, obj_mid, f_arm + f_gr, t_arm + t_gr,
-                                  params.gravity, dt)
+            obj = objects.dynamic(
+                state.body, obj_mid, f_arm + f_gr, t_arm + t_gr, params.gravity, dt
+            )
             obj = objects.half_kinematic(obj, half)
         v_rel = rod_state.v[:, -1] - b_new.velocity
         acc = _Acc(v_sum=acc.v_sum + v_rel, v_sq=acc.v_sq + jnp.dot(v_rel, v_rel))
@@ -322,7 +381,8 @@ class BlindGraspEnv:
         """Privileged measures at the end of a chunk."""
         cfg = self.config
         forces = interaction.object_contact_forces(
-            rod_params, state.rod, _cylinders(state.body, state.obj), params.contact, self.dt)
+            rod_params, state.rod, _cylinders(state.body, state.obj), params.contact, self.dt
+        )
         origin, size = self._grid(params)
         visited, _ = coverage.visit(visited, state.rod.x[:2], origin, size, cfg.coverage.cells)
         rise = state.obj.position[2] - state.obj.height0
@@ -336,12 +396,20 @@ class BlindGraspEnv:
         lifting = state.step >= task.task_steps
         rise_steps = max(int(round(task.lift_time * task.control_hz)), 1)
         k_lift = state.step - task.task_steps + 1
-        target = base_mod.move_target(state.base.target, action[2:], params.base_speed,
-                                      task.control_dt, params.workspace_lo, params.workspace_hi)
+        target = base_mod.move_target(
+            state.base.target,
+            action[2:],
+            params.base_speed,
+            task.control_dt,
+            params.workspace_lo,
+            params.workspace_hi,
+        )
         lift_z = params.base_start[2] + params.lift_height * jnp.clip(k_lift / rise_steps, 0.0, 1.0)
         target = jnp.where(lifting, jnp.concatenate([state.base.target[:2], lift_z[None]]), target)
-        state = state.replace(base=state.base.replace(target=target),
-                              spool_target=tendons.spool_target(action[:2], params.max_pull))
+        state = state.replace(
+            base=state.base.replace(target=target),
+            spool_target=tendons.spool_target(action[:2], params.max_pull),
+        )
         in_hold = k_lift >= rise_steps
         chunk = task.substeps // task.samples_per_step
 
@@ -349,14 +417,18 @@ class BlindGraspEnv:
             st, acc, visited, _ = carry
             (st, acc), _ = jax.lax.scan(
                 lambda c, _: (self._substep(params, rod_params, c[0], c[1]), None),
-                (st, acc), None, length=chunk)
+                (st, acc),
+                None,
+                length=chunk,
+            )
             st, visited, force = self._sample(params, rod_params, st, in_hold, visited)
             return (st, acc, visited, force), None
 
         acc0 = _Acc(v_sum=jnp.zeros(3), v_sq=jnp.zeros(()))
         carry0 = (state, acc0, state.visited, jnp.zeros(self.n_elem))
-        (state, acc, visited, force), _ = jax.lax.scan(run_chunk, carry0, None,
-                                                       length=task.samples_per_step)
+        (state, acc, visited, force), _ = jax.lax.scan(
+            run_chunk, carry0, None, length=task.samples_per_step
+        )
         # float32 Rodrigues updates let the directors drift from orthonormality by ~1e-8 per
         # substep; one Newton step of the polar decomposition per control step undoes it
         # (quadratic: an error of 1e-4 becomes 1e-8) and keeps the observation a rotation
@@ -393,12 +465,15 @@ class BlindGraspEnv:
         touching = jnp.any(contact)
         first = touching & ~prev.encounter
         encounter = prev.encounter | touching
-        location = jnp.where(first, interaction.first_contact_location(force),
-                             prev.encounter_location)
+        location = jnp.where(
+            first, interaction.first_contact_location(force), prev.encounter_location
+        )
         enc_time = jnp.where(first, t_end, prev.encounter_time)
         axis = objects.wrap_axis_world(new.body, new.obj)
         reach = jnp.max(new.body.parts.radius) + cfg.arm.radius + WRAP_MARGIN
-        extent = jnp.max(jnp.abs(new.body.rim.T @ new.body.wrap_axis)) + cfg.arm.radius + WRAP_MARGIN
+        extent = (
+            jnp.max(jnp.abs(new.body.rim.T @ new.body.wrap_axis)) + cfg.arm.radius + WRAP_MARGIN
+        )
         wrap = interaction.wrap_angle(new.rod.x, new.obj.position, axis, reach, extent)
         enclosure = jnp.abs(wrap) / (2.0 * math.pi)
         gain = jnp.maximum(enclosure - prev.best_enclosure, 0.0)
@@ -411,13 +486,21 @@ class BlindGraspEnv:
         w = params.weights
         r_exp = rewards.exploration(w, new_cells, tip_osc)
         r_grasp = rewards.grasp(w, contact, prev.contact_prev, force, gain, knocked_now, success)
-        blown = new.rod.blown_up | ~jnp.all(jnp.isfinite(new.obj.position)) | ~jnp.all(
-            jnp.isfinite(new.obj.velocity))
+        blown = (
+            new.rod.blown_up
+            | ~jnp.all(jnp.isfinite(new.obj.position))
+            | ~jnp.all(jnp.isfinite(new.obj.velocity))
+        )
         new = new.replace(
-            step=new.step + 1, visited=visited, encounter=encounter, encounter_time=enc_time,
-            encounter_location=location, contact_prev=contact,
+            step=new.step + 1,
+            visited=visited,
+            encounter=encounter,
+            encounter_time=enc_time,
+            encounter_location=location,
+            contact_prev=contact,
             best_enclosure=jnp.maximum(prev.best_enclosure, enclosure),
-            knocked=prev.knocked | knocked_now)
+            knocked=prev.knocked | knocked_now,
+        )
         reward = w.exploration_scale * r_exp + w.grasp_scale * r_grasp
         zero = jnp.zeros((), jnp.float32)
         reward = jnp.where(blown, zero, reward)
@@ -468,8 +551,9 @@ def _settle(params: RodParams, state: RodState, dt: float, n_substeps: int) -> R
     """The arm hanging under gravity, run to rest once with heavy damping (cached by callers)."""
     base = rod.base_at_rest(state)
     heavy = params.replace(damping=jnp.asarray(SETTLE_DAMPING, params.damping.dtype))
-    scene = rod.Scene(params=heavy, dt=jnp.asarray(dt), base=base, planes=_ground(),
-                      contact=rod.default_contact())
+    scene = rod.Scene(
+        params=heavy, dt=jnp.asarray(dt), base=base, planes=_ground(), contact=rod.default_contact()
+    )
     settled, _ = jax.jit(rod.advance, static_argnums=2)(scene, state, n_substeps)
     zeros_v, zeros_w = jnp.zeros_like(settled.v), jnp.zeros_like(settled.omega)
     return settled.replace(v=zeros_v, omega=zeros_w, t=jnp.zeros_like(settled.t))
@@ -488,37 +572,69 @@ def _default_params(cfg: ArmEnvConfig) -> EnvParams:
     e_mid = 0.5 * (e_lo + e_hi)
     ratio = arm.shear_ratio()
     d_lo, d_hi = _as_range(arm.damping)
-    rod_nominal, straight = rod.straight_rod(arm.n_elem, arm.length, arm.radius, arm.density,
-                                             e_mid, ratio * e_mid, base=start,
-                                             damping=0.5 * (d_lo + d_hi))
-    rod_unit, _ = rod.straight_rod(arm.n_elem, arm.length, arm.radius, arm.density, 1.0, ratio,
-                                   base=start)
+    rod_nominal, straight = rod.straight_rod(
+        arm.n_elem,
+        arm.length,
+        arm.radius,
+        arm.density,
+        e_mid,
+        ratio * e_mid,
+        base=start,
+        damping=0.5 * (d_lo + d_hi),
+    )
+    rod_unit, _ = rod.straight_rod(
+        arm.n_elem, arm.length, arm.radius, arm.density, 1.0, ratio, base=start
+    )
     rest = _settle(rod_nominal, straight, task.dt, int(round(task.settle_time / task.dt)))
-    offsets, anchors = tendons.routing_offsets(td.routing, arm.n_elem, arm.length, td.offset,
-                                               td.turns, td.phase_deg)
+    offsets, anchors = tendons.routing_offsets(
+        td.routing, arm.n_elem, arm.length, td.offset, td.turns, td.phase_deg
+    )
     offsets, anchors = jnp.asarray(offsets, jnp.float32), jnp.asarray(anchors, jnp.float32)
     directors = straight.Q[:, :, 0]
-    rest_len = tendons.path_lengths(rest, offsets, anchors, jnp.asarray(start, jnp.float32),
-                                    directors) + td.slack
+    rest_len = (
+        tendons.path_lengths(rest, offsets, anchors, jnp.asarray(start, jnp.float32), directors)
+        + td.slack
+    )
     gains = base_mod.design_gains(bc.settling_time, bc.overshoot, bc.integral_pole_ratio)
     o = cfg.object
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
     params = EnvParams(
-        ranges=Ranges(youngs_modulus=_range(arm.youngs_modulus), damping=_range(arm.damping),
-                      tendon_stiffness=_range(td.stiffness), object_radius=_range(o.radius),
-                      object_height=_range(o.height), object_mass=_range(o.mass),
-                      object_friction=_range(o.friction),
-                      ground_friction=_range(o.ground_friction)),
-        rod_unit=rod_unit, rest_rod=rest, tendon_offsets=offsets, tendon_anchors=anchors,
-        tendon_rest_length=rest_len, max_pull=f32(td.max_pull), spool_speed=f32(td.speed),
-        kp=f32(gains.kp), ki=f32(gains.ki), kd=f32(gains.kd),
+        ranges=Ranges(
+            youngs_modulus=_range(arm.youngs_modulus),
+            damping=_range(arm.damping),
+            tendon_stiffness=_range(td.stiffness),
+            object_radius=_range(o.radius),
+            object_height=_range(o.height),
+            object_mass=_range(o.mass),
+            object_friction=_range(o.friction),
+            ground_friction=_range(o.ground_friction),
+        ),
+        rod_unit=rod_unit,
+        rest_rod=rest,
+        tendon_offsets=offsets,
+        tendon_anchors=anchors,
+        tendon_rest_length=rest_len,
+        max_pull=f32(td.max_pull),
+        spool_speed=f32(td.speed),
+        kp=f32(gains.kp),
+        ki=f32(gains.ki),
+        kd=f32(gains.kd),
         workspace_lo=f32([bc.workspace_x[0], bc.workspace_y[0]]),
         workspace_hi=f32([bc.workspace_x[1], bc.workspace_y[1]]),
-        base_speed=f32(bc.speed), base_start=f32(start), base_directors=directors,
-        region_lo=f32([o.region_x[0], o.region_y[0]]), region_hi=f32([o.region_x[1], o.region_y[1]]),
-        clearance=f32(o.clearance), lift_height=f32(task.lift_height),
-        contact_threshold=f32(task.contact_threshold), contact=rod.default_contact(),
-        gravity=f32([0.0, 0.0, -9.81]), weights=rewards.weights_from_config(cfg.rewards))
+        base_speed=f32(bc.speed),
+        base_start=f32(start),
+        base_directors=directors,
+        region_lo=f32([o.region_x[0], o.region_y[0]]),
+        region_hi=f32([o.region_x[1], o.region_y[1]]),
+        clearance=f32(o.clearance),
+        lift_height=f32(task.lift_height),
+        contact_threshold=f32(task.contact_threshold),
+        contact=rod.default_contact(),
+        gravity=f32([0.0, 0.0, -9.81]),
+        weights=rewards.weights_from_config(cfg.rewards),
+    )
+    # strong dtypes throughout, so params built elsewhere with jnp.asarray(...) match
+    params = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), params)
     _PARAMS_CACHE[cfg] = params
     return params
 
@@ -528,7 +644,9 @@ def checked_action(action) -> np.ndarray:
     non-finite entry is replaced by 0 and counted in info["nan_action"] instead)."""
     a = np.asarray(action, dtype=np.float64)
     if a.shape[-1:] != (4,):
-        raise ValueError(f"an action is 4 numbers (tendon 1, tendon 2, base x, base y), got shape {a.shape}")
+        raise ValueError(
+            f"an action is 4 numbers (tendon 1, tendon 2, base x, base y), got shape {a.shape}"
+        )
     if not np.all(np.isfinite(a)):
         raise ValueError(f"non-finite action {a.tolist()}")
     return a

@@ -39,8 +39,9 @@ def observation(state: RodState, elements: tuple[int, ...]) -> jax.Array:
     return orientations(state, elements).reshape(-1).astype(jnp.float32)
 
 
-def measurements(prev: RodState, state: RodState, dt, gravity: jax.Array,
-                 elements: tuple[int, ...]) -> jax.Array:
+def measurements(
+    prev: RodState, state: RodState, dt, gravity: jax.Array, elements: tuple[int, ...]
+) -> jax.Array:
     """What IMU chips would read: specific force and angular rate in the sensor frame.
 
     The acceleration of each sensor (its element's centre) is the change of its velocity

@@ -13,8 +13,9 @@ from jaxiil.rod import math as rm
 from jaxiil.rod.types import ContactParams, Cylinders, RodParams, RodState
 
 
-def object_contact_forces(params: RodParams, state: RodState, cylinders: Cylinders,
-                          contact: ContactParams, dt) -> jax.Array:
+def object_contact_forces(
+    params: RodParams, state: RodState, cylinders: Cylinders, contact: ContactParams, dt
+) -> jax.Array:
     """Contact force of the object on each element (ground excluded), (3, n), N."""
     return rod_contact.cylinder_contact(params, state, cylinders, contact, dt).element_forces
 
@@ -36,7 +37,9 @@ def wrap_angle(x: jax.Array, centre: jax.Array, axis: jax.Array, reach, half_ext
     rel = x - centre[:, None]
     z = axis @ rel
     radial = rel - axis[:, None] * z
-    helper = jnp.where(jnp.abs(axis[2]) < 0.9, jnp.array([0.0, 0.0, 1.0]), jnp.array([1.0, 0.0, 0.0]))
+    helper = jnp.where(
+        jnp.abs(axis[2]) < 0.9, jnp.array([0.0, 0.0, 1.0]), jnp.array([1.0, 0.0, 0.0])
+    )
     e1 = jnp.cross(axis, helper)
     e1 = e1 / jnp.linalg.norm(e1)
     e2 = jnp.cross(axis, e1)

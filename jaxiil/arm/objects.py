@@ -107,17 +107,24 @@ def _part_list(shape: str, r, h):
         return [((0.0, 0.0, 0.5 * h), z, r, 0.5 * h)]
     if shape == "box":
         c = 0.5 * r
-        corners = [((sx * c, sy * c, 0.5 * h), z, 0.5 * r, 0.5 * h)
-                   for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)]
+        corners = [
+            ((sx * c, sy * c, 0.5 * h), z, 0.5 * r, 0.5 * h)
+            for sx in (-1.0, 1.0)
+            for sy in (-1.0, 1.0)
+        ]
         return [((0.0, 0.0, 0.5 * h), z, r, 0.5 * h)] + corners
     if shape == "bottle":
-        return [((0.0, 0.0, 0.325 * h), z, r, 0.325 * h),
-                ((0.0, 0.0, 0.7 * h), z, 0.7 * r, 0.05 * h),
-                ((0.0, 0.0, 0.875 * h), z, 0.4 * r, 0.125 * h)]
+        return [
+            ((0.0, 0.0, 0.325 * h), z, r, 0.325 * h),
+            ((0.0, 0.0, 0.7 * h), z, 0.7 * r, 0.05 * h),
+            ((0.0, 0.0, 0.875 * h), z, 0.4 * r, 0.125 * h),
+        ]
     if shape == "spheres":
         b = 0.5 * r
-        ring = [((b * 2 / math.sqrt(3) * math.cos(a), b * 2 / math.sqrt(3) * math.sin(a), b), z, b, b)
-                for a in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)]
+        ring = [
+            ((b * 2 / math.sqrt(3) * math.cos(a), b * 2 / math.sqrt(3) * math.sin(a), b), z, b, b)
+            for a in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
+        ]
         return ring + [((0.0, 0.0, b * (1.0 + 1.63)), z, b, b)]
     if shape == "capsule":
         return [((0.0, 0.0, 0.5 * r), (1.0, 0.0, 0.0), 0.5 * r, 0.5 * h)]
@@ -131,14 +138,17 @@ def n_parts(shape: str) -> int:
 
 def _perpendiculars(axis):
     """Two unit vectors orthogonal to each axis, (3, k) each."""
-    helper = jnp.where(jnp.abs(axis[2:3]) < 0.9, jnp.array([[0.0], [0.0], [1.0]]),
-                       jnp.array([[1.0], [0.0], [0.0]]))
+    helper = jnp.where(
+        jnp.abs(axis[2:3]) < 0.9, jnp.array([[0.0], [0.0], [1.0]]), jnp.array([[1.0], [0.0], [0.0]])
+    )
     e1 = rm.cross(axis, jnp.broadcast_to(helper, axis.shape))
     e1 = e1 / rm.norm(e1)
     return e1, rm.cross(axis, e1)
 
 
-def make_body(shape: str, radius, height, mass, friction, ground_friction) -> tuple[ObjectBody, jax.Array]:
+def make_body(
+    shape: str, radius, height, mass, friction, ground_friction
+) -> tuple[ObjectBody, jax.Array]:
     """Geometry and mass properties of a shape (traceable in its sizes, for randomisation).
 
     Args:
@@ -164,22 +174,35 @@ def make_body(shape: str, radius, height, mass, friction, ground_friction) -> tu
     dd = jnp.einsum("ik,jk->kij", offset, offset)
     d2 = jnp.sum(offset**2, axis=0)
     inertia = jnp.sum(
-        i_cross[:, None, None] * (eye - aa) + i_axial[:, None, None] * aa
-        + m_part[:, None, None] * (d2[:, None, None] * eye - dd), axis=0)
+        i_cross[:, None, None] * (eye - aa)
+        + i_axial[:, None, None] * aa
+        + m_part[:, None, None] * (d2[:, None, None] * eye - dd),
+        axis=0,
+    )
     e1, e2 = _perpendiculars(axis)
     angles = jnp.arange(RING_POINTS) * (2.0 * math.pi / RING_POINTS)
-    ring = (jnp.cos(angles)[None, None, :] * e1[:, :, None]
-            + jnp.sin(angles)[None, None, :] * e2[:, :, None]) * rad[None, :, None]
+    ring = (
+        jnp.cos(angles)[None, None, :] * e1[:, :, None]
+        + jnp.sin(angles)[None, None, :] * e2[:, :, None]
+    ) * rad[None, :, None]
     levels = jnp.array([-1.0, 0.0, 1.0])
-    rim = (offset[:, :, None, None] + axis[:, :, None, None] * half[None, :, None, None]
-           * levels[None, None, :, None] + ring[:, :, None, :])
+    rim = (
+        offset[:, :, None, None]
+        + axis[:, :, None, None] * half[None, :, None, None] * levels[None, None, :, None]
+        + ring[:, :, None, :]
+    )
     rim = rim.reshape(3, -1)
     wrap = jnp.array([1.0, 0.0, 0.0]) if shape in _WRAP_X else jnp.array([0.0, 0.0, 1.0])
     body = ObjectBody(
         parts=Parts(offset=offset, axis=axis, radius=rad, half_length=half),
-        mass=jnp.asarray(mass, jnp.float32), inertia=inertia, inertia_inv=jnp.linalg.inv(inertia),
+        mass=jnp.asarray(mass, jnp.float32),
+        inertia=inertia,
+        inertia_inv=jnp.linalg.inv(inertia),
         friction=jnp.asarray(friction, jnp.float32),
-        ground_friction=jnp.asarray(ground_friction, jnp.float32), rim=rim, wrap_axis=wrap)
+        ground_friction=jnp.asarray(ground_friction, jnp.float32),
+        rim=rim,
+        wrap_axis=wrap,
+    )
     return body, -jnp.min(rim[2])
 
 
@@ -200,8 +223,14 @@ def place(body: ObjectBody, xy: jax.Array, yaw, com_height) -> ObjectState:
     rotation = yaw_rotation(yaw)
     position = jnp.concatenate([xy, jnp.reshape(com_height, (1,))])
     zeros = jnp.zeros(3)
-    return ObjectState(position=position, rotation=rotation, velocity=zeros, omega=zeros,
-                       up0=rotation.T @ jnp.array([0.0, 0.0, 1.0]), height0=com_height)
+    return ObjectState(
+        position=position,
+        rotation=rotation,
+        velocity=zeros,
+        omega=zeros,
+        up0=rotation.T @ jnp.array([0.0, 0.0, 1.0]),
+        height0=com_height,
+    )
 
 
 def world_cylinders(body: ObjectBody, state: ObjectState):
@@ -217,8 +246,9 @@ def world_cylinders(body: ObjectBody, state: ObjectState):
 def half_kinematic(state: ObjectState, half_dt) -> ObjectState:
     """Advance the pose by half_dt at the current velocities."""
     turn = rm.rotation_matrix(state.omega * half_dt)
-    return state.replace(position=state.position + half_dt * state.velocity,
-                         rotation=turn @ state.rotation)
+    return state.replace(
+        position=state.position + half_dt * state.velocity, rotation=turn @ state.rotation
+    )
 
 
 def ground_wrench(body: ObjectBody, state: ObjectState, dt, ground_z=0.0):
@@ -226,7 +256,9 @@ def ground_wrench(body: ObjectBody, state: ObjectState, dt, ground_z=0.0):
     lever = state.rotation @ body.rim
     z = state.position[2] + lever[2] - ground_z
     pen = jnp.maximum(-z, 0.0)
-    v = state.velocity[:, None] + rm.cross(jnp.broadcast_to(state.omega[:, None], lever.shape), lever)
+    v = state.velocity[:, None] + rm.cross(
+        jnp.broadcast_to(state.omega[:, None], lever.shape), lever
+    )
     n_bottom = jnp.sum(jnp.abs(body.rim[2] - jnp.min(body.rim[2])) < 1e-6)
     k = body.mass * GROUND_OMEGA**2 / n_bottom
     c = 2.0 * GROUND_ZETA * body.mass * GROUND_OMEGA / n_bottom
@@ -257,8 +289,10 @@ def dynamic(body: ObjectBody, state: ObjectState, force, torque, gravity, dt) ->
     i_inv = state.rotation @ body.inertia_inv @ state.rotation.T
     inertia = state.rotation @ body.inertia @ state.rotation.T
     gyro = jnp.cross(state.omega, inertia @ state.omega)
-    return state.replace(velocity=state.velocity + dt * (force / body.mass + gravity),
-                         omega=state.omega + dt * (i_inv @ (torque - gyro)))
+    return state.replace(
+        velocity=state.velocity + dt * (force / body.mass + gravity),
+        omega=state.omega + dt * (i_inv @ (torque - gyro)),
+    )
 
 
 def tilt_cosine(state: ObjectState) -> jax.Array:

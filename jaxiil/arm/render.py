@@ -23,10 +23,18 @@ POLICIES = ("raster", "random", "still")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `jaxiil render`."""
     parser.add_argument("--config", help="arm config YAML (default: the built-in defaults)")
-    parser.add_argument("--policy", choices=POLICIES, default="raster",
-                        help="baseline to run: raster scan, uniform random, or still (default raster)")
-    parser.add_argument("--steps", type=int, default=None,
-                        help="control steps to render (default: one whole episode)")
+    parser.add_argument(
+        "--policy",
+        choices=POLICIES,
+        default="raster",
+        help="baseline to run: raster scan, uniform random, or still (default raster)",
+    )
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="control steps to render (default: one whole episode)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed of the episode")
     parser.add_argument("--fps", type=float, default=10.0, help="frames per second of a .gif")
     parser.add_argument("--out", required=True, help="output .png (last frame) or .gif (animation)")
@@ -85,11 +93,14 @@ def _draw(fig, axes, rec, k, cfg):
         ax.clear()
         ax.set_aspect("equal")
     bx, by = cfg.base.workspace_x, cfg.base.workspace_y
-    top.add_patch(Rectangle((bx[0], by[0]), bx[1] - bx[0], by[1] - by[0], fill=False, ls="--",
-                            ec="0.6"))
+    top.add_patch(
+        Rectangle((bx[0], by[0]), bx[1] - bx[0], by[1] - by[0], fill=False, ls="--", ec="0.6")
+    )
     arm, imu_pts = rec["arm"][k], rec["imu"][k]
-    for c, a, r, h in zip(rec["parts"][k].T, rec["axes"][k].T, rec["radius"], rec["half_length"]):
-        # top view: the part's footprint (its two cap circles' hull drawn as two circles and a band)
+    for c, a, r, h in zip(
+        rec["parts"][k].T, rec["axes"][k].T, rec["radius"], rec["half_length"], strict=True
+    ):
+        # top view: the part's footprint, drawn as its cross-section circle
         top.add_patch(Circle((c[0], c[1]), r, color="tab:orange", alpha=0.5))
         # side view: the silhouette in the x-z plane
         n = np.array([-a[2], a[0]])
@@ -110,8 +121,10 @@ def _draw(fig, axes, rec, k, cfg):
     side.set_ylim(-0.02, cfg.arm.base_height + cfg.task.lift_height + 0.05)
     top.set_title("top (x, y)")
     side.set_title("side (x, z)")
-    fig.suptitle(f"t = {rec['t'][k]:.1f} s   phase {rec['phase'][k]}   "
-                 f"wrap {np.degrees(rec['wrap'][k]):.0f} deg   rise {100 * rec['rise'][k]:.1f} cm")
+    fig.suptitle(
+        f"t = {rec['t'][k]:.1f} s   phase {rec['phase'][k]}   "
+        f"wrap {np.degrees(rec['wrap'][k]):.0f} deg   rise {100 * rec['rise'][k]:.1f} cm"
+    )
 
 
 def save(rec: dict, cfg, out: str | Path, fps: float = 10.0) -> Path:
@@ -170,8 +183,10 @@ def run(args: argparse.Namespace) -> int:
     elif args.policy == "random":
         policy = baselines.random_policy()
     else:
+
         def policy(key, k):
             return jnp.array([-1.0, -1.0, 0.0, 0.0])
+
     with tqdm(total=steps, desc="simulating", unit="step") as bar:
         rec = record(env, params, jax.random.PRNGKey(args.seed), policy, steps, progress=bar)
     path = save(rec, cfg, out, args.fps)

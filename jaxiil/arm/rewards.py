@@ -40,8 +40,9 @@ class RewardWeights:
 
 def weights_from_config(cfg) -> RewardWeights:
     """RewardWeights of a `RewardConfig`."""
-    return RewardWeights(**{f: jnp.asarray(getattr(cfg, f), jnp.float32)
-                            for f in RewardWeights.__dataclass_fields__})
+    return RewardWeights(
+        **{f: jnp.asarray(getattr(cfg, f), jnp.float32) for f in RewardWeights.__dataclass_fields__}
+    )
 
 
 def exploration(w: RewardWeights, new_cells, tip_oscillation) -> jax.Array:
@@ -49,8 +50,15 @@ def exploration(w: RewardWeights, new_cells, tip_oscillation) -> jax.Array:
     return (w.new_cell * new_cells - w.tip_oscillation * tip_oscillation).astype(jnp.float32)
 
 
-def grasp(w: RewardWeights, contact_now, contact_prev, force_norm, enclosure_gain, knocked_now,
-          success_now) -> jax.Array:
+def grasp(
+    w: RewardWeights,
+    contact_now,
+    contact_prev,
+    force_norm,
+    enclosure_gain,
+    knocked_now,
+    success_now,
+) -> jax.Array:
     """r_grasp of one step, () float32.
 
     Args:
@@ -62,6 +70,12 @@ def grasp(w: RewardWeights, contact_now, contact_prev, force_norm, enclosure_gai
     stable = jnp.mean((contact_now & contact_prev).astype(jnp.float32))
     excess = jnp.sum(jnp.maximum(force_norm - w.force_limit, 0.0))
     lost = jnp.any(contact_prev) & ~jnp.any(contact_now)
-    r = (w.contact * stable + w.enclosure * enclosure_gain - w.force * excess
-         - w.knock_over * knocked_now - w.contact_loss * lost + w.success * success_now)
+    r = (
+        w.contact * stable
+        + w.enclosure * enclosure_gain
+        - w.force * excess
+        - w.knock_over * knocked_now
+        - w.contact_loss * lost
+        + w.success * success_now
+    )
     return r.astype(jnp.float32)

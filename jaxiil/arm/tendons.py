@@ -41,8 +41,9 @@ from jaxiil.rod import math as rm
 from jaxiil.rod.types import RodState
 
 
-def routing_offsets(routing: str, n_elem: int, length: float, offset: float, turns: float,
-                    phase_deg: float) -> tuple[np.ndarray, np.ndarray]:
+def routing_offsets(
+    routing: str, n_elem: int, length: float, offset: float, turns: float, phase_deg: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Material-frame offsets of the two tendons at the element centres and at the anchor.
 
     Args:
@@ -84,8 +85,9 @@ def tendon_points(state: RodState, offsets: jax.Array) -> jax.Array:
     return centres + rm.matTvec(state.Q, offsets)
 
 
-def anchor_point(base_position: jax.Array, base_directors: jax.Array,
-                 anchor_offset: jax.Array) -> jax.Array:
+def anchor_point(
+    base_position: jax.Array, base_directors: jax.Array, anchor_offset: jax.Array
+) -> jax.Array:
     """World position of the spool's exit on the base, (3,)."""
     return base_position + base_directors.T @ anchor_offset
 
@@ -96,14 +98,16 @@ def path_length(points: jax.Array, anchor: jax.Array) -> jax.Array:
     return jnp.sum(rm.norm(chain[:, 1:] - chain[:, :-1]))
 
 
-def tension(length: jax.Array, rest_length: jax.Array, spool: jax.Array,
-            stiffness: jax.Array) -> jax.Array:
+def tension(
+    length: jax.Array, rest_length: jax.Array, spool: jax.Array, stiffness: jax.Array
+) -> jax.Array:
     """Tendon tension T = k max(ell - ell_0 + delta, 0), N (zero when slack)."""
     return stiffness * jnp.maximum(length - rest_length + spool, 0.0)
 
 
-def tendon_loads(points: jax.Array, anchor: jax.Array, offsets_world: jax.Array,
-                 tension_value: jax.Array) -> tuple[jax.Array, jax.Array]:
+def tendon_loads(
+    points: jax.Array, anchor: jax.Array, offsets_world: jax.Array, tension_value: jax.Array
+) -> tuple[jax.Array, jax.Array]:
     """Forces and couples one tendon of tension T puts on the elements.
 
     Args:
@@ -125,9 +129,14 @@ def tendon_loads(points: jax.Array, anchor: jax.Array, offsets_world: jax.Array,
     return forces, torques
 
 
-def all_tendon_loads(state: RodState, offsets: jax.Array, anchors: jax.Array,
-                     base_position: jax.Array, base_directors: jax.Array, tensions: jax.Array
-                     ) -> tuple[jax.Array, jax.Array]:
+def all_tendon_loads(
+    state: RodState,
+    offsets: jax.Array,
+    anchors: jax.Array,
+    base_position: jax.Array,
+    base_directors: jax.Array,
+    tensions: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
     """Sum of the loads of both tendons.
 
     Args:
@@ -148,14 +157,23 @@ def all_tendon_loads(state: RodState, offsets: jax.Array, anchors: jax.Array,
     return forces, torques
 
 
-def path_lengths(state: RodState, offsets: jax.Array, anchors: jax.Array,
-                 base_position: jax.Array, base_directors: jax.Array) -> jax.Array:
+def path_lengths(
+    state: RodState,
+    offsets: jax.Array,
+    anchors: jax.Array,
+    base_position: jax.Array,
+    base_directors: jax.Array,
+) -> jax.Array:
     """Current path length of each tendon, (2,) metres."""
-    return jnp.stack([
-        path_length(tendon_points(state, offsets[k]),
-                    anchor_point(base_position, base_directors, anchors[k]))
-        for k in range(offsets.shape[0])
-    ])
+    return jnp.stack(
+        [
+            path_length(
+                tendon_points(state, offsets[k]),
+                anchor_point(base_position, base_directors, anchors[k]),
+            )
+            for k in range(offsets.shape[0])
+        ]
+    )
 
 
 def servo_step(spool: jax.Array, target: jax.Array, speed: jax.Array, dt) -> jax.Array:

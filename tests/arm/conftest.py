@@ -11,7 +11,6 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import jax
-import jax.numpy as jnp
 import pytest
 
 from jaxiil.arm import config as arm_config
@@ -27,7 +26,11 @@ def arm():
     cfg = arm_config.from_dict(TEST_CONFIG)
     env = arm_env.make_env(cfg)
     return SimpleNamespace(
-        cfg=cfg, env=env, params=env.default_params,
-        reset=jax.jit(env.reset), step=jax.jit(env.step),
-        vreset=jax.jit(jax.vmap(env.reset)), vstep=jax.jit(jax.vmap(env.step)),
+        cfg=cfg,
+        env=env,
+        params=env.default_params,
+        reset=jax.jit(env.reset),
+        step=jax.jit(env.step),
+        vreset=jax.jit(jax.vmap(env.reset)),
+        vstep=jax.jit(jax.vmap(env.step)),
     )

@@ -14,12 +14,18 @@ def batch_params(params, n):
 def with_object(params, radius=None, height=None, mass=None, friction=None, at=None):
     """Params with fixed object properties and, optionally, its position pinned at `at`."""
     ranges = params.ranges
-    for name, value in (("object_radius", radius), ("object_height", height),
-                        ("object_mass", mass), ("object_friction", friction)):
+    for name, value in (
+        ("object_radius", radius),
+        ("object_height", height),
+        ("object_mass", mass),
+        ("object_friction", friction),
+    ):
         if value is not None:
             ranges = ranges.replace(**{name: jnp.asarray([value, value], jnp.float32)})
     params = params.replace(ranges=ranges)
     if at is not None:
         lo = jnp.asarray(at, jnp.float32)
-        params = params.replace(region_lo=lo, region_hi=lo + 1e-6, clearance=jnp.asarray(-1.0, jnp.float32))
+        params = params.replace(
+            region_lo=lo, region_hi=lo + 1e-6, clearance=jnp.asarray(-1.0, jnp.float32)
+        )
     return params

@@ -35,8 +35,9 @@ def test_raster_scan_sweeps_every_row_of_the_workspace_within_the_default_task_t
         assert on_row[:, 0].min() < -0.149 and on_row[:, 0].max() > 0.149, y
     # on a 10 x 10 grid over the workspace, the cells of every row the scan runs along are
     # all visited by the base (2 cm moves per step, 3 cm cells)
-    origin, size = coverage.grid_geometry(jnp.array([-0.15, -0.15]), jnp.array([0.15, 0.15]),
-                                          0.0, 10)
+    origin, size = coverage.grid_geometry(
+        jnp.array([-0.15, -0.15]), jnp.array([0.15, 0.15]), 0.0, 10
+    )
     visited, _ = coverage.visit(jnp.zeros(100, bool), jnp.asarray(path.T), origin, size, 10)
     grid = np.asarray(visited).reshape(10, 10)  # [i along x, j along y]
     for y in np.arange(-0.15, 0.151, 0.06):
@@ -46,7 +47,9 @@ def test_raster_scan_sweeps_every_row_of_the_workspace_within_the_default_task_t
 
 def test_random_policy_is_uniform_in_the_action_box():
     pol = baselines.random_policy()
-    a = np.asarray(jax.vmap(pol, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 2000), 0))
+    a = np.asarray(
+        jax.vmap(pol, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 2000), 0)
+    )
     assert a.shape == (2000, 4) and np.all(np.abs(a) <= 1.0)
     np.testing.assert_allclose(a.mean(axis=0), 0.0, atol=0.05)
     np.testing.assert_allclose(a.var(axis=0), 1.0 / 3.0, rtol=0.1)

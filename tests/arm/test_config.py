@@ -24,26 +24,33 @@ def test_default_file_is_the_default_config_and_every_key_is_commented():
             assert f"  {name}:" in text, f"{section}.{name} missing from {DEFAULT.name}"
 
 
-@pytest.mark.parametrize("data,where", [
-    ({"arm": {"lenght": 0.3}}, "arm.lenght"),
-    ({"armm": {}}, "armm"),
-    ({"tendons": {"routing": "spiral"}}, "tendons.routing"),
-    ({"arm": {"length": [0.2, 0.3]}}, "arm.length"),
-    ({"object": {"mass": [0.3, 0.1]}}, "object.mass"),
-    ({"object": {"mass": -1.0}}, "object.mass"),
-    ({"task": {"samples_per_step": 3}}, "task.samples_per_step"),
-    ({"arm": {"n_elem": 2.5}}, "arm.n_elem"),
-    ({"tendons": {"offset": 0.02}}, "tendons.offset"),
-    ({"sensors": {"imu_fractions": [0.5, 0.2, 0.7, 0.9]}}, "sensors.imu_fractions"),
-])
+@pytest.mark.parametrize(
+    "data,where",
+    [
+        ({"arm": {"lenght": 0.3}}, "arm.lenght"),
+        ({"armm": {}}, "armm"),
+        ({"tendons": {"routing": "spiral"}}, "tendons.routing"),
+        ({"arm": {"length": [0.2, 0.3]}}, "arm.length"),
+        ({"object": {"mass": [0.3, 0.1]}}, "object.mass"),
+        ({"object": {"mass": -1.0}}, "object.mass"),
+        ({"task": {"samples_per_step": 3}}, "task.samples_per_step"),
+        ({"arm": {"n_elem": 2.5}}, "arm.n_elem"),
+        ({"tendons": {"offset": 0.02}}, "tendons.offset"),
+        ({"sensors": {"imu_fractions": [0.5, 0.2, 0.7, 0.9]}}, "sensors.imu_fractions"),
+    ],
+)
 def test_bad_input_names_the_key(data, where):
     with pytest.raises(InputError, match=where.replace(".", r"\.")):
         C.from_dict(data)
 
 
 def test_ranges_only_where_randomisable_and_derived_values():
-    cfg = C.from_dict({"object": {"mass": [0.05, 0.2], "radius": 0.03},
-                       "task": {"control_hz": 10.0, "task_time": 3.0}})
+    cfg = C.from_dict(
+        {
+            "object": {"mass": [0.05, 0.2], "radius": 0.03},
+            "task": {"control_hz": 10.0, "task_time": 3.0},
+        }
+    )
     assert cfg.object.mass == (0.05, 0.2) and cfg.object.radius == 0.03
     assert cfg.task.substeps == 1000 and cfg.task.task_steps == 30
     assert cfg.task.episode_steps == 30 + 30

@@ -1,4 +1,4 @@
-"""The env contract: reset/step shapes, determinism, observations, auto-reset, vmap, NaN, blow-up."""
+"""The env contract: shapes, determinism, observations, auto-reset, vmap, NaN, blow-up."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxiil.agents.envs import INFO_KEYS
+
 from .helpers import batch_params, with_object
 
 KEY = jax.random.PRNGKey(3)
@@ -22,7 +23,7 @@ def _frames(state, elements):
 def test_same_key_same_episode_and_objects_clear_of_the_arm(arm):
     obs1, s1 = arm.reset(KEY, arm.params)
     obs2, s2 = arm.reset(KEY, arm.params)
-    for a, b in zip(jax.tree.leaves((obs1, s1)), jax.tree.leaves((obs2, s2))):
+    for a, b in zip(jax.tree.leaves((obs1, s1)), jax.tree.leaves((obs2, s2)), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     keys = jax.random.split(KEY, 16)
     _, states = arm.vreset(keys, batch_params(arm.params, 16))
@@ -34,8 +35,11 @@ def test_same_key_same_episode_and_objects_clear_of_the_arm(arm):
     gap = np.linalg.norm(xy - np.asarray(arm.params.base_start[:2]), axis=1)
     assert np.all(gap >= r_obj + arm.cfg.arm.radius + arm.cfg.object.clearance - 1e-6)
     # standing on the ground: its bottom at z = 0
-    np.testing.assert_allclose(np.asarray(states.obj.position[:, 2]),
-                               np.asarray(states.body.parts.half_length[:, 0]), rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(states.obj.position[:, 2]),
+        np.asarray(states.body.parts.half_length[:, 0]),
+        rtol=1e-5,
+    )
 
 
 def test_step_returns_the_contract(arm):
@@ -53,8 +57,13 @@ def test_step_returns_the_contract(arm):
         assert info[key].dtype == jnp.bool_
     assert r.dtype == jnp.float32 and term.dtype == jnp.bool_ and trunc.dtype == jnp.bool_
     w = arm.params.weights
-    np.testing.assert_allclose(float(r), float(w.exploration_scale * info["reward_exploration"]
-                                              + w.grasp_scale * info["reward_grasp"]), rtol=1e-6)
+    np.testing.assert_allclose(
+        float(r),
+        float(
+            w.exploration_scale * info["reward_exploration"] + w.grasp_scale * info["reward_grasp"]
+        ),
+        rtol=1e-6,
+    )
 
 
 def test_observation_is_the_four_imu_frames_and_nothing_else(arm):
@@ -63,8 +72,9 @@ def test_observation_is_the_four_imu_frames_and_nothing_else(arm):
         obs, s, *_ = arm.step(KEY, s, PULL, arm.params)
     rot = np.asarray(obs).reshape(4, 3, 3)
     assert np.all(np.isfinite(rot))
-    np.testing.assert_allclose(rot @ np.transpose(rot, (0, 2, 1)),
-                               np.broadcast_to(np.eye(3), (4, 3, 3)), atol=1e-5)
+    np.testing.assert_allclose(
+        rot @ np.transpose(rot, (0, 2, 1)), np.broadcast_to(np.eye(3), (4, 3, 3)), atol=1e-5
+    )
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-5)
     np.testing.assert_allclose(rot, _frames(s, arm.env.imu_elements), atol=1e-7)
     # the tendon pull bent the arm: the tip sensor no longer hangs straight down
@@ -136,7 +146,9 @@ def test_episode_ends_with_the_lift_and_auto_resets(arm):
     steps = arm.cfg.task.episode_steps
     base_z = []
     for k in range(steps):
-        obs, s, r, term, trunc, info = arm.step(key, s, jnp.array([0.0, -1.0, 0.0, 0.0]), arm.params)
+        obs, s, r, term, trunc, info = arm.step(
+            key, s, jnp.array([0.0, -1.0, 0.0, 0.0]), arm.params
+        )
         base_z.append(float(info["base_position"][2]))
         assert bool(term) == (k == steps - 1) and not bool(trunc)
         assert bool(info["lift_phase"]) == (k >= arm.cfg.task.task_steps)
@@ -168,8 +180,9 @@ def test_a_blown_up_env_is_marked_reset_and_not_passed_on(arm):
 
 
 def test_ranges_are_drawn_per_env_within_bounds(arm):
-    ranges = arm.params.ranges.replace(object_mass=jnp.array([0.05, 0.2]),
-                                       youngs_modulus=jnp.array([0.8e6, 1.2e6]))
+    ranges = arm.params.ranges.replace(
+        object_mass=jnp.array([0.05, 0.2]), youngs_modulus=jnp.array([0.8e6, 1.2e6])
+    )
     params = arm.params.replace(ranges=ranges)
     _, states = arm.vreset(jax.random.split(KEY, 16), batch_params(params, 16))
     mass = np.asarray(states.body.mass)

@@ -29,8 +29,9 @@ def test_hanging_at_rest_the_accelerometers_read_plus_g_up():
     np.testing.assert_allclose(m[:, 3:], 0.0)
     obs = np.asarray(imu.observation(s, (4, 9, 14, 19))).reshape(4, 3, 3)
     # R maps sensor to world: R @ (reading) is +g up in the world, as deploy's filter assumes
-    np.testing.assert_allclose(obs @ m[:, :3, None], np.tile([[0.0], [0.0], [9.81]], (4, 1, 1)),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        obs @ m[:, :3, None], np.tile([[0.0], [0.0], [9.81]], (4, 1, 1)), atol=1e-5
+    )
 
 
 def test_free_fall_reads_zero_and_the_gyro_reads_the_spin():

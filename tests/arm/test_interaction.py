@@ -39,9 +39,14 @@ def test_push_finds_contact_on_the_touching_elements_and_records_the_encounter_o
         _, s, _, _, _, info = arm.step(KEY, s, push, params)
         infos.append(info)
         contact = np.asarray(info["contact"])
-        gaps = _element_gaps(np.asarray(s.rod.x), np.asarray(s.obj.position),
-                             np.asarray(s.obj.rotation), float(s.body.parts.radius[0]), float(s.body.parts.half_length[0]),
-                             arm.cfg.arm.radius)
+        gaps = _element_gaps(
+            np.asarray(s.rod.x),
+            np.asarray(s.obj.position),
+            np.asarray(s.obj.rotation),
+            float(s.body.parts.radius[0]),
+            float(s.body.parts.half_length[0]),
+            arm.cfg.arm.radius,
+        )
         assert np.all(np.isfinite(gaps))
         # contact where the capsule overlaps the object, none where it is clear of it; 1 mm
         # deep is 3 N of spring, more than the contact damping can cancel for a separating
@@ -69,22 +74,25 @@ def test_push_finds_contact_on_the_touching_elements_and_records_the_encounter_o
 
 def _ring(n_nodes, centre, radius, z, turns):
     phi = np.linspace(0.0, 2.0 * np.pi * turns, n_nodes)
-    return np.stack([centre[0] + radius * np.cos(phi), centre[1] + radius * np.sin(phi),
-                     np.full(n_nodes, z)])
+    return np.stack(
+        [centre[0] + radius * np.cos(phi), centre[1] + radius * np.sin(phi), np.full(n_nodes, z)]
+    )
 
 
 @pytest.mark.parametrize("turns", [1.0, 0.5, -0.75])
 def test_wrap_angle_of_a_scripted_loop(turns):
     centre = np.array([0.02, -0.01, 0.07])
     x = _ring(21, centre, 0.047, 0.08, turns)
-    wrap = interaction.wrap_angle(jnp.asarray(x), jnp.asarray(centre), jnp.array([0.0, 0.0, 1.0]),
-                                  0.057, 0.08)
+    wrap = interaction.wrap_angle(
+        jnp.asarray(x), jnp.asarray(centre), jnp.array([0.0, 0.0, 1.0]), 0.057, 0.08
+    )
     assert float(wrap) == pytest.approx(2.0 * np.pi * turns, abs=np.deg2rad(1.0))
     # nodes far from the object (the arm above it) do not count
     x_high = x.copy()
     x_high[2, :10] = 0.5
-    far = interaction.wrap_angle(jnp.asarray(x_high), jnp.asarray(centre),
-                                 jnp.array([0.0, 0.0, 1.0]), 0.057, 0.08)
+    far = interaction.wrap_angle(
+        jnp.asarray(x_high), jnp.asarray(centre), jnp.array([0.0, 0.0, 1.0]), 0.057, 0.08
+    )
     assert abs(float(far)) == pytest.approx(abs(2.0 * np.pi * turns) * 10 / 20, abs=np.deg2rad(1.0))
 
 
@@ -97,13 +105,23 @@ def test_contact_force_of_a_pressed_loop_is_the_penalty_law():
     mid_radius = r_obj + r_arm - pen
     half_angle = np.pi / n
     x = _ring(n + 1, centre, mid_radius / np.cos(half_angle), 0.07, 1.0)
-    state = rod.RodState(x=jnp.asarray(x, jnp.float32), v=jnp.zeros((3, n + 1)),
-                         Q=jnp.broadcast_to(jnp.eye(3)[:, :, None], (3, 3, n)),
-                         omega=jnp.zeros((3, n)), t=jnp.zeros(()), blown_up=jnp.zeros((), bool))
-    cyl = rod.Cylinders(center=jnp.asarray(centre[:, None], jnp.float32),
-                        axis=jnp.array([[0.0], [0.0], [1.0]]), radius=jnp.array([r_obj]),
-                        half_length=jnp.array([0.07]), friction=jnp.array([0.5]),
-                        velocity=jnp.zeros((3, 1)), omega=jnp.zeros((3, 1)))
+    state = rod.RodState(
+        x=jnp.asarray(x, jnp.float32),
+        v=jnp.zeros((3, n + 1)),
+        Q=jnp.broadcast_to(jnp.eye(3)[:, :, None], (3, 3, n)),
+        omega=jnp.zeros((3, n)),
+        t=jnp.zeros(()),
+        blown_up=jnp.zeros((), bool),
+    )
+    cyl = rod.Cylinders(
+        center=jnp.asarray(centre[:, None], jnp.float32),
+        axis=jnp.array([[0.0], [0.0], [1.0]]),
+        radius=jnp.array([r_obj]),
+        half_length=jnp.array([0.07]),
+        friction=jnp.array([0.5]),
+        velocity=jnp.zeros((3, 1)),
+        omega=jnp.zeros((3, 1)),
+    )
     contact = rod.default_contact()
     f = np.asarray(interaction.object_contact_forces(params, state, cyl, contact, 1e-4))
     l_elem = float(params.rest_lengths[0])
@@ -112,8 +130,13 @@ def test_contact_force_of_a_pressed_loop_is_the_penalty_law():
     mids = 0.5 * (x[:, 1:] + x[:, :-1]) - centre[:, None]
     cos = np.sum(f * mids, axis=0) / (np.linalg.norm(f, axis=0) * np.linalg.norm(mids, axis=0))
     np.testing.assert_allclose(cos, 1.0, atol=1e-4)  # pushed outwards, away from the axis
-    wrap = interaction.wrap_angle(state.x, jnp.asarray(centre, jnp.float32),
-                                  jnp.array([0.0, 0.0, 1.0]), r_obj + r_arm + 0.01, 0.08)
+    wrap = interaction.wrap_angle(
+        state.x,
+        jnp.asarray(centre, jnp.float32),
+        jnp.array([0.0, 0.0, 1.0]),
+        r_obj + r_arm + 0.01,
+        0.08,
+    )
     assert float(wrap) == pytest.approx(2.0 * np.pi, abs=np.deg2rad(1.0))
 
 
@@ -136,9 +159,10 @@ def _coiled_arm(params, n, length, straight, bend_radius, coil_radius):
     for i in range(n):
         x[:, i + 1] = x[:, i] + l * q[2, :, i]
         if i < n - 1:
-            q[:, :, i + 1] = np.asarray(rm.rotate_directors(jnp.asarray(q[:, :, i]),
-                                                            jnp.asarray(kappa[:, i] * l)))
-    coil = x[:, np.searchsorted(s, bend_end) + 1:]
+            q[:, :, i + 1] = np.asarray(
+                rm.rotate_directors(jnp.asarray(q[:, :, i]), jnp.asarray(kappa[:, i] * l))
+            )
+    coil = x[:, np.searchsorted(s, bend_end) + 1 :]
     return x, q, kappa, coil[:2].mean(axis=1)
 
 
@@ -147,20 +171,28 @@ def _wrap_and_lift(arm, touching: bool):
     (rest curvature 1.3 x the coil's), then the lift test."""
     cfg = arm.cfg
     r_obj = 0.02
-    params = with_object(arm.params, radius=r_obj, height=0.30, mass=0.02, friction=0.8,
-                         at=(0.0, 0.0))
+    params = with_object(
+        arm.params, radius=r_obj, height=0.30, mass=0.02, friction=0.8, at=(0.0, 0.0)
+    )
     _, s = arm.reset(KEY, params)
-    x, q, kappa, centre = _coiled_arm(params, cfg.arm.n_elem, cfg.arm.length, 0.07, 0.03,
-                                      r_obj + cfg.arm.radius)
+    x, q, kappa, centre = _coiled_arm(
+        params, cfg.arm.n_elem, cfg.arm.length, 0.07, 0.03, r_obj + cfg.arm.radius
+    )
     rest_kappa = kappa.copy()
     rest_kappa[0] *= 1.3
     rod_state = s.rod.replace(x=jnp.asarray(x, jnp.float32), Q=jnp.asarray(q, jnp.float32))
     # the tendons were routed on the straight arm; slack them on the coiled one
-    lengths = td.path_lengths(rod_state, params.tendon_offsets, params.tendon_anchors,
-                              params.base_start, params.base_directors)
+    lengths = td.path_lengths(
+        rod_state,
+        params.tendon_offsets,
+        params.tendon_anchors,
+        params.base_start,
+        params.base_directors,
+    )
     params = params.replace(
         rod_unit=params.rod_unit.replace(rest_kappa=jnp.asarray(rest_kappa, jnp.float32)),
-        tendon_rest_length=lengths + 0.001)
+        tendon_rest_length=lengths + 0.001,
+    )
     where = centre if touching else np.array([0.14, -0.14])
     obj = s.obj.replace(position=s.obj.position.at[:2].set(jnp.asarray(where, jnp.float32)))
     s = s.replace(rod=rod_state, obj=obj)

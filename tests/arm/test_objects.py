@@ -20,7 +20,9 @@ def test_cylinder_mass_properties_are_the_solid_cylinder_ones():
     body, com_h = O.make_body("cylinder", r, h, m, 0.5, 0.5)
     assert float(com_h) == pytest.approx(h / 2)
     inertia = np.linalg.inv(np.asarray(body.inertia_inv))
-    np.testing.assert_allclose(np.diag(inertia), [m * (3 * r**2 + h**2) / 12] * 2 + [m * r**2 / 2], rtol=1e-5)
+    np.testing.assert_allclose(
+        np.diag(inertia), [m * (3 * r**2 + h**2) / 12] * 2 + [m * r**2 / 2], rtol=1e-5
+    )
 
 
 @jax.jit
@@ -40,7 +42,9 @@ def test_every_shape_rests_on_the_ground(shape):
     state = O.place(body, jnp.array([0.05, 0.0]), 0.3, com_h)
     end, _ = _simulate(body, state, jnp.zeros((5000, 3)))
     # sinks by about m g / k_total = g / omega^2 = 27 um and stays put
-    assert float(end.position[2]) == pytest.approx(float(com_h) - 9.81 / O.GROUND_OMEGA**2, abs=1e-5)
+    assert float(end.position[2]) == pytest.approx(
+        float(com_h) - 9.81 / O.GROUND_OMEGA**2, abs=1e-5
+    )
     np.testing.assert_allclose(np.asarray(end.position[:2]), [0.05, 0.0], atol=1e-5)
     assert float(O.tilt_cosine(end)) > 0.99999
 
@@ -75,10 +79,14 @@ def test_tilted_past_its_balance_angle_it_falls_over_and_short_of_it_rights_itse
     r, h = 0.02, 0.2
     body, com_h = O.make_body("cylinder", r, h, 0.1, 0.5, 0.9)
     balance = math.atan(r / (h / 2))  # 11.3 degrees: the centre of mass above the rim
-    fallen, _ = _simulate(body, _tilted(body, com_h, balance + math.radians(4)), jnp.zeros((8000, 3)))
+    fallen, _ = _simulate(
+        body, _tilted(body, com_h, balance + math.radians(4)), jnp.zeros((8000, 3))
+    )
     assert float(O.tilt_cosine(fallen)) < math.cos(math.radians(80))
     assert float(fallen.position[2]) == pytest.approx(r, abs=2e-3)  # lying on its side
-    upright, _ = _simulate(body, _tilted(body, com_h, balance - math.radians(4)), jnp.zeros((8000, 3)))
+    upright, _ = _simulate(
+        body, _tilted(body, com_h, balance - math.radians(4)), jnp.zeros((8000, 3))
+    )
     assert float(O.tilt_cosine(upright)) > math.cos(math.radians(1))
 
 

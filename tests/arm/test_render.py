@@ -6,7 +6,6 @@ import argparse
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 from jaxiil.arm import render

@@ -23,8 +23,9 @@ DAMPING, SETTLE = 14.0, 15000
 
 
 def _rod(n):
-    return rod.straight_rod(n, L, R, 1100.0, E, G, base=(0, 0, 0), damping=DAMPING,
-                            gravity=(0.0, 0.0, 0.0))
+    return rod.straight_rod(
+        n, L, R, 1100.0, E, G, base=(0, 0, 0), damping=DAMPING, gravity=(0.0, 0.0, 0.0)
+    )
 
 
 @functools.partial(jax.jit, static_argnums=(0,))
@@ -41,8 +42,12 @@ def _settle(n, offsets, anchors, fixed_tension, elastic, spool, rest_length, sti
         t_elastic = td.tension(lengths, rest_length, spool, stiffness)
         tens = jnp.where(elastic, t_elastic, fixed_tension)
         f, t = td.all_tendon_loads(mid, offsets, anchors, base.position, base.directors, tens)
-        scene = rod.Scene(params=params, dt=jnp.asarray(1e-4), base=base,
-                          loads=rod.Loads(element_forces=f, element_torques=t))
+        scene = rod.Scene(
+            params=params,
+            dt=jnp.asarray(1e-4),
+            base=base,
+            loads=rod.Loads(element_forces=f, element_torques=t),
+        )
         st, _ = rod.substep(scene, st)
         return st, None
 
@@ -51,15 +56,31 @@ def _settle(n, offsets, anchors, fixed_tension, elastic, spool, rest_length, sti
     return final, curvature(params, final.Q), td.tension(lengths, rest_length, spool, stiffness)
 
 
-def _run(n, routing, tension=(0.0, 0.0), elastic=False, spool=(0.0, 0.0), slack=0.0,
-         stiffness=1.0e4, turns=0.5):
+def _run(
+    n,
+    routing,
+    tension=(0.0, 0.0),
+    elastic=False,
+    spool=(0.0, 0.0),
+    slack=0.0,
+    stiffness=1.0e4,
+    turns=0.5,
+):
     off, anc = td.routing_offsets(routing, n, L, RHO_T, turns, 0.0)
     off, anc = jnp.asarray(off, jnp.float32), jnp.asarray(anc, jnp.float32)
     _, straight = _rod(n)
     base = rod.base_at_rest(straight)
     rest = td.path_lengths(straight, off, anc, base.position, base.directors) + slack
-    return _settle(n, off, anc, jnp.asarray(tension, jnp.float32), jnp.asarray(elastic),
-                   jnp.asarray(spool, jnp.float32), rest, jnp.asarray(stiffness, jnp.float32))
+    return _settle(
+        n,
+        off,
+        anc,
+        jnp.asarray(tension, jnp.float32),
+        jnp.asarray(elastic),
+        jnp.asarray(spool, jnp.float32),
+        rest,
+        jnp.asarray(stiffness, jnp.float32),
+    )
 
 
 @pytest.mark.parametrize("n", [10, 20])
@@ -101,7 +122,9 @@ def test_helical_tendon_twists_and_spirals_as_predicted(tendon, handedness):
 
 def test_slack_tendon_exerts_nothing_and_taut_one_follows_its_elasticity():
     n, k, slack = 20, 1.0e4, 0.001
-    off, anc = (jnp.asarray(a, jnp.float32) for a in td.routing_offsets("helix", n, L, RHO_T, 0.5, 0))
+    off, anc = (
+        jnp.asarray(a, jnp.float32) for a in td.routing_offsets("helix", n, L, RHO_T, 0.5, 0)
+    )
     _, straight = _rod(n)
     base = rod.base_at_rest(straight)
     lengths = td.path_lengths(straight, off, anc, base.position, base.directors)
@@ -114,8 +137,9 @@ def test_slack_tendon_exerts_nothing_and_taut_one_follows_its_elasticity():
     assert np.all(np.asarray(t_end) == 0.0)
     assert np.max(np.abs(np.asarray(state.x[:2]))) < 1e-7
     # reeled in 0.5 mm past the slack: taut, with T = k * stretch bending it by T r / (E I)
-    state, kappa, t_end = _run(n, "straight", elastic=True, spool=(slack + 0.0005, 0.0),
-                               slack=slack, stiffness=k)
+    state, kappa, t_end = _run(
+        n, "straight", elastic=True, spool=(slack + 0.0005, 0.0), slack=slack, stiffness=k
+    )
     T = float(t_end[0])
     assert 0.0 < T < k * 0.0005  # the arm shortens the path, so the stretch is below 0.5 mm
     # T read at one instant carries ~1 % of float32 noise (stretch 2e-5 m of a 0.3 m path)
