@@ -201,3 +201,14 @@ def test_base_tracks_the_commanded_target(arm):
     for _ in range(3):  # 0.6 s, past the PID's 0.4 s settling time
         _, s, *_ = arm.step(KEY, s, jnp.array([-1.0, -1.0, 0.0, 0.0]), arm.params)
     np.testing.assert_allclose(np.asarray(s.base.position), target, atol=0.02 * 2 * step)
+
+
+def test_stepping_and_auto_reset_do_not_recompile(arm):
+    """The state step returns (also after an auto-reset) has the types step was traced with."""
+    key = jax.random.PRNGKey(8)
+    _, s = arm.reset(key, arm.params)
+    _, s, *_ = arm.step(key, s, PULL, arm.params)
+    before = arm.step._cache_size()
+    for _ in range(arm.cfg.task.episode_steps + 1):  # through the end of the episode
+        _, s, *_ = arm.step(key, s, PULL, arm.params)
+    assert arm.step._cache_size() == before
