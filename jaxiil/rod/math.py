@@ -186,6 +186,19 @@ def relative_rotation_vector(Q_next: jax.Array, Q_prev: jax.Array) -> jax.Array:
     return -0.5 * ratio * vee
 
 
+def reorthonormalize(Q: jax.Array) -> jax.Array:
+    """One Newton-Schulz step towards the nearest rotation: Q <- (3 I - Q Q^T) Q / 2.
+
+    In float32 a rotation by t per substep cannot carry its O(t^2) correction to entries of
+    size 1 (eps ~ 6e-8), so directors drift off orthonormality by ~t^2 per substep, steadily.
+    One step maps an error e to ~e^2, so calling this once per `advance` keeps them
+    orthonormal to round-off. (3, 3, *r) -> (3, 3, *r).
+    """
+    qqt = matmul(Q, transpose(Q))
+    eye = jnp.eye(3, dtype=Q.dtype).reshape((3, 3) + (1,) * (Q.ndim - 2))
+    return 0.5 * matmul(3.0 * eye - qqt, Q)
+
+
 def orthonormality_error(Q: jax.Array) -> jax.Array:
     """max |Q Q^T - I| over the frame's entries: (3, 3, *r) -> (*r)."""
     qqt = matmul(Q, transpose(Q))

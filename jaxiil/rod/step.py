@@ -183,8 +183,10 @@ def advance(scene: Scene, state: RodState, n_substeps: int) -> tuple[RodState, S
     The closing half drift of one substep and the opening half drift of the next use the same
     velocities, so they are merged into one full drift (exactly: rotations about one axis
     compose by adding angles): the scan runs on midpoint states and pays for one rotation of
-    the directors per substep instead of two. The blow-up test runs once, at the end: a rod
-    that blew up anywhere inside is returned as it was at the start, flagged.
+    the directors per substep instead of two. At the end the directors get one
+    Newton-Schulz step back to orthonormality (see `math.reorthonormalize`), and the
+    blow-up test runs: a rod that blew up anywhere inside is returned as it was at the
+    start, flagged.
 
     The scan body is rematerialised (`jax.checkpoint`), so reverse-mode gradients through a
     long advance store one midpoint state per substep, not every intermediate of the forces.
@@ -204,7 +206,7 @@ def advance(scene: Scene, state: RodState, n_substeps: int) -> tuple[RodState, S
     )
     mid, info = _kick(scene, mid, base_mid)
     new = _drift(scene, mid, half, _base_after(scene, n_substeps * dt))
-    new = new.replace(t=state.t + n_substeps * dt)
+    new = new.replace(t=state.t + n_substeps * dt, Q=rm.reorthonormalize(new.Q))
     return _freeze_if_bad(scene, state, new), info
 
 
