@@ -67,7 +67,8 @@ def clamp_couple(params, state: RodState, base: BasePose) -> jax.Array:
     half = 0.5 * params.rest_lengths[0]
     # the rotation axis is the same in both frames, so kappa is element 0's material vector
     kappa = rm.relative_rotation_vector(state.Q[:, :, 0], base.directors) / half
-    couple = params.bend_stiffness[:, 0] * kappa
+    # a pre-curved rod is curved from s = 0: the half element takes the first rest curvature
+    couple = params.bend_stiffness[:, 0] * (kappa - params.rest_kappa[:, 0])
     torque0 = -couple + 0.5 * rm.cross(kappa, couple) * half
     return jax.numpy.zeros_like(state.omega).at[:, 0].set(torque0)
 
@@ -75,5 +76,5 @@ def clamp_couple(params, state: RodState, base: BasePose) -> jax.Array:
 def clamp_energy(params, state: RodState, base: BasePose) -> jax.Array:
     """Strain energy of the half element held by `clamp_couple`, (*B), joules."""
     half = 0.5 * params.rest_lengths[0]
-    kappa = rm.relative_rotation_vector(state.Q[:, :, 0], base.directors) / half
-    return 0.5 * rm.dot(kappa, params.bend_stiffness[:, 0] * kappa) * half
+    dk = rm.relative_rotation_vector(state.Q[:, :, 0], base.directors) / half - params.rest_kappa[:, 0]
+    return 0.5 * rm.dot(dk, params.bend_stiffness[:, 0] * dk) * half
