@@ -100,6 +100,26 @@ class ObjectState:
     height0: jax.Array
 
 
+def _mv(m: jax.Array, v: jax.Array) -> jax.Array:
+    """m @ v for a (3, 3) matrix and v (3,) or (3, k), as broadcast products: under vmap, tiny
+    dot products are slow on CPU (see `jaxiil.rod.math`), elementwise ones fuse."""
+    if v.ndim == 1:
+        return m[:, 0] * v[0] + m[:, 1] * v[1] + m[:, 2] * v[2]
+    return m[:, 0:1] * v[0] + m[:, 1:2] * v[1] + m[:, 2:3] * v[2]
+
+
+def _mtv(m: jax.Array, v: jax.Array) -> jax.Array:
+    """m^T @ v for a (3, 3) matrix and v (3,)."""
+    return m[0] * v[0] + m[1] * v[1] + m[2] * v[2]
+
+
+def _cross(a: jax.Array, b: jax.Array) -> jax.Array:
+    """a x b for (3,) vectors, elementwise."""
+    return jnp.stack(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def _part_list(shape: str, r, h):
     """(centre xyz, axis xyz, radius, half length) of each part, before centring."""
     z = (0.0, 0.0, 1.0)
@@ -235,9 +255,9 @@ def place(body: ObjectBody, xy: jax.Array, yaw, com_height) -> ObjectState:
 
 def world_cylinders(body: ObjectBody, state: ObjectState):
     """The parts in the world: (centres (3, k), axes (3, k), velocities (3, k), omega (3, k))."""
-    lever = state.rotation @ body.parts.offset
+    lever = _mv(state.rotation, body.parts.offset)
     centre = state.position[:, None] + lever
-    axis = state.rotation @ body.parts.axis
+    axis = _mv(state.rotation, body.parts.axis)
     omega = jnp.broadcast_to(state.omega[:, None], lever.shape)
     velocity = state.velocity[:, None] + rm.cross(omega, lever)
     return centre, axis, velocity, omega
@@ -247,13 +267,13 @@ def half_kinematic(state: ObjectState, half_dt) -> ObjectState:
     """Advance the pose by half_dt at the current velocities."""
     turn = rm.rotation_matrix(state.omega * half_dt)
     return state.replace(
-        position=state.position + half_dt * state.velocity, rotation=turn @ state.rotation
+        position=state.position + half_dt * state.velocity, rotation=_mv(turn, state.rotation)
     )
 
 
 def ground_wrench(body: ObjectBody, state: ObjectState, dt, ground_z=0.0):
     """Force (3,) and torque about the centre of mass (3,) of the ground on the object."""
-    lever = state.rotation @ body.rim
+    lever = _mv(state.rotation, body.rim)
     z = state.position[2] + lever[2] - ground_z
     pen = jnp.maximum(-z, 0.0)
     v = state.velocity[:, None] + rm.cross(
@@ -279,27 +299,28 @@ def arm_wrench(body: ObjectBody, state: ObjectState, reaction_force, reaction_to
       reaction_force, reaction_torque: (3, k) from the rod's cylinder contact (torques about
         each part's centre).
     """
-    lever = state.rotation @ body.parts.offset
+    lever = _mv(state.rotation, body.parts.offset)
     torque = jnp.sum(reaction_torque + rm.cross(lever, reaction_force), axis=1)
     return jnp.sum(reaction_force, axis=1), torque
 
 
 def dynamic(body: ObjectBody, state: ObjectState, force, torque, gravity, dt) -> ObjectState:
     """Velocity update from the total force (3,) and torque (3,) (Euler's equations)."""
-    i_inv = state.rotation @ body.inertia_inv @ state.rotation.T
-    inertia = state.rotation @ body.inertia @ state.rotation.T
-    gyro = jnp.cross(state.omega, inertia @ state.omega)
+    r = state.rotation
+    # world-frame inertia R I R^T applied as R (I (R^T w)): three small products, no 3x3 @ 3x3
+    momentum = _mv(r, _mv(body.inertia, _mtv(r, state.omega)))
+    rate = _mv(r, _mv(body.inertia_inv, _mtv(r, torque - _cross(state.omega, momentum))))
     return state.replace(
         velocity=state.velocity + dt * (force / body.mass + gravity),
-        omega=state.omega + dt * (i_inv @ (torque - gyro)),
+        omega=state.omega + dt * rate,
     )
 
 
 def tilt_cosine(state: ObjectState) -> jax.Array:
     """Cosine of the angle between the object's reset "up" and the world's up, ()."""
-    return (state.rotation @ state.up0)[2]
+    return _mv(state.rotation, state.up0)[2]
 
 
 def wrap_axis_world(body: ObjectBody, state: ObjectState) -> jax.Array:
     """The axis the arm wraps around, in the world, (3,)."""
-    return state.rotation @ body.wrap_axis
+    return _mv(state.rotation, body.wrap_axis)

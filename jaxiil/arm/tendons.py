@@ -89,7 +89,9 @@ def anchor_point(
     base_position: jax.Array, base_directors: jax.Array, anchor_offset: jax.Array
 ) -> jax.Array:
     """World position of the spool's exit on the base, (3,)."""
-    return base_position + base_directors.T @ anchor_offset
+    # Q^T r as a sum of rows (a tiny dot under vmap is slow on CPU)
+    q, r = base_directors, anchor_offset
+    return base_position + q[0] * r[0] + q[1] * r[1] + q[2] * r[2]
 
 
 def path_length(points: jax.Array, anchor: jax.Array) -> jax.Array:

@@ -212,3 +212,23 @@ def test_stepping_and_auto_reset_do_not_recompile(arm):
     for _ in range(arm.cfg.task.episode_steps + 1):  # through the end of the episode
         _, s, *_ = arm.step(key, s, PULL, arm.params)
     assert arm.step._cache_size() == before
+
+
+def test_the_crossed_helical_tendons_curl_the_arm_clockwise_and_counter_clockwise(arm):
+    """Seen from above, pulling tendon 1 turns the arm clockwise along its length, tendon 2
+    counter-clockwise, as mirror images (the helices are mirrored through the d2-d3 plane)."""
+    params = with_object(arm.params, at=(0.14, 0.14))
+    tips, sweeps = [], []
+    for tendon in (0, 1):
+        _, s = arm.reset(KEY, params)
+        action = jnp.array([-1.0, -1.0, 0.0, 0.0]).at[tendon].set(1.0)
+        for _ in range(10):
+            _, s, *_ = arm.step(KEY, s, action, params)
+        x = np.asarray(s.rod.x) - np.asarray(params.base_start)[:, None]
+        angle = np.unwrap(np.arctan2(x[1, 2:], x[0, 2:]))  # node 1 sits on the axis
+        turn = np.diff(angle)
+        sweeps.append(angle[-1] - angle[0])
+        assert np.all(np.sign(turn) == np.sign(sweeps[-1]))  # one way all along the arm
+        tips.append(x[:, -1])
+    assert np.degrees(sweeps[0]) < -60.0 and np.degrees(sweeps[1]) > 60.0
+    np.testing.assert_allclose(tips[1], tips[0] * np.array([-1.0, 1.0, 1.0]), atol=2e-3)
