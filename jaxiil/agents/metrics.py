@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any
 
 BASE_COLUMNS = ("iteration", "env_steps", "updates", "wall_s", "env_steps_per_s", "updates_per_s")
-EPISODE_COLUMNS = ("episodes", "return", "success", "encounter", "coverage", "episode_length")
+EPISODE_COLUMNS = ("episodes", "return", "success", "encounter", "coverage", "episode_length",
+                   "blowups", "nan_actions")
 UPDATE_COLUMNS = ("critic_loss", "q", "target_q", "actor_loss", "actor_grasp_loss",
                   "actor_exploration_loss", "entropy", "alpha", "alpha_loss",
                   "exploration_share", "exploration_assigned")

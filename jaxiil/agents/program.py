@@ -57,16 +57,17 @@ def _flat_dict(d: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _check_run_config(cfg: TrainConfig, run_dir: Path, resume: bool) -> None:
+def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
+    """Every invocation on a run directory must use the run's config (up to loop cadences)."""
     path = run_dir / "config.json"
     current = json.loads(json.dumps(config_to_dict(cfg)))
-    if path.exists() and resume:
+    if path.exists():
         old, new = _flat_dict(json.loads(path.read_text())), _flat_dict(current)
         changed = sorted(k for k in set(old) | set(new)
                          if old.get(k) != new.get(k) and k not in _RESUMABLE_CHANGES)
         if changed:
-            raise InputError(f"cannot resume {run_dir} with a different config: "
-                             f"{', '.join(changed)} changed")
+            raise InputError(f"{run_dir} was trained with another config: "
+                             f"{', '.join(changed)} changed (use another --out)")
     checkpoint.write_json_atomic(path, current)
 
 
@@ -151,8 +152,10 @@ def run_stage(cfg: TrainConfig, env: Any, stage: str, stage_dir: Path, resume: b
                 ckpt.save(it, state, state.learner.actor_params)
     log.close()
     ckpt.close()
-    if not final_eval and (stage_dir / "complete.json").exists():
-        final_eval = json.loads((stage_dir / "complete.json").read_text())["final_eval"]
+    if not final_eval:  # resumed after its last iteration: the same evaluation, recomputed
+        ev = jax.device_get(fns["evaluate"](state.learner.actor_params,
+                                            jax.random.fold_in(eval_key, it)))
+        final_eval = {k: float(v) for k, v in ev.items()}
     checkpoint.write_json_atomic(stage_dir / "complete.json",
                                  {"iterations": it, "final_eval": final_eval})
     try:
@@ -185,8 +188,14 @@ def train(cfg: TrainConfig, run_dir: str | Path, stages: tuple[str, ...] = STAGE
     if unknown:
         raise InputError(f"unknown stage {unknown[0]!r}; stages: {', '.join(STAGES)}")
     env = make_env(cfg.env.name, cfg.env.kwargs)
+    if not resume:  # refuse before writing anything into someone's run
+        for stage in stages:
+            ckpts = run_dir / stage / "checkpoints"
+            if ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir()):
+                raise InputError(f"{run_dir / stage} already holds checkpoints: pass --resume "
+                                 "to continue the run, or choose another --out")
     run_dir.mkdir(parents=True, exist_ok=True)
-    _check_run_config(cfg, run_dir, resume)
+    _check_run_config(cfg, run_dir)
     results = {}
     for stage in stages:
         reference = exploration_reference(run_dir) if stage == "iil" else None

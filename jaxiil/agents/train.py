@@ -63,11 +63,13 @@ class EpisodeStats:
     encounter: jax.Array
     coverage: jax.Array
     length: jax.Array
+    blowups: jax.Array  # env steps (not episodes) whose simulation blew up and was reset
+    nan_actions: jax.Array  # non-finite action entries the envs replaced by zero
 
     @staticmethod
     def zero() -> EpisodeStats:
         z = jnp.zeros((), jnp.float32)
-        return EpisodeStats(z, z, z, z, z, z)
+        return EpisodeStats(z, z, z, z, z, z, z, z)
 
     def __add__(self, other: EpisodeStats) -> EpisodeStats:
         return jax.tree.map(jnp.add, self, other)
@@ -229,7 +231,8 @@ def collect(ctx: Context, learner: LearnerState, reference_params: Any, collecto
             episodes=d.sum(), return_sum=(d * ret).sum(), success=(d * f(info["success"])).sum(),
             encounter=(d * f(info["encounter"])).sum(),
             coverage=(d * info["coverage"].astype(jnp.float32)).sum(),
-            length=(d * length).sum(),
+            length=(d * length).sum(), blowups=f(info["blowup"]).sum(),
+            nan_actions=info["nan_action"].astype(jnp.float32).sum(),
         )
         col = col.replace(env_state=env_state, obs=obs, reset=done, carry=new_carry,
                           episode_return=jnp.where(done, 0.0, ret),
@@ -316,7 +319,8 @@ def _episode_metrics(stats: EpisodeStats) -> Metrics:
     nan_if_none = lambda x: jnp.where(stats.episodes > 0, x / n, jnp.nan)  # noqa: E731
     return {"episodes": stats.episodes, "return": nan_if_none(stats.return_sum),
             "success": nan_if_none(stats.success), "encounter": nan_if_none(stats.encounter),
-            "coverage": nan_if_none(stats.coverage), "episode_length": nan_if_none(stats.length)}
+            "coverage": nan_if_none(stats.coverage), "episode_length": nan_if_none(stats.length),
+            "blowups": stats.blowups, "nan_actions": stats.nan_actions}
 
 
 def update_many(ctx: Context, state: TrainState, key: jax.Array) -> tuple[LearnerState, Metrics]:

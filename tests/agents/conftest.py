@@ -1,4 +1,8 @@
-"""Shared tiny configurations: small networks so that the suite compiles quickly on 2 cores."""
+"""Shared tiny configurations: small networks so that the suite compiles quickly on 2 cores.
+
+Tests that can share `TINY` unchanged (up to seed, iteration counts and cadences, which are not
+traced) share its compiled functions, within a worker and through the persistent cache.
+"""
 
 from __future__ import annotations
 
@@ -20,10 +24,11 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 TINY = {
     "env": {"name": "memory", "length": 4},
     "network": {"gru_sizes": [16], "mlp_hidden": [16], "critic_gru_sizes": [16],
-                "critic_mlp_hidden": [16]},
+                "critic_mlp_hidden": [16], "prev_action": True},
     "replay": {"capacity": 256, "burn_in": 4},
     "sac": {"batch_size": 16, "gamma": 0.9, "tau": 0.01, "actor_lr": 1e-3, "critic_lr": 1e-3,
             "alpha_lr": 1e-3, "init_alpha": 0.1},
+    "iil": {"schedule": "linear", "start": 1.0, "floor": 0.0, "decay_updates": 16},
     "loop": {"num_envs": 16, "steps_per_iter": 8, "updates_per_iter": 4, "warmup_iters": 2,
              "exploration_iters": 6, "iil_iters": 6, "eval_every": 0, "eval_envs": 16,
              "eval_steps": 8, "checkpoint_every": 3, "keep_checkpoints": 2, "progress": False},

@@ -73,7 +73,7 @@ def test_restored_checkpoint_continues_bit_for_bit(tmp_path, monkeypatch):
 def test_resume_refuses_a_changed_config(tmp_path):
     cfg = make_cfg(loop={"exploration_iters": 3})
     program.train(cfg, tmp_path, ("exploration",))
-    with pytest.raises(InputError, match="sac.gamma"):
+    with pytest.raises(InputError, match="sac.gamma changed"):
         program.train(make_cfg(loop={"exploration_iters": 3}, sac={"gamma": 0.5}), tmp_path,
                       ("exploration",), resume=True)
 

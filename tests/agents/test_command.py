@@ -54,12 +54,9 @@ def test_wrong_key_is_named_before_training(tmp_path):
 
 
 def test_train_both_stages_then_export(tmp_path, capsys):
-    """Exploration on the point mass's coverage reward, then IIL with its schedule; the share of
+    """Exploration, then IIL with its schedule (linear from 1 to 0 over 16 updates); the share of
     phase-0 transitions assigned to the exploration objective follows the schedule."""
-    cfg = make_cfg(env={"name": "point_mass", "max_steps": 10},
-                   iil={"schedule": "linear", "start": 1.0, "floor": 0.0, "decay_updates": 16},
-                   loop={"exploration_iters": 4, "iil_iters": 8, "eval_every": 4,
-                         "eval_steps": 10})
+    cfg = make_cfg(loop={"exploration_iters": 4, "iil_iters": 8, "eval_every": 4})
     path = _write(tmp_path, cfg)
     run = tmp_path / "run"
     argv = ["--config", str(path), "--out", str(run), "--seed", "3", "--no-progress"]
@@ -91,7 +88,7 @@ def test_train_both_stages_then_export(tmp_path, capsys):
     from jaxiil.deploy.policy_format import read_policy_npz
 
     header, _ = read_policy_npz(out)
-    assert header["source"]["stage"] == "iil" and header["act_dim"] == 2
+    assert header["source"]["stage"] == "iil" and header["act_dim"] == 1
 
 
 def test_iil_stage_needs_a_completed_exploration_stage(tmp_path):

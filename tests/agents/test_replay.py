@@ -37,8 +37,8 @@ def test_ring_buffer_wraps_and_samples_only_filled_slots():
 def test_stored_state_and_burn_in_overlap_reproduce_collection(tiny_cfg):
     """Unrolling from a sequence's stored state over its steps gives the collector's carry, and
     consecutive sequences of an env overlap by exactly the burn-in."""
-    cfg = tiny_cfg(env={"name": "point_mass", "max_steps": 5}, network={"prev_action": True},
-                   loop={"num_envs": 3}, replay={"capacity": 64})
+    cfg = tiny_cfg()  # the memory task with prev_action inputs: episodes of 4 in windows of 12
+    assert cfg.network.prev_action
     env = make_env(cfg.env.name, cfg.env.kwargs)
     ctx, fns = compiled(cfg, env, "exploration")
     state = init_state(ctx, jax.random.key(0))
