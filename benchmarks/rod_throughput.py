@@ -34,6 +34,9 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--batches", type=int, nargs="+", help="batch sizes (default 1 64 256 1024 4096)")
     p.add_argument("--n-elem", type=int, nargs="+", help="element counts (default 10 20 50 100)")
     p.add_argument("--no-pyelastica", action="store_true", help="skip the PyElastica baseline")
+    p.add_argument("--profile", action="store_true",
+                   help="also print XLA's flop and byte counts per env-substep (n_elem 20, "
+                        "with contact) against the measured rate and the processor's peak")
     return p.parse_args()
 
 
@@ -153,6 +156,36 @@ def bench_pyelastica(n_elem, contact, substeps, repeats):
     return substeps / float(np.median(times)), compile_s
 
 
+def cost_per_env_substep(n_elem: int, batch: int, contact: bool) -> dict:
+    """XLA's own flop and byte counts for one substep, divided by the batch."""
+    scene, state = jaxiil_scene(n_elem, batch, contact)
+    compiled = jax.jit(lambda sc, st: advance(sc, st, 1)[0]).lower(scene, state).compile()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    hlo = compiled.as_text()
+    return {"flops": cost.get("flops", float("nan")) / batch,
+            "bytes": cost.get("bytes accessed", float("nan")) / batch,
+            "fusions": hlo.count(" fusion(")}
+
+
+def peak_flops() -> float | None:
+    """fp32 peak of this host from its vector width, FMA and clock (None if unknown)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            info = fh.read()
+    except OSError:
+        return None
+    import re
+
+    ghz = re.search(r"@ ([0-9.]+)GHz", info)
+    if not ghz:
+        return None
+    lanes = 16 if "avx512f" in info else 8 if "avx2" in info else 4
+    fma = 2 if " fma" in info else 1
+    # two vector FMA ports on the server cores this runs on
+    return float(ghz.group(1)) * 1e9 * lanes * fma * 2 * (os.cpu_count() or 1)
+
+
 def main() -> None:
     args = ARGS
     batches = args.batches or ([1, 1024] if args.quick else [1, 64, 256, 1024, 4096])
@@ -181,6 +214,15 @@ def main() -> None:
         r["vs_pyelastica"] = None if base is None else r["env_substeps_per_s"] / base
     result = {"machine": machine(), "jax": jax.__version__, "devices": jax.device_count(),
               "substeps_per_run": substeps, "repeats": repeats, "rows": rows}
+    if args.profile:
+        prof = cost_per_env_substep(20, 1024, True)
+        best = max((r["env_substeps_per_s"] for r in rows if r["backend"] == "jaxiil"
+                    and r["n_elem"] == 20 and r["contact"] and r["batch"] == 1024), default=None)
+        prof["peak_flops"] = peak_flops()
+        if best:
+            prof["achieved_flops"] = best * prof["flops"]
+            prof["achieved_bytes_per_s"] = best * prof["bytes"]
+        result["profile"] = prof
     if args.json:
         print(json.dumps(result, indent=1))
         return
@@ -191,6 +233,15 @@ def main() -> None:
         ratio = "" if r["vs_pyelastica"] is None else f"{r['vs_pyelastica']:.1f}"
         print(f"{r['backend']:<11}{r['n_elem']:>7}{r['batch']:>7}{str(r['contact']):>9}"
               f"{r['env_substeps_per_s']:>16.3g}{ratio:>14}{r['compile_s']:>11.2f}")
+    if "profile" in result:
+        p = result["profile"]
+        print(f"\nper env-substep (n_elem 20, contact, XLA cost analysis): {p['flops']:.0f} flops, "
+              f"{p['bytes']:.0f} bytes, {p['fusions']} fusions per substep")
+        if "achieved_flops" in p:
+            peak = p["peak_flops"]
+            share = f" = {100 * p['achieved_flops'] / peak:.1f} % of the {peak / 1e9:.0f} GFLOP/s peak" if peak else ""
+            print(f"at B = 1024: {p['achieved_flops'] / 1e9:.2f} GFLOP/s{share}, "
+                  f"{p['achieved_bytes_per_s'] / 1e9:.1f} GB/s through the fusions")
 
 
 if __name__ == "__main__":

@@ -106,23 +106,23 @@ def plane_contact(
     return ContactResult(total, _nodes_to_elements(params, total), reaction, jnp.zeros_like(reaction))
 
 
-def segment_axis_parameters(a, b, p, q):
-    """Closest points of segments [a, b] and [p, q]: parameters (s, t) in [0, 1]^2.
+def closest_to_line(a, b, center, axis):
+    """Parameter s in [0, 1] of the point of segment [a, b] closest to the line (center, axis).
 
-    The standard clamped solution (e.g. Ericson, Real-Time Collision Detection, sec. 5.1.9),
-    written with selects so that it vectorises; parallel segments fall back to s = 0.
-    Args are (3, *r); returns two (*r) arrays.
+    Only the components across the unit axis matter: s minimises |r_perp + s u_perp|. A
+    segment parallel to the axis takes its midpoint. Choosing the point by the axis line
+    rather than the finite axis segment is what makes this cheap; the end caps are still
+    exact, since the distance is then measured to the capped cylinder (`cylinder_distance`).
+    Args are (3, *r); returns (*r).
     """
-    u, w, r0 = b - a, q - p, a - p
-    aa, ee, bb = rm.dot(u, u), rm.dot(w, w), rm.dot(u, w)
-    cc, ff = rm.dot(u, r0), rm.dot(w, r0)
-    denom = aa * ee - bb * bb
-    parallel = denom <= 1e-12 * aa * ee
-    s = jnp.where(parallel, 0.0, jnp.clip((bb * ff - cc * ee) / jnp.where(parallel, 1.0, denom), 0.0, 1.0))
-    t = (bb * s + ff) / ee
-    s = jnp.where(t < 0.0, jnp.clip(-cc / aa, 0.0, 1.0), jnp.where(t > 1.0, jnp.clip((bb - cc) / aa, 0.0, 1.0), s))
-    t = jnp.clip(t, 0.0, 1.0)
-    return s, t
+    u = b - a
+    r0 = a - center
+    u_perp = u - rm.dot(u, axis) * axis
+    r_perp = r0 - rm.dot(r0, axis) * axis
+    uu = rm.dot(u_perp, u_perp)
+    parallel = uu <= 1e-12 * rm.dot(u, u)
+    s = -rm.dot(r_perp, u_perp) / jnp.where(parallel, 1.0, uu)
+    return jnp.where(parallel, 0.5, jnp.clip(s, 0.0, 1.0))
 
 
 def cylinder_distance(point, center, axis, radius, half_length):
@@ -156,7 +156,7 @@ def cylinder_contact(
 ) -> ContactResult:
     """Contact of each element (a capsule) with k finite cylinders, end caps included.
 
-    The element's contact point is its point closest to the cylinder's axis segment; the force
+    The element's contact point is its point closest to the cylinder's axis line; the force
     found there is shared by the element's two nodes in proportion to the distance (lever rule).
     """
     a, b = state.x[:, :-1], state.x[:, 1:]
@@ -171,7 +171,7 @@ def cylinder_contact(
         center = cylinders.center[:, j][:, None]
         axis = cylinders.axis[:, j][:, None]
         h = cylinders.half_length[j]
-        s, _ = segment_axis_parameters(a, b, center - h * axis, center + h * axis)
+        s = closest_to_line(a, b, center, axis)
         point = a + s * (b - a)
         dist, normal = cylinder_distance(point, center, axis, cylinders.radius[j], h)
         pen = jnp.maximum(params.radius - dist, 0.0)

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxiil.rod.contact import cylinder_distance, segment_axis_parameters
+from jaxiil.rod.contact import closest_to_line, cylinder_distance
 from jaxiil.rod.geometry import straight_rod
 from jaxiil.rod.step import Scene
 from jaxiil.rod.types import Cylinders, Planes, default_contact
@@ -53,17 +53,17 @@ def test_rod_pushed_onto_a_cylinder_rests_on_it_and_balances_the_push():
     np.testing.assert_allclose(float(jnp.sum(forces[-1][2])), push, rtol=0.01)
 
 
-def test_segment_closest_points_against_brute_force(x64):
+def test_closest_point_to_the_axis_line_against_brute_force(x64):
     rng = np.random.default_rng(3)
-    a, b, p, q = (rng.normal(size=(3, 50)) for _ in range(4))
-    s, t = segment_axis_parameters(*(jnp.asarray(v) for v in (a, b, p, q)))
-    grid = np.linspace(0, 1, 401)
+    a, b, c = (rng.normal(size=(3, 50)) for _ in range(3))
+    axis = rng.normal(size=(3, 50))
+    axis /= np.linalg.norm(axis, axis=0)
+    s = np.asarray(closest_to_line(*(jnp.asarray(v) for v in (a, b, c, axis))))
+    grid = np.linspace(0, 1, 2001)
     for i in range(50):
-        pa = a[:, i, None] + grid[None] * (b - a)[:, i, None]
-        pb = p[:, i, None] + grid[None] * (q - p)[:, i, None]
-        best = np.min(np.linalg.norm(pa[:, :, None] - pb[:, None, :], axis=0))
-        found = np.linalg.norm(a[:, i] + float(s[i]) * (b - a)[:, i] - p[:, i] - float(t[i]) * (q - p)[:, i])
-        assert found <= best + 1e-9
+        p = a[:, i, None] + grid[None] * (b - a)[:, i, None] - c[:, i, None]
+        dist = np.linalg.norm(p - (axis[:, i] @ p) * axis[:, i, None], axis=0)
+        assert abs(grid[np.argmin(dist)] - s[i]) <= 1e-3
 
 
 @pytest.mark.parametrize(
