@@ -39,7 +39,9 @@ def test_recurrent_sac_solves_the_memory_task(tmp_path):
 
 
 def test_feedforward_sac_stays_at_chance_on_the_memory_task(tmp_path):
-    cfg = make_cfg(network={"gru_sizes": [], "critic_gru_sizes": []}, loop=MEMORY_LOOP)
+    # no previous-action input either: a feedforward policy could pass the cue on through it
+    cfg = make_cfg(network={"gru_sizes": [], "critic_gru_sizes": [], "prev_action": False},
+                   loop=MEMORY_LOOP)
     ev = program.train(cfg, tmp_path, ("exploration",))["exploration"]["final_eval"]
     print("memory, feedforward:", ev)
     # chance is 0.5: 256 episodes give a standard deviation of about 0.03
