@@ -8,12 +8,14 @@ vmap over params randomises the domain) and sizes, rates and the object's shape 
 env object.
 
 One control step (1 / control_hz seconds) holds the action and runs `substeps` rod substeps,
-in `samples_per_step` chunks; the privileged measures (contact per element, coverage, wrap,
-tilt, lift) are taken at the end of each chunk. A substep, in order:
+in `samples_per_step` chunks. The object's contact force on each element is accumulated over
+every substep (mean and largest: an element is "in contact" for the step if it was touched at
+any substep); coverage and the hold's lift are sampled at the end of each chunk, wrap and tilt
+at the end of the step. A substep, in order:
 
-    base PID -> servos -> tendon loads (midpoint configuration) -> object parts as cylinders
-    (midpoint pose) -> rod substep (elastic, gravity, tendons, object and ground contact)
-    -> object velocity from the rod's reaction and the ground -> object pose
+    base PID -> servos -> tendon loads and the ground's push (midpoint configuration) -> object
+    parts as cylinders (midpoint pose) -> rod substep (elastic, gravity, tendons, ground, object
+    contact) -> object velocity from the rod's reaction and the ground -> object pose
 
 The tendon loads are evaluated at the substep's midpoint configuration (a kinematic half step
 ahead), as the rod's own forces are: evaluated at the start instead, a stiff tendon
@@ -42,6 +44,7 @@ from jaxiil import rod
 from jaxiil.arm import base as base_mod
 from jaxiil.arm import coverage, imu, interaction, objects, rewards, tendons
 from jaxiil.arm.config import ArmEnvConfig, _as_range
+from jaxiil.rod import contact as rod_contact
 from jaxiil.rod import integrator
 from jaxiil.rod import math as rm
 from jaxiil.rod.types import RodParams, RodState
@@ -162,10 +165,16 @@ class EnvState:
 
 
 class _Acc(struct.PyTreeNode):
-    """Running sums over a control step's substeps."""
+    """Running sums over a control step's substeps.
+
+    v_sum (3,), v_sq (): tip velocity relative to the base and its square;
+    f_sum, f_max (n,): the object's contact force on each element, summed and largest, N.
+    """
 
     v_sum: jax.Array
     v_sq: jax.Array
+    f_sum: jax.Array
+    f_max: jax.Array
 
 
 def clean_action(action: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -354,14 +363,18 @@ class BlindGraspEnv:
                 params.base_directors,
                 tension,
             )
+        with jax.named_scope("ground"):
+            # the ground's push on the arm, evaluated on the same midpoint configuration the rod
+            # would use, but passed as a load: the rod's contact_forces then hold the object's
+            # forces alone, every substep (brief knocks are not missed between samples)
+            ground = rod_contact.plane_contact(rod_params, mid, _ground(), params.contact, dt)
         obj_mid = objects.half_kinematic(state.obj, half)
         scene = rod.Scene(
             params=rod_params,
             dt=jnp.asarray(dt),
             base=pose,
-            loads=rod.Loads(element_forces=f, element_torques=tq),
+            loads=rod.Loads(node_forces=ground.node_forces, element_forces=f, element_torques=tq),
             cylinders=_cylinders(state.body, obj_mid),
-            planes=_ground(),
             contact=params.contact,
         )
         with jax.named_scope("rod"):
@@ -374,20 +387,23 @@ class BlindGraspEnv:
             )
             obj = objects.half_kinematic(obj, half)
         v_rel = rod_state.v[:, -1] - b_new.velocity
-        acc = _Acc(v_sum=acc.v_sum + v_rel, v_sq=acc.v_sq + jnp.dot(v_rel, v_rel))
+        f_obj = rm.norm(info.contact_forces)
+        acc = _Acc(
+            v_sum=acc.v_sum + v_rel,
+            v_sq=acc.v_sq + jnp.dot(v_rel, v_rel),
+            f_sum=acc.f_sum + f_obj,
+            f_max=jnp.maximum(acc.f_max, f_obj),
+        )
         return state.replace(rod=rod_state, base=b_new, spool=spool, tension=tension, obj=obj), acc
 
     def _sample(self, params, rod_params, state: EnvState, in_hold, visited):
         """Privileged measures at the end of a chunk."""
         cfg = self.config
-        forces = interaction.object_contact_forces(
-            rod_params, state.rod, _cylinders(state.body, state.obj), params.contact, self.dt
-        )
         origin, size = self._grid(params)
         visited, _ = coverage.visit(visited, state.rod.x[:2], origin, size, cfg.coverage.cells)
         rise = state.obj.position[2] - state.obj.height0
         hold_min = jnp.where(in_hold, jnp.minimum(state.hold_min_rise, rise), state.hold_min_rise)
-        return state.replace(hold_min_rise=hold_min), visited, rm.norm(forces)
+        return state.replace(hold_min_rise=hold_min), visited
 
     def _control_step(self, params: EnvParams, state: EnvState, action: jax.Array):
         cfg = self.config
@@ -414,19 +430,20 @@ class BlindGraspEnv:
         chunk = task.substeps // task.samples_per_step
 
         def run_chunk(carry, _):
-            st, acc, visited, _ = carry
+            st, acc, visited = carry
             (st, acc), _ = jax.lax.scan(
                 lambda c, _: (self._substep(params, rod_params, c[0], c[1]), None),
                 (st, acc),
                 None,
                 length=chunk,
             )
-            st, visited, force = self._sample(params, rod_params, st, in_hold, visited)
-            return (st, acc, visited, force), None
+            st, visited = self._sample(params, rod_params, st, in_hold, visited)
+            return (st, acc, visited), None
 
-        acc0 = _Acc(v_sum=jnp.zeros(3), v_sq=jnp.zeros(()))
-        carry0 = (state, acc0, state.visited, jnp.zeros(self.n_elem))
-        (state, acc, visited, force), _ = jax.lax.scan(
+        zeros = jnp.zeros(self.n_elem)
+        acc0 = _Acc(v_sum=jnp.zeros(3), v_sq=jnp.zeros(()), f_sum=zeros, f_max=zeros)
+        carry0 = (state, acc0, state.visited)
+        (state, acc, visited), _ = jax.lax.scan(
             run_chunk, carry0, None, length=task.samples_per_step
         )
         # float32 Rodrigues updates let the directors drift from orthonormality by ~1e-8 per
@@ -437,7 +454,7 @@ class BlindGraspEnv:
         state = state.replace(rod=state.rod.replace(Q=q))
         mean_v = acc.v_sum / task.substeps
         tip_osc = jnp.sqrt(jnp.maximum(acc.v_sq / task.substeps - jnp.dot(mean_v, mean_v), 0.0))
-        return state, visited, force, tip_osc
+        return state, visited, acc.f_sum / task.substeps, acc.f_max, tip_osc
 
     # ---- step ----------------------------------------------------------------------------
     def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
@@ -458,15 +475,16 @@ class BlindGraspEnv:
         action = jnp.asarray(action, jnp.float32)
         action, n_bad = clean_action(action)
         prev = state
-        new, visited, force, tip_osc = self._control_step(params, state, action)
+        new, visited, force, force_max, tip_osc = self._control_step(params, state, action)
         new_cells = jnp.sum(visited) - jnp.sum(prev.visited)
         t_end = (prev.step + 1).astype(jnp.float32) * task.control_dt
-        contact = force > params.contact_threshold
+        # in contact: touched at any substep of the step; forces are the step's means
+        contact = force_max > params.contact_threshold
         touching = jnp.any(contact)
         first = touching & ~prev.encounter
         encounter = prev.encounter | touching
         location = jnp.where(
-            first, interaction.first_contact_location(force), prev.encounter_location
+            first, interaction.first_contact_location(force_max), prev.encounter_location
         )
         enc_time = jnp.where(first, t_end, prev.encounter_time)
         axis = objects.wrap_axis_world(new.body, new.obj)

@@ -48,13 +48,13 @@ def test_push_finds_contact_on_the_touching_elements_and_records_the_encounter_o
             arm.cfg.arm.radius,
         )
         assert np.all(np.isfinite(gaps))
-        # contact where the capsule overlaps the object, none where it is clear of it; 1 mm
-        # deep is 3 N of spring, more than the contact damping can cancel for a separating
-        # element (that would take 2 m/s)
-        clear = gaps > 1e-4
+        # an element is in contact for the step if it touched at any substep: every element
+        # overlapping the object at the end is (1 mm deep is 3 N of spring, more than the
+        # contact damping can cancel for a separating element, which would take 2 m/s), and
+        # none that stayed farther than it can move in a step (2 cm at 0.1 m/s) ever is
         pressed = gaps < -1e-3
-        assert not np.any(contact & clear), k
         assert np.all(contact[pressed]), k
+        assert not np.any(contact & (gaps > 0.03)), k
         force = np.asarray(info["contact_force"])
         assert np.all(force[~contact] <= arm.params.contact_threshold)
         if first is None and contact.any():
