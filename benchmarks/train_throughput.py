@@ -55,8 +55,14 @@ def main(argv: list[str] | None = None) -> dict:
 
     from jaxiil.agents.config import config_from_dict
     from jaxiil.agents.envs import make_env
-    from jaxiil.agents.train import (collect_sequences, init_state, make_context, train_step,
-                                     update_many, warmup_step)
+    from jaxiil.agents.train import (
+        collect_sequences,
+        init_state,
+        make_context,
+        train_step,
+        update_many,
+        warmup_step,
+    )
 
     cfg = config_from_dict({
         "env": {"name": args.env},

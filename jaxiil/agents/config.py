@@ -52,7 +52,7 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    """The sequence replay buffer: `capacity` stored sequences of `burn_in + steps_per_iter` steps."""
+    """The sequence replay: `capacity` stored sequences of `burn_in + steps_per_iter` steps."""
 
     capacity: int = 4096
     burn_in: int = 8

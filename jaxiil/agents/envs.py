@@ -44,7 +44,8 @@ def make_env(name: str, options: dict[str, Any] | None = None) -> Any:
     """
     options = dict(options or {})
     if name not in _REGISTRY:
-        raise InputError(f"env.name: unknown env {name!r}; registered: {', '.join(registered_envs())}")
+        raise InputError(
+            f"env.name: unknown env {name!r}; registered: {', '.join(registered_envs())}")
     factory = _REGISTRY[name]
     try:
         signature = inspect.signature(factory)

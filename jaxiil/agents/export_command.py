@@ -9,7 +9,8 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--run", required=True, metavar="DIR", help="a `jaxiil train` run directory")
+    parser.add_argument("--run", required=True, metavar="DIR",
+                        help="a `jaxiil train` run directory")
     parser.add_argument("--out", required=True, metavar="policy.npz", help="the file to write")
     parser.add_argument("--stage", choices=("exploration", "iil"), default=None,
                         help="which stage's actor (default: iil if trained, else exploration)")

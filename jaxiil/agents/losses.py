@@ -4,18 +4,20 @@
 pass) and pure loss closures, each `(params, ..., batch, key) -> (loss, metrics)`:
 
 - `critic_loss`: twin-Q Bellman regression (Haarnoja et al. 2018) with target critics and the
-  entropy-regularised target `r + gamma (1 - terminated) (min_i Q'_i(h'_{t+1}, a') - alpha log pi)`.
-- `actor_loss`: Eq. 1 with N = 2: `lambda_grasp * <m_grasp * l_grasp> + lambda_exp * <m_exp * l_exp>`,
-  `l_grasp = alpha log pi(a|h) - min_i Q_i(h, a)` (Eq. 3) and `l_exp = |pi_bar(h) - pi_bar_exp(h_exp)|^2
-  / N_a` (Eq. 2), where `<m * l> = sum(m l) / max(sum m, 1)`.
+  entropy-regularised target `r + gamma (1 - terminated) (min_i Q'_i(h'_{t+1}, a') - alpha
+  log pi(a'|h'_{t+1}))`.
+- `actor_loss`: Eq. 1 with N = 2, `lambda_grasp <m_grasp l_grasp> + lambda_exp <m_exp l_exp>`,
+  with `l_grasp = alpha log pi(a|h) - min_i Q_i(h, a)` (Eq. 3), `l_exp = |pi_bar(h) -
+  pi_bar_exp(h_exp)|^2 / N_a` (Eq. 2) and `<m l> = sum(m l) / max(sum m, 1)`.
 - `alpha_loss`: temperature regression towards the target entropy `-scale * act_dim`.
 
 Every network is unrolled along the sampled window from the window's stored recurrent state:
 the first `burn_in` steps under `stop_gradient` (R2D2, in `prepare`), then the trained steps
 with backpropagation through time. The actor loss uses the critics from before the update (as
-Brax's SAC does), so their encodings come from the same no-gradient pass. The recurrent state that follows step t on the next observation,
-`h'_{t+1} = f(x_{t+1}, h_t)`, is one extra cell step on `next_obs` (= info["terminal_obs"]), so a
-truncated episode bootstraps from its true last observation, not from the reset one.
+Brax's SAC does), so their encodings come from the same no-gradient pass. The recurrent state
+that follows step t on the next observation, `h'_{t+1} = f(x_{t+1}, h_t)`, is one extra cell
+step on `next_obs` (= info["terminal_obs"]), so a truncated episode bootstraps from its true
+last observation, not from the reset one.
 """
 
 from __future__ import annotations

@@ -90,7 +90,8 @@ def plot_curves(csv_path: str | Path, out_path: str | Path, title: str = "") -> 
     x = data["env_steps"]
     panels = (("return", ("return", "eval_return")),
               ("rates", ("success", "encounter", "coverage", "eval_success")),
-              ("critic", ("critic_loss",)), ("actor", ("actor_grasp_loss", "actor_exploration_loss")),
+              ("critic", ("critic_loss",)),
+              ("actor", ("actor_grasp_loss", "actor_exploration_loss")),
               ("temperature", ("alpha",)), ("entropy", ("entropy",)))
     fig, axes = plt.subplots(2, 3, figsize=(13, 7))
     for ax, (name, keys) in zip(axes.flat, panels, strict=True):

@@ -40,7 +40,7 @@ _ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
 
 
 def _stacked_orthogonal(key, shape, dtype=jnp.float32):
-    """(H, 3H): one orthogonal (H, H) block per gate, as flax's GRUCell initialises its hn, hr, hz."""
+    """(H, 3H): one orthogonal (H, H) block per gate, as flax's GRUCell initialises hr, hz, hn."""
     h = shape[0]
     keys = jax.random.split(key, 3)
     return jnp.concatenate([nn.initializers.orthogonal()(k, (h, h), dtype) for k in keys], axis=1)

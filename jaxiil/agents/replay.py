@@ -112,7 +112,7 @@ def sample(buffer: SequenceBuffer, key: jax.Array, batch_size: int) -> tuple[Tra
     """Draw `batch_size` sequences uniformly (with replacement) from the filled slots.
 
     Returns:
-        sequences with leaves (batch_size, seq_len, ...), start states with leaves (batch_size, ...).
+        sequences with leaves (batch_size, seq_len, ...) and their start states (batch_size, ...).
     """
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
     take = lambda x: x[idx]  # noqa: E731

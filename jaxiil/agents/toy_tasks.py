@@ -17,6 +17,7 @@ Both auto-reset on `terminated | truncated` and keep the pre-reset observation i
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import jax
 import jax.numpy as jnp
 from flax import struct

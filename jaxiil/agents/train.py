@@ -23,8 +23,7 @@ import optax
 from flax import struct
 
 from jaxiil.agents import distributions, iil, replay
-from jaxiil.agents.config import LoopConfig
-from jaxiil.agents.config import TrainConfig
+from jaxiil.agents.config import LoopConfig, TrainConfig
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
 from jaxiil.agents.networks import Networks, RecurrentState, reset_carry
 from jaxiil.agents.replay import SequenceBuffer, Transition

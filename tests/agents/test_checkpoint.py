@@ -85,8 +85,9 @@ def test_resume_after_kill_9(tmp_path):
     path = tmp_path / "cfg.yaml"
     path.write_text(yaml.safe_dump(config_to_dict(cfg)))
     run = tmp_path / "run"
-    code = ("import sys, argparse; from jaxiil.agents import command; p = argparse.ArgumentParser();"
-            " command.add_arguments(p); sys.exit(command.run(p.parse_args(sys.argv[1:])))")
+    code = ("import sys, argparse; from jaxiil.agents import command; "
+            "p = argparse.ArgumentParser(); command.add_arguments(p); "
+            "sys.exit(command.run(p.parse_args(sys.argv[1:])))")
     proc = subprocess.Popen([sys.executable, "-c", code, "--config", str(path), "--out", str(run),
                              "--no-progress"], cwd=REPO, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)

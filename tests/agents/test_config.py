@@ -4,8 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from jaxiil.agents.config import (TrainConfig, config_from_dict, config_to_dict, load_config,
-                                  replace)
+from jaxiil.agents.config import TrainConfig, config_from_dict, config_to_dict, load_config, replace
 from jaxiil.agents.envs import make_env, register_env, registered_envs
 from jaxiil.errors import InputError
 

@@ -13,7 +13,7 @@ from jaxiil.agents import distributions, program
 from jaxiil.agents.checkpoint import restore_actor
 from jaxiil.agents.config import NetworkConfig
 from jaxiil.agents.export import export_policy, policy_arrays, policy_header
-from jaxiil.agents.networks import Networks, unroll
+from jaxiil.agents.networks import Networks
 from jaxiil.deploy.policy import NumpyPolicy
 from jaxiil.deploy.policy_format import read_policy_npz, write_policy_npz
 from jaxiil.errors import InputError

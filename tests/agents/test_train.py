@@ -56,7 +56,8 @@ for shard in (False, True):
         state, m = fns["warmup_step" if i < cfg.loop.warmup_iters else "train_step"](state)
     out[str(shard)] = {"devices": len(state.collector.obs.sharding.device_set),
                        "critic_loss": float(m["critic_loss"]),
-                       "actor": [float(x.sum()) for x in jax.tree.leaves(state.learner.actor_params)]}
+                       "actor": [float(x.sum())
+                                 for x in jax.tree.leaves(state.learner.actor_params)]}
 print(json.dumps(out))
 """
 
