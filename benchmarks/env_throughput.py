@@ -10,10 +10,11 @@ printed. Besides the whole control step, the parts of its substeps are timed on 
 the same batch size and the same number of calls a control step makes:
 
 - rod: the rod's substep without obstacles (internal forces, gravity, integration);
-- contact: the rod's substep with the object and the ground, minus `rod`;
+- contact: the rod's substep with the object and the ground, minus `rod` (the env passes the
+  ground's push as a load, at the same cost);
 - tendons: midpoint configuration, path lengths, tensions and loads of both tendons;
 - object: the object's ground contact and rigid-body update;
-- sensors: observation and the privileged samples (contact per element, coverage, wrap);
+- sensors: observation and the privileged samples (coverage, wrap);
 
 and their share of the whole step is reported (the rest is the glue: base, servo, rewards,
 auto-reset, the scans).
@@ -30,8 +31,8 @@ import jax.numpy as jnp
 
 from jaxiil import rod
 from jaxiil.arm import config as arm_config
+from jaxiil.arm import coverage, imu, interaction, objects, tendons
 from jaxiil.arm import env as arm_env
-from jaxiil.arm import imu, interaction, objects, tendons
 from jaxiil.rod import integrator
 
 
@@ -104,17 +105,21 @@ def _parts(env, params, substeps, samples):
 
     def sensor_part(state):
         def body(acc, _):
-            rp = arm_env._rod_params(params, state.drawn)
-            f = interaction.object_contact_forces(
-                rp, state.rod, arm_env._cylinders(state.body, state.obj), params.contact, env.dt
+            origin, size = env._grid(params)
+            visited, new = coverage.visit(
+                jnp.zeros(env.config.coverage.cells**2, bool),
+                state.rod.x[:2],
+                origin,
+                size,
+                env.config.coverage.cells,
             )
-            w = interaction.wrap_angle(
-                state.rod.x, state.obj.position, jnp.array([0.0, 0.0, 1.0]), 0.06, 0.1
-            )
-            return acc + jnp.sum(f) + w, None
+            return acc + new + jnp.sum(visited), None
 
-        s = jax.lax.scan(body, jnp.zeros(()), None, length=samples)[0]
-        return s + jnp.sum(imu.observation(state.rod, env.imu_elements))
+        s = jax.lax.scan(body, jnp.zeros((), jnp.int32), None, length=samples)[0]
+        w = interaction.wrap_angle(
+            state.rod.x, state.obj.position, jnp.array([0.0, 0.0, 1.0]), 0.06, 0.1
+        )
+        return s + w + jnp.sum(imu.observation(state.rod, env.imu_elements))
 
     return {
         "rod": rod_only,
