@@ -429,23 +429,36 @@ class BlindGraspEnv:
         in_hold = k_lift >= rise_steps
         chunk = task.substeps // task.samples_per_step
 
-        def run_chunk(carry, _):
-            st, acc, visited = carry
-            (st, acc), _ = jax.lax.scan(
-                lambda c, _: (self._substep(params, rod_params, c[0], c[1]), None),
-                (st, acc),
-                None,
-                length=chunk,
+        # only the fields a substep changes are carried through the scans; the rest (the
+        # object's geometry, the drawn physics, the targets) are loop constants, which keeps
+        # the per-iteration copies small
+        def with_dyn(dyn, **extra):
+            rod_s, base_s, spool, tension, obj = dyn
+            return state.replace(
+                rod=rod_s, base=base_s, spool=spool, tension=tension, obj=obj, **extra
             )
-            st, visited = self._sample(params, rod_params, st, in_hold, visited)
-            return (st, acc, visited), None
+
+        def substep(carry, _):
+            dyn, acc = carry
+            st, acc = self._substep(params, rod_params, with_dyn(dyn), acc)
+            return ((st.rod, st.base, st.spool, st.tension, st.obj), acc), None
+
+        def run_chunk(carry, _):
+            dyn, acc, visited, hold = carry
+            (dyn, acc), _ = jax.lax.scan(substep, (dyn, acc), None, length=chunk)
+            st, visited = self._sample(
+                params, rod_params, with_dyn(dyn, hold_min_rise=hold), in_hold, visited
+            )
+            return (dyn, acc, visited, st.hold_min_rise), None
 
         zeros = jnp.zeros(self.n_elem)
         acc0 = _Acc(v_sum=jnp.zeros(3), v_sq=jnp.zeros(()), f_sum=zeros, f_max=zeros)
-        carry0 = (state, acc0, state.visited)
-        (state, acc, visited), _ = jax.lax.scan(
+        dyn0 = (state.rod, state.base, state.spool, state.tension, state.obj)
+        carry0 = (dyn0, acc0, state.visited, state.hold_min_rise)
+        (dyn, acc, visited, hold), _ = jax.lax.scan(
             run_chunk, carry0, None, length=task.samples_per_step
         )
+        state = with_dyn(dyn, hold_min_rise=hold)
         # float32 Rodrigues updates let the directors drift from orthonormality by ~1e-8 per
         # substep; one Newton step of the polar decomposition per control step undoes it
         # (quadratic: an error of 1e-4 becomes 1e-8) and keeps the observation a rotation
