@@ -130,7 +130,7 @@ def _parts(env, params, substeps, samples):
     }
 
 
-def run(batches, repeats, cfg):
+def run(batches, repeats, cfg, parts=True):
     env = arm_env.make_env(cfg)
     params = env.default_params
     task = cfg.task
@@ -146,17 +146,19 @@ def run(batches, repeats, cfg):
             states,
             repeats=repeats,
         )
-        parts = {}
-        for name, fn in _parts(env, params, task.substeps, task.samples_per_step).items():
-            _, parts[name] = _timed(jax.jit(jax.vmap(fn)), states, repeats=repeats)
-        contact = max(parts["rod+contact"] - parts["rod"], 0.0)
-        shares = {
-            "rod": parts["rod"] / step_s,
-            "contact": contact / step_s,
-            "tendons": parts["tendons"] / step_s,
-            "object": parts["object"] / step_s,
-            "sensors": parts["sensors"] / step_s,
-        }
+        shares = dict.fromkeys(("rod", "contact", "tendons", "object", "sensors"), float("nan"))
+        if parts:
+            times = {}
+            for name, fn in _parts(env, params, task.substeps, task.samples_per_step).items():
+                _, times[name] = _timed(jax.jit(jax.vmap(fn)), states, repeats=repeats)
+            contact = max(times["rod+contact"] - times["rod"], 0.0)
+            shares = {
+                "rod": times["rod"] / step_s,
+                "contact": contact / step_s,
+                "tendons": times["tendons"] / step_s,
+                "object": times["object"] / step_s,
+                "sensors": times["sensors"] / step_s,
+            }
         rows.append(
             {
                 "batch": b,
@@ -177,11 +179,14 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=2, help="timed calls per measurement")
     parser.add_argument("--config", help="arm config YAML (default: the built-in defaults)")
     parser.add_argument("--json", help="write the results here as JSON")
+    parser.add_argument(
+        "--no-parts", action="store_true", help="time the whole step only (no part shares)"
+    )
     args = parser.parse_args(argv)
     batches = args.batches or ([1, 8, 32] if args.quick else [1, 256, 1024, 4096])
     cfg = arm_config.load(args.config) if args.config else arm_config.ArmEnvConfig()
     device = jax.devices()[0]
-    rows = run(batches, args.repeats, cfg)
+    rows = run(batches, args.repeats, cfg, parts=not args.no_parts)
     print(
         f"device: {device.platform} {device.device_kind}  control {cfg.task.control_hz} Hz, "
         f"{cfg.task.substeps} substeps of {cfg.task.dt} s, n_elem {cfg.arm.n_elem}"
