@@ -33,6 +33,8 @@ from jaxiil.rod.types import (
 RUNAWAY_SPEED = 100.0  # m/s, node speed
 RUNAWAY_SPIN = 1.0e5  # rad/s, element angular speed
 RUNAWAY_STRETCH = 5.0  # any node farther from node 0 than this many rod lengths
+# split the substep into separately compiled stages (see `_stage`); read at trace time
+STAGED = True
 
 
 @struct.dataclass
@@ -73,32 +75,63 @@ class StepInfo(NamedTuple):
     cylinder_reaction: tuple[jax.Array, jax.Array] | None
 
 
+def _stage(fn, *args):
+    """fn(*args), computed as a separate stage of the substep.
+
+    XLA:CPU fuses a long elementwise chain such as the substep into fusions that recompute
+    shared intermediates in each of their consumers, and drops `optimization_barrier`; a
+    conditional's branch is a separate computation, so its inputs and outputs are
+    materialised once. The predicate is true whenever the state is finite, and XLA cannot
+    fold it. Measured side by side on the reference arm (B = 256, one XLA device, a busy
+    2-core host): 2.0 vs 2.8 us per env-substep without contact; with cylinder contact the
+    two are within noise (4.2 vs 3.9). Under `vmap` the cond becomes a select: the same
+    values, without the staging.
+    """
+    if not STAGED:
+        return fn(*args)
+    out = jax.eval_shape(fn, *args)
+    state = next(a for a in args if isinstance(a, RodState))
+    go = jnp.all(jnp.isfinite(state.t))
+    return jax.lax.cond(
+        go, fn, lambda *_: jax.tree.map(lambda o: jnp.zeros(o.shape, o.dtype), out), *args
+    )
+
+
+def _internal_stretch(p: RodParams, state: RodState):
+    geom = geometry(p, state.x)
+    return elastic.stretch_shear(p, state, geom) + (geom,)
+
+
+def _internal_bend(p: RodParams, state: RodState):
+    geom = geometry(p, state.x)
+    return elastic.bend_twist(p, state, geom) + elastic.rigid_body_couples(p, state, geom)
+
+
 def forces_and_torques(scene: Scene, state: RodState, base: BasePose | None = None):
     """Total node forces (3, n+1, *B), material torques (3, n, *B), the geometry and info.
 
     `base` is the clamp's pose at this instant (the midpoint of the substep)."""
     p = scene.params
-    geom = geometry(p, state.x)
     with jax.named_scope("internal"):
-        f_shear, t_shear = elastic.stretch_shear(p, state, geom)
-        t_bend = elastic.bend_twist(p, state, geom)
-        t_rigid = elastic.rigid_body_couples(p, state, geom)
+        f_shear, t_shear, geom = _stage(_internal_stretch, p, state)
+        t_bend = _stage(_internal_bend, p, state)
     with jax.named_scope("external"):
         f_ext, t_ext = loads.external(state, scene.loads)
         f_grav = loads.gravity(p)
     forces = f_shear + f_grav + f_ext
-    torques = t_shear + t_bend + t_rigid + t_ext
+    torques = t_shear + t_bend + t_ext
     if scene.base is not None and not scene.rigid_clamp:
-        torques = torques + boundary.clamp_couple(p, state, base)
+        torques = torques + _stage(boundary.clamp_couple, p, state, base)
     contact_forces = jnp.zeros_like(state.omega)
     cylinder_reaction = None
     with jax.named_scope("contact"):
         if scene.planes is not None:
-            res = contact.plane_contact(p, state, scene.planes, scene.contact, scene.dt)
+            res = _stage(contact.plane_contact, p, state, scene.planes, scene.contact, scene.dt)
             forces = forces + res.node_forces
             contact_forces = contact_forces + res.element_forces
         if scene.cylinders is not None:
-            res = contact.cylinder_contact(p, state, scene.cylinders, scene.contact, scene.dt)
+            res = _stage(contact.cylinder_contact, p, state, scene.cylinders, scene.contact,
+                         scene.dt)
             forces = forces + res.node_forces
             contact_forces = contact_forces + res.element_forces
             cylinder_reaction = (res.reaction_force, res.reaction_torque)
@@ -136,7 +169,7 @@ def _holds(scene: Scene):
 def _drift(scene: Scene, state: RodState, tau, base_after: BasePose | None) -> RodState:
     """Positions and directors advanced by tau at constant velocities, then the clamp."""
     with jax.named_scope("drift"):
-        new = integrator.kinematic_half(state, tau)
+        new = _stage(integrator.kinematic_half, state, tau)
         if base_after is not None:
             new = _holds(scene)[0](new, base_after)
     return new
