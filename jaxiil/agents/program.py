@@ -72,12 +72,17 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
 
 
 def _shard(state: TrainState, cfg: TrainConfig) -> TrainState:
-    """Spread the envs (the collector's leading axis) over the devices; replicate the rest."""
+    """Spread the envs (the collector's leading axis) over the devices; replicate the rest.
+
+    Without `loop.shard_envs` (or with one device) the state is placed on the default device.
+    """
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     devices = jax.devices()
     if not cfg.loop.shard_envs or len(devices) == 1:
-        return state
+        # committed to the device, like a state restored by orbax: fresh and resumed states
+        # then have the same jit signature, so a process doing both compiles once
+        return jax.device_put(state, devices[0])
     for n, name in ((cfg.loop.num_envs, "num_envs"), (cfg.loop.eval_envs, "eval_envs")):
         if n % len(devices):
             raise InputError(f"loop.{name} ({n}) must be a multiple of the {len(devices)} devices "

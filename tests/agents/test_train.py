@@ -12,6 +12,7 @@ import jax
 import numpy as np
 import pytest
 
+from jaxiil.agents import checkpoint, program
 from jaxiil.agents.envs import make_env
 from jaxiil.agents.train import compiled, init_state
 
@@ -20,20 +21,26 @@ from .conftest import make_cfg
 REPO = Path(__file__).resolve().parents[2]
 
 
-def test_iterations_do_not_recompile():
+def test_iterations_and_resumes_do_not_recompile(tmp_path):
     cfg = make_cfg()
     env = make_env(cfg.env.name, cfg.env.kwargs)
     ctx, fns = compiled(cfg, env, "exploration")
-    state = init_state(ctx, jax.random.key(0))
+    state = program._shard(init_state(ctx, jax.random.key(0)), cfg)  # as the program does
     for _ in range(cfg.loop.warmup_iters):
         state, _ = fns["warmup_step"](state)
-    for _ in range(3):
-        state, m = fns["train_step"](state)
-    assert fns["warmup_step"]._cache_size() == 1
-    assert fns["train_step"]._cache_size() == 1
+    state, _ = fns["train_step"](state)
+    # other tests of this worker may share the compiled functions: count from here
+    sizes = fns["warmup_step"]._cache_size(), fns["train_step"]._cache_size()
+    ckpt = checkpoint.Checkpointer(tmp_path, 1)
+    ckpt.save(1, state, state.learner.actor_params)
+    for _ in range(2):
+        state, _ = fns["train_step"](state)
+    restored, _ = fns["train_step"](ckpt.restore(1, state))
+    assert (fns["warmup_step"]._cache_size(), fns["train_step"]._cache_size()) == sizes
     assert int(state.learner.updates) == 3 * cfg.loop.updates_per_iter
     assert int(state.env_steps) == (cfg.loop.warmup_iters + 3) * cfg.loop.num_envs * \
         cfg.loop.steps_per_iter
+    assert int(restored.iteration) == cfg.loop.warmup_iters + 2
     # a second run of the same (traced) config reuses the compiled functions
     assert compiled(make_cfg(seed=5, loop={"exploration_iters": 99}), env, "exploration")[1] is fns
 
@@ -44,6 +51,7 @@ import jax
 sys.path.insert(0, sys.argv[1])
 from conftest import make_cfg
 from jaxiil.agents import program
+from jaxiil.agents import checkpoint, program
 from jaxiil.agents.envs import make_env
 from jaxiil.agents.train import compiled, init_state
 out = {}
