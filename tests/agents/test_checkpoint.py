@@ -112,3 +112,13 @@ def test_resume_after_kill_9(tmp_path):
     resumed = program.train(longer, run, ("exploration",), resume=True)["exploration"]["state"]
     full = program.train(longer, tmp_path / "full", ("exploration",))["exploration"]["state"]
     _assert_same_state(full, resumed)
+
+
+def test_same_seed_same_run_other_seed_other_run(tmp_path):
+    runs = {}
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        cfg = make_cfg(seed=seed, loop={"exploration_iters": 3})
+        runs[name] = program.train(cfg, tmp_path / name, ("exploration",))["exploration"]["state"]
+    _assert_same_state(runs["a"], runs["b"])
+    a, c = (np.asarray(jax.tree.leaves(runs[k].learner.actor_params)[0]) for k in ("a", "c"))
+    assert not np.array_equal(a, c)
