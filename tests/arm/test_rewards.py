@@ -1,0 +1,41 @@
+"""The reward terms, one at a time, against the documented formulas."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import pytest
+
+from jaxiil.arm import rewards
+from jaxiil.arm.config import RewardConfig
+
+W = rewards.weights_from_config(RewardConfig())
+N = 20
+
+
+def _grasp(now=(), prev=(), force=None, gain=0.0, knocked=False, success=False):
+    c_now = jnp.zeros(N, bool).at[jnp.asarray(now, int)].set(True) if now else jnp.zeros(N, bool)
+    c_prev = jnp.zeros(N, bool).at[jnp.asarray(prev, int)].set(True) if prev else jnp.zeros(N, bool)
+    f = jnp.zeros(N) if force is None else jnp.asarray(force)
+    return float(
+        rewards.grasp(W, c_now, c_prev, f, gain, jnp.asarray(knocked), jnp.asarray(success))
+    )
+
+
+def test_exploration_rewards_new_cells_and_penalises_tip_oscillation():
+    assert float(rewards.exploration(W, 3, 0.0)) == pytest.approx(3 * W.new_cell)
+    assert float(rewards.exploration(W, 0, 0.2)) == pytest.approx(-0.2 * float(W.tip_oscillation))
+
+
+def test_grasp_terms():
+    assert _grasp() == 0.0
+    # stable contact: only elements touching now and a step ago, as a share of the arm
+    assert _grasp(now=(3, 4, 5, 6), prev=(4, 5)) == pytest.approx(float(W.contact) * 2 / N)
+    assert _grasp(gain=0.25) == pytest.approx(0.25 * float(W.enclosure))
+    force = jnp.zeros(N).at[2].set(float(W.force_limit) + 2.0).at[3].set(1.0)
+    assert _grasp(now=(2, 3), prev=(2, 3), force=force) == pytest.approx(
+        float(W.contact) * 2 / N - 2.0 * float(W.force)
+    )
+    assert _grasp(knocked=True) == pytest.approx(-float(W.knock_over))
+    assert _grasp(prev=(7,)) == pytest.approx(-float(W.contact_loss))  # all contact lost
+    assert _grasp(now=(8,), prev=(7,)) == 0.0  # contact moved, not lost, not stable
+    assert _grasp(success=True) == pytest.approx(float(W.success))
