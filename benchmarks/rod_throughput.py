@@ -24,27 +24,39 @@ import time
 
 
 def _parse() -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--quick", action="store_true", help="a short run (under a minute)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    p.add_argument("--devices", type=int, default=os.cpu_count() or 1,
-                   help="host devices to shard the batch over (default: one per core)")
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="host devices to shard the batch over (default: one per core)",
+    )
     p.add_argument("--repeats", type=int, default=5, help="timed runs per measurement (median)")
     p.add_argument("--substeps", type=int, default=500, help="substeps per timed run")
-    p.add_argument("--batches", type=int, nargs="+", help="batch sizes (default 1 64 256 1024 4096)")
+    p.add_argument(
+        "--batches", type=int, nargs="+", help="batch sizes (default 1 64 256 1024 4096)"
+    )
     p.add_argument("--n-elem", type=int, nargs="+", help="element counts (default 10 20 50 100)")
     p.add_argument("--no-pyelastica", action="store_true", help="skip the PyElastica baseline")
-    p.add_argument("--profile", action="store_true",
-                   help="also print XLA's flop and byte counts per env-substep (n_elem 20, "
-                        "with contact) against the measured rate and the processor's peak")
+    p.add_argument(
+        "--profile",
+        action="store_true",
+        help="also print XLA's flop and byte counts per env-substep (n_elem 20, "
+        "with contact) against the measured rate and the processor's peak",
+    )
     return p.parse_args()
 
 
 ARGS = _parse() if __name__ == "__main__" else None
 if ARGS is not None and ARGS.devices > 1:
     # must happen before JAX starts: one XLA host device per core, the batch split between them
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                               f" --xla_force_host_platform_device_count={ARGS.devices}")
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={ARGS.devices}"
+    )
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -58,10 +70,10 @@ from jaxiil.rod import (  # noqa: E402
     advance,
     base_at_rest,
     default_contact,
+    pyelastica_ref,  # noqa: E402
     stack_trees,
     straight_rod,
 )
-from jaxiil.rod import pyelastica_ref  # noqa: E402
 
 L, R, RHO, E = 0.30, 0.012, 1100.0, 1.0e6
 NU = 2.0
@@ -100,7 +112,9 @@ def jaxiil_scene(n_elem: int, batch: int, contact: bool):
                 axis=jnp.asarray(CYLINDER["axis"]).reshape(3, 1),
                 radius=jnp.asarray([CYLINDER["radius"]]),
                 half_length=jnp.asarray([CYLINDER["length"] / 2]),
-                friction=jnp.asarray([0.5]), velocity=jnp.zeros((3, 1)), omega=jnp.zeros((3, 1)),
+                friction=jnp.asarray([0.5]),
+                velocity=jnp.zeros((3, 1)),
+                omega=jnp.zeros((3, 1)),
             )
             scene = scene.replace(cylinders=cyl, contact=default_contact())
         scenes.append(scene)
@@ -143,8 +157,9 @@ def bench_pyelastica(n_elem, contact, substeps, repeats):
     cyl = None
     if contact:
         cyl = dict(CYLINDER, k=2e5 * L / n_elem, nu=100.0 * L / n_elem)
-    ref = pyelastica_ref.ReferenceRod(n_elem, L, R, RHO, E, E / 3, damping=NU, dt=dt_for(n_elem),
-                                      cylinder=cyl)
+    ref = pyelastica_ref.ReferenceRod(
+        n_elem, L, R, RHO, E, E / 3, damping=NU, dt=dt_for(n_elem), cylinder=cyl
+    )
     t0 = time.perf_counter()
     ref.run(10)  # numba compiles on the first steps
     compile_s = time.perf_counter() - t0
@@ -163,9 +178,11 @@ def cost_per_env_substep(n_elem: int, batch: int, contact: bool) -> dict:
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     hlo = compiled.as_text()
-    return {"flops": cost.get("flops", float("nan")) / batch,
-            "bytes": cost.get("bytes accessed", float("nan")) / batch,
-            "fusions": hlo.count(" fusion(")}
+    return {
+        "flops": cost.get("flops", float("nan")) / batch,
+        "bytes": cost.get("bytes accessed", float("nan")) / batch,
+        "fusions": hlo.count(" fusion("),
+    }
 
 
 def peak_flops() -> float | None:
@@ -198,26 +215,62 @@ def main() -> None:
         for contact in (False, True):
             if use_pe:
                 rate, comp = bench_pyelastica(n_elem, contact, max(substeps, 1000), repeats)
-                rows.append(dict(backend="pyelastica", n_elem=n_elem, batch=1, contact=contact,
-                                 env_substeps_per_s=rate, compile_s=comp))
+                rows.append(
+                    dict(
+                        backend="pyelastica",
+                        n_elem=n_elem,
+                        batch=1,
+                        contact=contact,
+                        env_substeps_per_s=rate,
+                        compile_s=comp,
+                    )
+                )
             for batch in batches:
                 rate, comp = bench_jaxiil(n_elem, batch, contact, substeps, repeats, args.devices)
-                rows.append(dict(backend="jaxiil", n_elem=n_elem, batch=batch, contact=contact,
-                                 env_substeps_per_s=rate, compile_s=comp))
+                rows.append(
+                    dict(
+                        backend="jaxiil",
+                        n_elem=n_elem,
+                        batch=batch,
+                        contact=contact,
+                        env_substeps_per_s=rate,
+                        compile_s=comp,
+                    )
+                )
                 if not args.json:
-                    print(f"  measured jaxiil n={n_elem} B={batch} contact={contact}: {rate:.3g}/s",
-                          file=sys.stderr)
-    baseline = {(r["n_elem"], r["contact"]): r["env_substeps_per_s"] for r in rows
-                if r["backend"] == "pyelastica"}
+                    print(
+                        f"  measured jaxiil n={n_elem} B={batch} contact={contact}: {rate:.3g}/s",
+                        file=sys.stderr,
+                    )
+    baseline = {
+        (r["n_elem"], r["contact"]): r["env_substeps_per_s"]
+        for r in rows
+        if r["backend"] == "pyelastica"
+    }
     for r in rows:
         base = baseline.get((r["n_elem"], r["contact"]))
         r["vs_pyelastica"] = None if base is None else r["env_substeps_per_s"] / base
-    result = {"machine": machine(), "jax": jax.__version__, "devices": jax.device_count(),
-              "substeps_per_run": substeps, "repeats": repeats, "rows": rows}
+    result = {
+        "machine": machine(),
+        "jax": jax.__version__,
+        "devices": jax.device_count(),
+        "substeps_per_run": substeps,
+        "repeats": repeats,
+        "rows": rows,
+    }
     if args.profile:
         prof = cost_per_env_substep(20, 1024, True)
-        best = max((r["env_substeps_per_s"] for r in rows if r["backend"] == "jaxiil"
-                    and r["n_elem"] == 20 and r["contact"] and r["batch"] == 1024), default=None)
+        best = max(
+            (
+                r["env_substeps_per_s"]
+                for r in rows
+                if r["backend"] == "jaxiil"
+                and r["n_elem"] == 20
+                and r["contact"]
+                and r["batch"] == 1024
+            ),
+            default=None,
+        )
         prof["peak_flops"] = peak_flops()
         if best:
             prof["achieved_flops"] = best * prof["flops"]
@@ -227,21 +280,33 @@ def main() -> None:
         print(json.dumps(result, indent=1))
         return
     print(f"machine: {result['machine']}   jax {jax.__version__}   median of {repeats} runs")
-    print(f"{'backend':<11}{'n_elem':>7}{'batch':>7}{'contact':>9}{'env-substeps/s':>16}"
-          f"{'x PyElastica':>14}{'compile s':>11}")
+    print(
+        f"{'backend':<11}{'n_elem':>7}{'batch':>7}{'contact':>9}{'env-substeps/s':>16}"
+        f"{'x PyElastica':>14}{'compile s':>11}"
+    )
     for r in rows:
         ratio = "" if r["vs_pyelastica"] is None else f"{r['vs_pyelastica']:.1f}"
-        print(f"{r['backend']:<11}{r['n_elem']:>7}{r['batch']:>7}{str(r['contact']):>9}"
-              f"{r['env_substeps_per_s']:>16.3g}{ratio:>14}{r['compile_s']:>11.2f}")
+        print(
+            f"{r['backend']:<11}{r['n_elem']:>7}{r['batch']:>7}{str(r['contact']):>9}"
+            f"{r['env_substeps_per_s']:>16.3g}{ratio:>14}{r['compile_s']:>11.2f}"
+        )
     if "profile" in result:
         p = result["profile"]
-        print(f"\nper env-substep (n_elem 20, contact, XLA cost analysis): {p['flops']:.0f} flops, "
-              f"{p['bytes']:.0f} bytes, {p['fusions']} fusions per substep")
+        print(
+            f"\nper env-substep (n_elem 20, contact, XLA cost analysis): {p['flops']:.0f} flops, "
+            f"{p['bytes']:.0f} bytes, {p['fusions']} fusions per substep"
+        )
         if "achieved_flops" in p:
             peak = p["peak_flops"]
-            share = f" = {100 * p['achieved_flops'] / peak:.1f} % of the {peak / 1e9:.0f} GFLOP/s peak" if peak else ""
-            print(f"at B = 1024: {p['achieved_flops'] / 1e9:.2f} GFLOP/s{share}, "
-                  f"{p['achieved_bytes_per_s'] / 1e9:.1f} GB/s through the fusions")
+            share = (
+                f" = {100 * p['achieved_flops'] / peak:.1f} % of the {peak / 1e9:.0f} GFLOP/s peak"
+                if peak
+                else ""
+            )
+            print(
+                f"at B = 1024: {p['achieved_flops'] / 1e9:.2f} GFLOP/s{share}, "
+                f"{p['achieved_bytes_per_s'] / 1e9:.1f} GB/s through the fusions"
+            )
 
 
 if __name__ == "__main__":

@@ -13,7 +13,9 @@ def atomic_path(path: str, suffix: str = "") -> Iterator[str]:
     """Yield a temporary path in the same directory; move it onto `path` on success."""
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=suffix or os.path.splitext(path)[1])
+    fd, tmp = tempfile.mkstemp(
+        dir=directory, prefix=".tmp-", suffix=suffix or os.path.splitext(path)[1]
+    )
     os.close(fd)
     try:
         yield tmp

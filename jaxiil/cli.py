@@ -16,10 +16,14 @@ from jaxiil.errors import InputError
 # subcommand -> (module, one-line help)
 _COMMANDS: dict[str, tuple[str, str]] = {
     "rod-sim": ("jaxiil.rod.command", "simulate one rod scenario (YAML) and save its trajectory"),
-    "eval": ("jaxiil.analysis.eval_command",
-             "success, encounter and wrap maps over the workspace from episode records"),
-    "analyze": ("jaxiil.analysis.analyze_command",
-                "interaction analyses (actions, encounters, latent probe, wrapping modes)"),
+    "eval": (
+        "jaxiil.analysis.eval_command",
+        "success, encounter and wrap maps over the workspace from episode records",
+    ),
+    "analyze": (
+        "jaxiil.analysis.analyze_command",
+        "interaction analyses (actions, encounters, latent probe, wrapping modes)",
+    ),
 }
 
 

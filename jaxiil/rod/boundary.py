@@ -76,5 +76,8 @@ def clamp_couple(params, state: RodState, base: BasePose) -> jax.Array:
 def clamp_energy(params, state: RodState, base: BasePose) -> jax.Array:
     """Strain energy of the half element held by `clamp_couple`, (*B), joules."""
     half = 0.5 * params.rest_lengths[0]
-    dk = rm.relative_rotation_vector(state.Q[:, :, 0], base.directors) / half - params.rest_kappa[:, 0]
+    dk = (
+        rm.relative_rotation_vector(state.Q[:, :, 0], base.directors) / half
+        - params.rest_kappa[:, 0]
+    )
     return 0.5 * rm.dot(dk, params.bend_stiffness[:, 0] * dk) * half

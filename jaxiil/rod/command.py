@@ -10,11 +10,19 @@ from jaxiil.errors import InputError
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="rod scenario YAML (see DESIGN.md, 'Rod scenario file')")
-    parser.add_argument("--out", required=True, help="trajectory .npz to write (t, positions, "
-                        "directors, contact_forces)")
+    parser.add_argument(
+        "--out",
+        required=True,
+        help="trajectory .npz to write (t, positions, directors, contact_forces)",
+    )
     parser.add_argument("--plot", metavar="PNG", help="also draw the rod at a few times")
-    parser.add_argument("--plot-times", metavar="T", type=float, nargs="+",
-                        help="times (s) to draw (default: five, evenly spaced)")
+    parser.add_argument(
+        "--plot-times",
+        metavar="T",
+        type=float,
+        nargs="+",
+        help="times (s) to draw (default: five, evenly spaced)",
+    )
     parser.add_argument("--x64", action="store_true", help="simulate in float64")
 
 
@@ -34,14 +42,19 @@ def run(args: argparse.Namespace) -> int:
     from jaxiil.atomic import save_npz
 
     save_npz(args.out, **traj)
-    print(f"wrote {args.out}: {len(traj['t'])} frames over {traj['t'][-1]:.3g} s, "
-          f"tip at {traj['positions'][-1, -1].round(4).tolist()} m")
+    print(
+        f"wrote {args.out}: {len(traj['t'])} frames over {traj['t'][-1]:.3g} s, "
+        f"tip at {traj['positions'][-1, -1].round(4).tolist()} m"
+    )
     if args.plot:
         plot_trajectory(traj, scenario, args.plot, args.plot_times)
         print(f"wrote {args.plot}")
     if blown_up_at is not None:
-        print(f"jaxiil rod-sim: warning: the simulation blew up near t = {blown_up_at:.4g} s; "
-              "the trajectory holds the last good state from then on", file=sys.stderr)
+        print(
+            f"jaxiil rod-sim: warning: the simulation blew up near t = {blown_up_at:.4g} s; "
+            "the trajectory holds the last good state from then on",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -62,8 +75,13 @@ def simulate_scenario(scenario, progress: bool = False):
     frames = [state]
     forces = [np.zeros((scenario.rod.n_elem, 3))]
     done = 0
-    bar = tqdm(total=sim.n_saves * sim.save_every, unit="substep", disable=not progress,
-               desc="rod-sim", leave=False)
+    bar = tqdm(
+        total=sim.n_saves * sim.save_every,
+        unit="substep",
+        disable=not progress,
+        desc="rod-sim",
+        leave=False,
+    )
     while done < sim.n_saves:
         k = min(chunk, sim.n_saves - done)
         state, saved, f = run_chunk(scene, state, k, sim.save_every)
@@ -77,8 +95,12 @@ def simulate_scenario(scenario, progress: bool = False):
     directors = np.stack([np.asarray(s.Q).transpose(2, 0, 1) for s in frames])
     blown = np.array([bool(s.blown_up) for s in frames])
     blown_up_at = float(t[np.argmax(blown)]) if blown.any() else None
-    traj = {"t": t, "positions": positions, "directors": directors,
-            "contact_forces": np.stack(forces)}
+    traj = {
+        "t": t,
+        "positions": positions,
+        "directors": directors,
+        "contact_forces": np.stack(forces),
+    }
     return traj, blown_up_at
 
 
@@ -116,8 +138,10 @@ def plot_trajectory(traj, scenario, path: str, times=None) -> None:
         ax.set_ylabel("xyz"[b] + " (m)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"rod-sim: n_elem = {scenario.rod.n_elem}, L = {scenario.rod.length} m "
-                 "(red x: elements in contact)")
+    fig.suptitle(
+        f"rod-sim: n_elem = {scenario.rod.n_elem}, L = {scenario.rod.length} m "
+        "(red x: elements in contact)"
+    )
     fig.tight_layout()
     with atomic_path(path, ".png") as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -139,6 +163,8 @@ def _draw_cylinder(ax, cylinder, a: int, b: int) -> None:
     u = in_plane / np.linalg.norm(in_plane)
     half_len = h * np.linalg.norm(in_plane)
     perp = np.array([-u[1], u[0]])
-    corners = [np.array([c[a], c[b]]) + sa * half_len * u + sb * R * perp
-               for sa, sb in [(-1, -1), (1, -1), (1, 1), (-1, 1)]]
+    corners = [
+        np.array([c[a], c[b]]) + sa * half_len * u + sb * R * perp
+        for sa, sb in [(-1, -1), (1, -1), (1, 1), (-1, 1)]
+    ]
     ax.add_patch(mpatches.Polygon(corners, color="0.6", alpha=0.6))

@@ -45,7 +45,9 @@ class ContactResult(NamedTuple):
     reaction_torque: jax.Array
 
 
-def _friction(v_t: jax.Array, normal_force: jax.Array, mu: jax.Array, gamma: jax.Array) -> jax.Array:
+def _friction(
+    v_t: jax.Array, normal_force: jax.Array, mu: jax.Array, gamma: jax.Array
+) -> jax.Array:
     """Regularised Coulomb force opposing the tangential velocity v_t, (3, *r)."""
     speed = rm.safe_norm(v_t)
     magnitude = jnp.minimum(mu * normal_force, gamma * speed)
@@ -103,7 +105,9 @@ def plane_contact(
         total = total + f
         reactions.append(-jnp.sum(f, axis=1))
     reaction = jnp.stack(reactions, axis=1)
-    return ContactResult(total, _nodes_to_elements(params, total), reaction, jnp.zeros_like(reaction))
+    return ContactResult(
+        total, _nodes_to_elements(params, total), reaction, jnp.zeros_like(reaction)
+    )
 
 
 def closest_to_line(a, b, center, axis):
@@ -183,8 +187,8 @@ def cylinder_contact(
         f_n = _normal_force(pen, v_n, k_l, c_l)
         f = f_n * normal + _friction(v_rel - v_n * normal, f_n, cylinders.friction[j], gamma)
         pad = jnp.zeros_like(f[:, :1])
-        node_total = node_total + jnp.concatenate([(1.0 - s) * f, pad], 1) + jnp.concatenate(
-            [pad, s * f], 1
+        node_total = (
+            node_total + jnp.concatenate([(1.0 - s) * f, pad], 1) + jnp.concatenate([pad, s * f], 1)
         )
         elem_total = elem_total + f
         forces.append(-jnp.sum(f, axis=1))

@@ -36,7 +36,9 @@ def _average(a: jax.Array) -> jax.Array:
     return 0.5 * (jnp.concatenate([a, pad], axis=1) + jnp.concatenate([pad, a], axis=1))
 
 
-def stretch_shear(params: RodParams, state: RodState, geom: Geometry) -> tuple[jax.Array, jax.Array]:
+def stretch_shear(
+    params: RodParams, state: RodState, geom: Geometry
+) -> tuple[jax.Array, jax.Array]:
     """Forces on the nodes from shear and stretch, and the couple they exert on the elements.
 
     Returns:

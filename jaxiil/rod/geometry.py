@@ -119,11 +119,16 @@ def straight_rod(
     polar = 2.0 * second_moment
     element_mass = density * area * arr(rest_lengths)
     zero = jnp.zeros((1,), element_mass.dtype)
-    node_mass = 0.5 * (jnp.concatenate([element_mass, zero]) + jnp.concatenate([zero, element_mass]))
+    node_mass = 0.5 * (
+        jnp.concatenate([element_mass, zero]) + jnp.concatenate([zero, element_mass])
+    )
     inertia = density * arr(rest_lengths) * jnp.stack([second_moment, second_moment, polar])
     shear = jnp.stack(
-        [SHEAR_COEFFICIENT * shear_modulus * area, SHEAR_COEFFICIENT * shear_modulus * area,
-         youngs_modulus * area]
+        [
+            SHEAR_COEFFICIENT * shear_modulus * area,
+            SHEAR_COEFFICIENT * shear_modulus * area,
+            youngs_modulus * area,
+        ]
     )
     bend_elem = jnp.stack(
         [youngs_modulus * second_moment, youngs_modulus * second_moment, shear_modulus * polar]
@@ -167,4 +172,3 @@ def arc_length_positions(params: RodParams) -> jax.Array:
 def element_centers(x: jax.Array) -> jax.Array:
     """Midpoints of the elements, (3, n, *B)."""
     return 0.5 * (x[:, 1:] + x[:, :-1])
-

@@ -160,11 +160,15 @@ def relative_rotation_vector(Q_next: jax.Array, Q_prev: jax.Array) -> jax.Array:
     """
 
     def entry(a: int, b: int) -> jax.Array:
-        return Q_next[a, 0] * Q_prev[b, 0] + Q_next[a, 1] * Q_prev[b, 1] + Q_next[a, 2] * Q_prev[b, 2]
+        return (
+            Q_next[a, 0] * Q_prev[b, 0] + Q_next[a, 1] * Q_prev[b, 1] + Q_next[a, 2] * Q_prev[b, 2]
+        )
 
     trace = entry(0, 0) + entry(1, 1) + entry(2, 2)
     # vee(R - R^T) = 2 sin(t) axis of R; phi is minus the rotation vector of R
-    vee = jnp.stack([entry(2, 1) - entry(1, 2), entry(0, 2) - entry(2, 0), entry(1, 0) - entry(0, 1)])
+    vee = jnp.stack(
+        [entry(2, 1) - entry(1, 2), entry(0, 2) - entry(2, 0), entry(1, 0) - entry(0, 1)]
+    )
     sin_t_sq = 0.25 * dot(vee, vee)
     cos_t = 0.5 * (trace - 1.0)
     limit = _LOG_POLY_MAX_SQ[8 if vee.dtype == jnp.float64 else 4]

@@ -33,9 +33,22 @@ class ReferenceRod:
       cylinder: dict(center, axis, radius, length, k, nu) for RodCylinderContact, or None.
     """
 
-    def __init__(self, n_elem, length, radius, density, youngs_modulus, shear_modulus,
-                 direction=(0.0, 0.0, -1.0), normal=(1.0, 0.0, 0.0), damping=0.0, dt=1e-4,
-                 gravity=(0.0, 0.0, -9.81), tip_torque=None, cylinder=None):
+    def __init__(
+        self,
+        n_elem,
+        length,
+        radius,
+        density,
+        youngs_modulus,
+        shear_modulus,
+        direction=(0.0, 0.0, -1.0),
+        normal=(1.0, 0.0, 0.0),
+        damping=0.0,
+        dt=1e-4,
+        gravity=(0.0, 0.0, -9.81),
+        tip_torque=None,
+        cylinder=None,
+    ):
         import elastica as ea
 
         class _Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping, ea.Contact):
@@ -43,17 +56,28 @@ class ReferenceRod:
 
         self.sim = _Sim()
         self.rod = ea.CosseratRod.straight_rod(
-            n_elem, np.zeros(3), np.asarray(direction, float), np.asarray(normal, float),
-            length, radius, density, youngs_modulus=youngs_modulus, shear_modulus=shear_modulus,
+            n_elem,
+            np.zeros(3),
+            np.asarray(direction, float),
+            np.asarray(normal, float),
+            length,
+            radius,
+            density,
+            youngs_modulus=youngs_modulus,
+            shear_modulus=shear_modulus,
         )
         self.sim.append(self.rod)
         self.sim.constrain(self.rod).using(
             ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,)
         )
         if np.any(np.asarray(gravity) != 0.0):
-            self.sim.add_forcing_to(self.rod).using(ea.GravityForces, acc_gravity=np.asarray(gravity, float))
+            self.sim.add_forcing_to(self.rod).using(
+                ea.GravityForces, acc_gravity=np.asarray(gravity, float)
+            )
         if tip_torque is not None:
-            self.sim.add_forcing_to(self.rod).using(_TipTorque, torque=np.asarray(tip_torque, float))
+            self.sim.add_forcing_to(self.rod).using(
+                _TipTorque, torque=np.asarray(tip_torque, float)
+            )
         if damping > 0.0:
             self.sim.dampen(self.rod).using(
                 ea.AnalyticalLinearDamper, uniform_damping_constant=damping, time_step=dt
@@ -62,8 +86,11 @@ class ReferenceRod:
             body = ea.Cylinder(
                 start=np.asarray(cylinder["center"], float)
                 - 0.5 * cylinder["length"] * np.asarray(cylinder["axis"], float),
-                direction=np.asarray(cylinder["axis"], float), normal=_perpendicular(cylinder["axis"]),
-                base_length=cylinder["length"], base_radius=cylinder["radius"], density=1e3,
+                direction=np.asarray(cylinder["axis"], float),
+                normal=_perpendicular(cylinder["axis"]),
+                base_length=cylinder["length"],
+                base_radius=cylinder["radius"],
+                density=1e3,
             )
             self.sim.append(body)
             self.sim.constrain(body).using(

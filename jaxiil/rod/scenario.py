@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
 from jaxiil.errors import InputError
 from jaxiil.yamlio import load_file
 
@@ -92,8 +93,11 @@ def _number(section, key, where, default=None, positive=False, nonnegative=False
 def _vector(section, key, where, default=None, unit=False):
     value = section.get(key, default)
     name = f"{where}.{key}"
-    if (not isinstance(value, list | tuple) or len(value) != 3
-            or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value)):
+    if (
+        not isinstance(value, list | tuple)
+        or len(value) != 3
+        or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value)
+    ):
         raise InputError(f"{name} must be a list of 3 numbers, got {value!r}")
     vec = tuple(float(v) for v in value)
     if not all(math.isfinite(v) for v in vec):
@@ -107,8 +111,12 @@ def parse_scenario(data: Any) -> Scenario:
     """Validate a scenario mapping (the YAML's content) and return a `Scenario`."""
     _check_keys(data, "scenario", {"rod", "sim"}, {"boundary", "loads", "obstacles", "contact"})
     r = data["rod"]
-    _check_keys(r, "rod", {"n_elem", "length", "radius", "density", "youngs_modulus"},
-                {"shear_modulus", "base", "direction", "normal"})
+    _check_keys(
+        r,
+        "rod",
+        {"n_elem", "length", "radius", "density", "youngs_modulus"},
+        {"shear_modulus", "base", "direction", "normal"},
+    )
     E = _number(r, "youngs_modulus", "rod", positive=True)
     n_elem = _number(r, "n_elem", "rod", positive=True, integer=True)
     if n_elem < 2:
@@ -141,7 +149,9 @@ def parse_scenario(data: Any) -> Scenario:
     if boundary not in BOUNDARIES:
         raise InputError(f"boundary must be one of {', '.join(BOUNDARIES)}, got {boundary!r}")
     loads = tuple(_parse_load(item, i) for i, item in enumerate(data.get("loads") or []))
-    obstacles = tuple(_parse_obstacle(item, i) for i, item in enumerate(data.get("obstacles") or []))
+    obstacles = tuple(
+        _parse_obstacle(item, i) for i, item in enumerate(data.get("obstacles") or [])
+    )
     contact = data.get("contact") or {}
     _check_keys(contact, "contact", set(), {"stiffness", "damping", "friction_damping"})
     contact = {k: _number(contact, k, "contact", positive=True) for k in contact}
@@ -161,7 +171,9 @@ def _parse_load(item, i) -> dict:
     where = f"loads[{i}]"
     _check_keys(item, where, {"kind", "value"}, set())
     if item["kind"] not in LOAD_KINDS:
-        raise InputError(f"{where}.kind must be one of {', '.join(LOAD_KINDS)}, got {item['kind']!r}")
+        raise InputError(
+            f"{where}.kind must be one of {', '.join(LOAD_KINDS)}, got {item['kind']!r}"
+        )
     return {"kind": item["kind"], "value": _vector(item, "value", where)}
 
 
@@ -209,9 +221,18 @@ def build(scenario: Scenario, dtype=None):
 
     r, s = scenario.rod, scenario.sim
     params, state = straight_rod(
-        r.n_elem, r.length, r.radius, r.density, r.youngs_modulus, r.shear_modulus,
-        base=r.base, direction=r.direction, normal=r.normal, damping=s.damping,
-        gravity=s.gravity, dtype=dtype,
+        r.n_elem,
+        r.length,
+        r.radius,
+        r.density,
+        r.youngs_modulus,
+        r.shear_modulus,
+        base=r.base,
+        direction=r.direction,
+        normal=r.normal,
+        damping=s.damping,
+        gravity=s.gravity,
+        dtype=dtype,
     )
     force = torque = None
     for load in scenario.loads:
@@ -233,20 +254,28 @@ def build(scenario: Scenario, dtype=None):
     if cyls:
         k = len(cyls)
         cylinders = Cylinders(
-            center=stack("center", cyls), axis=unit(stack("axis", cyls)),
-            radius=stack("radius", cyls), half_length=0.5 * stack("length", cyls),
-            friction=stack("friction", cyls), velocity=jnp.zeros((3, k), dtype),
+            center=stack("center", cyls),
+            axis=unit(stack("axis", cyls)),
+            radius=stack("radius", cyls),
+            half_length=0.5 * stack("length", cyls),
+            friction=stack("friction", cyls),
+            velocity=jnp.zeros((3, k), dtype),
             omega=jnp.zeros((3, k), dtype),
         )
     if plns:
-        planes = Planes(point=stack("point", plns), normal=unit(stack("normal", plns)),
-                        friction=stack("friction", plns))
+        planes = Planes(
+            point=stack("point", plns),
+            normal=unit(stack("normal", plns)),
+            friction=stack("friction", plns),
+        )
     contact = default_contact()
     if scenario.contact:
-        contact = ContactParams(**{
-            f.name: jnp.asarray(scenario.contact.get(f.name, getattr(contact, f.name)), dtype)
-            for f in dataclasses.fields(ContactParams)
-        })
+        contact = ContactParams(
+            **{
+                f.name: jnp.asarray(scenario.contact.get(f.name, getattr(contact, f.name)), dtype)
+                for f in dataclasses.fields(ContactParams)
+            }
+        )
     scene = Scene(
         params=params,
         dt=jnp.asarray(s.dt, dtype),

@@ -130,8 +130,9 @@ def forces_and_torques(scene: Scene, state: RodState, base: BasePose | None = No
             forces = forces + res.node_forces
             contact_forces = contact_forces + res.element_forces
         if scene.cylinders is not None:
-            res = _stage(contact.cylinder_contact, p, state, scene.cylinders, scene.contact,
-                         scene.dt)
+            res = _stage(
+                contact.cylinder_contact, p, state, scene.cylinders, scene.contact, scene.dt
+            )
             forces = forces + res.node_forces
             contact_forces = contact_forces + res.element_forces
             cylinder_reaction = (res.reaction_force, res.reaction_torque)

@@ -21,8 +21,12 @@ MEMBERS = [  # length, E, density, damping, tip torque
 
 def scene_of(length, E, rho, nu, torque):
     params, state = straight_rod(20, length, 0.012, rho, E, E / 3, damping=nu)
-    scene = Scene(params=params, dt=jnp.asarray(1e-4), base=base_at_rest(state),
-                  loads=tip_loads(state, torque=[torque, 0.0, 0.0]))
+    scene = Scene(
+        params=params,
+        dt=jnp.asarray(1e-4),
+        base=base_at_rest(state),
+        loads=tip_loads(state, torque=[torque, 0.0, 0.0]),
+    )
     return scene, state
 
 
@@ -34,8 +38,9 @@ def test_batch_minor_stack_equals_single_runs():
     assert final_b.x.shape == (3, 21, 3)
     for i, (scene, state) in enumerate(singles):
         final, _, _ = run(scene, state, 5, 200)
-        np.testing.assert_allclose(np.asarray(unstack_tree(final_b, i).x), np.asarray(final.x),
-                                   atol=1e-6)
+        np.testing.assert_allclose(
+            np.asarray(unstack_tree(final_b, i).x), np.asarray(final.x), atol=1e-6
+        )
 
 
 def test_vmap_over_env_axis_equals_single_runs():

@@ -20,13 +20,15 @@ def test_a_base_moving_at_constant_velocity_carries_the_rod_rigidly():
     final, saved, _ = run(scene, state, 10, 200)  # 0.2 s
     shift = np.asarray(velocity) * 0.2
     np.testing.assert_allclose(np.asarray(final.x[:, 0]), shift, atol=1e-6)
-    np.testing.assert_allclose(np.asarray(final.x - state.x), np.broadcast_to(shift[:, None], (3, 11)),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(final.x - state.x), np.broadcast_to(shift[:, None], (3, 11)), atol=1e-5
+    )
 
 
 def test_a_spinning_base_turns_the_rod_about_its_axis():
-    params, state = straight_rod(10, 0.3, RADIUS, RHO, 1e6, 1e6 / 3, damping=20.0,
-                                 gravity=(0, 0, 0))
+    params, state = straight_rod(
+        10, 0.3, RADIUS, RHO, 1e6, 1e6 / 3, damping=20.0, gravity=(0, 0, 0)
+    )
     spin = 0.5  # rad/s about the base frame's d3, the rod's axis
     base = base_at_rest(state).replace(omega=jnp.asarray([0.0, 0.0, spin]))
     scene = Scene(params=params, dt=jnp.asarray(1e-4), base=base)
@@ -42,9 +44,19 @@ def test_precurved_rod_relaxes_to_its_rest_arc(x64):
     n, L, kappa0 = 40, 0.3, 4.0  # 1/m, bending about d2
     rest = np.zeros((3, n - 1))
     rest[1] = kappa0
-    params, state = straight_rod(n, L, RADIUS, RHO, 1e6, 1e6 / 3, direction=(1, 0, 0),
-                                 normal=(0, 0, 1), damping=12.0, gravity=(0, 0, 0),
-                                 rest_kappa=rest)
+    params, state = straight_rod(
+        n,
+        L,
+        RADIUS,
+        RHO,
+        1e6,
+        1e6 / 3,
+        direction=(1, 0, 0),
+        normal=(0, 0, 1),
+        damping=12.0,
+        gravity=(0, 0, 0),
+        rest_kappa=rest,
+    )
     scene = Scene(params=params, dt=jnp.asarray(1e-4), base=base_at_rest(state))
     final, _, _ = run(scene, state, 10, 1500)  # 1.5 s
     phi = kappa0 * L

@@ -16,8 +16,18 @@ E, L = 1e6, 0.3
 
 def plucked_rod(n, damping):
     """A clamped horizontal rod, no gravity, with the first-mode-like velocity v_z ~ (s/L)^2."""
-    params, state = straight_rod(n, L, RADIUS, RHO, E, E / 3, direction=(1, 0, 0),
-                                 normal=(0, 0, 1), damping=damping, gravity=(0, 0, 0))
+    params, state = straight_rod(
+        n,
+        L,
+        RADIUS,
+        RHO,
+        E,
+        E / 3,
+        direction=(1, 0, 0),
+        normal=(0, 0, 1),
+        damping=damping,
+        gravity=(0, 0, 0),
+    )
     s = np.linspace(0, L, n + 1)
     v = np.zeros((3, n + 1))
     v[2] = 0.05 * (s / L) ** 2
@@ -56,8 +66,12 @@ def test_damped_energy_never_rises(x64):
     params = params.replace(gravity=jnp.asarray([0.0, 0.0, -9.81]))
     scene = Scene(params=params, dt=jnp.asarray(1e-4), base=base_at_rest(state))
     _, saved, _ = run(scene, state, 200, 20)
-    energy = np.concatenate([[float(total_energy(params, state, scene.base))],
-                             np.asarray(jax.vmap(total_energy, in_axes=(None, 0, None))(params, saved, scene.base))])
+    energy = np.concatenate(
+        [
+            [float(total_energy(params, state, scene.base))],
+            np.asarray(jax.vmap(total_energy, in_axes=(None, 0, None))(params, saved, scene.base)),
+        ]
+    )
     rises = np.diff(energy)
     assert np.max(rises) <= 1e-9 * np.max(np.abs(energy))
     assert energy[-1] < energy[0]

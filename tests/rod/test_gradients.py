@@ -12,8 +12,12 @@ from jaxiil.rod.step import Scene, simulate
 
 def tip_after(E, force, n_saves=10, save_every=100):
     params, state = straight_rod(10, 0.3, 0.012, 1100.0, E, E / 3, damping=1.0)
-    scene = Scene(params=params, dt=jnp.asarray(1e-4), base=base_at_rest(state),
-                  loads=tip_loads(state, force=force, torque=[1e-3, 0.0, 0.0]))
+    scene = Scene(
+        params=params,
+        dt=jnp.asarray(1e-4),
+        base=base_at_rest(state),
+        loads=tip_loads(state, force=force, torque=[1e-3, 0.0, 0.0]),
+    )
     final, _, _ = simulate(scene, state, n_saves, save_every)
     return final.x[:, -1]
 
@@ -39,12 +43,21 @@ def test_gradients_are_finite_through_contact():
     from jaxiil.rod.types import Planes, default_contact
 
     def loss(E):
-        params, state = straight_rod(10, 0.3, 0.012, 1100.0, E, E / 3,
-                                     direction=(1, 0, 0), normal=(0, 0, 1), damping=1.0)
-        ground = Planes(point=jnp.asarray([[0.0], [0.0], [-0.05]]),
-                        normal=jnp.asarray([[0.0], [0.0], [1.0]]), friction=jnp.asarray([0.5]))
-        scene = Scene(params=params, dt=jnp.asarray(1e-4), base=base_at_rest(state),
-                      planes=ground, contact=default_contact())
+        params, state = straight_rod(
+            10, 0.3, 0.012, 1100.0, E, E / 3, direction=(1, 0, 0), normal=(0, 0, 1), damping=1.0
+        )
+        ground = Planes(
+            point=jnp.asarray([[0.0], [0.0], [-0.05]]),
+            normal=jnp.asarray([[0.0], [0.0], [1.0]]),
+            friction=jnp.asarray([0.5]),
+        )
+        scene = Scene(
+            params=params,
+            dt=jnp.asarray(1e-4),
+            base=base_at_rest(state),
+            planes=ground,
+            contact=default_contact(),
+        )
         final, _, _ = simulate(scene, state, 10, 100)
         return final.x[2, -1]
 
@@ -58,7 +71,7 @@ def test_gradient_memory_grows_sublinearly_with_the_number_of_substeps():
         stats = fn.lower(jnp.asarray(1e6)).compile().memory_analysis()
         return stats.temp_size_in_bytes
 
-    short = temp_bytes(10, 100)     # 1,000 substeps
-    long = temp_bytes(100, 100)     # 10,000 substeps
+    short = temp_bytes(10, 100)  # 1,000 substeps
+    long = temp_bytes(100, 100)  # 10,000 substeps
     # O(n_saves + save_every) states: 10x the substeps must cost far less than 10x the memory
     assert long < 3 * short

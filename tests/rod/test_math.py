@@ -45,7 +45,9 @@ def test_frame_rotation_follows_angular_velocity():
 def test_safe_norm_has_finite_gradient_at_zero():
     g = jax.grad(lambda v: rm.safe_norm(v).sum())(jnp.zeros((3, 2)))
     assert np.all(np.isfinite(np.asarray(g)))
-    g = jax.grad(lambda v: rm.relative_rotation_vector(
-        rm.rotate_directors(jnp.eye(3)[:, :, None], v), jnp.eye(3)[:, :, None]).sum())(
-        jnp.zeros((3, 1)))
+    g = jax.grad(
+        lambda v: rm.relative_rotation_vector(
+            rm.rotate_directors(jnp.eye(3)[:, :, None], v), jnp.eye(3)[:, :, None]
+        ).sum()
+    )(jnp.zeros((3, 1)))
     assert np.all(np.isfinite(np.asarray(g)))

@@ -25,12 +25,20 @@ def benchmark_scene(kind: str):
         scene = scene.replace(loads=tip_loads(state, torque=[0.02, 0.0, 0.005]))
     if kind == "contact":
         # a tip torque swings the arm into a fixed vertical cylinder
-        cyl = Cylinders(center=jnp.asarray([[0.05], [0.0], [-0.2]]),
-                        axis=jnp.asarray([[0.0], [0.0], [1.0]]), radius=jnp.asarray([0.03]),
-                        half_length=jnp.asarray([0.1]), friction=jnp.asarray([0.5]),
-                        velocity=jnp.zeros((3, 1)), omega=jnp.zeros((3, 1)))
-        scene = scene.replace(loads=tip_loads(state, torque=[0.0, -0.05, 0.0]), cylinders=cyl,
-                              contact=default_contact())
+        cyl = Cylinders(
+            center=jnp.asarray([[0.05], [0.0], [-0.2]]),
+            axis=jnp.asarray([[0.0], [0.0], [1.0]]),
+            radius=jnp.asarray([0.03]),
+            half_length=jnp.asarray([0.1]),
+            friction=jnp.asarray([0.5]),
+            velocity=jnp.zeros((3, 1)),
+            omega=jnp.zeros((3, 1)),
+        )
+        scene = scene.replace(
+            loads=tip_loads(state, torque=[0.0, -0.05, 0.0]),
+            cylinders=cyl,
+            contact=default_contact(),
+        )
     return scene, state
 
 
@@ -39,9 +47,10 @@ def test_float32_and_float64_trajectories_agree_to_1e3_of_the_length(kind):
     scene32, state32 = benchmark_scene(kind)
     _, saved32, forces32 = run(scene32, state32, 20, 500)  # 1 s
     with jax.enable_x64(True):
-        scene64, state64 = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64)
-                                        if jnp.issubdtype(a.dtype, jnp.floating) else a,
-                                        benchmark_scene(kind))
+        scene64, state64 = jax.tree.map(
+            lambda a: jnp.asarray(a, jnp.float64) if jnp.issubdtype(a.dtype, jnp.floating) else a,
+            benchmark_scene(kind),
+        )
         assert scene64.params.rest_lengths.dtype == jnp.float64
         _, saved64, forces64 = run(scene64, state64, 20, 500)
         x64 = np.asarray(saved64.x)

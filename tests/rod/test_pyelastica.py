@@ -24,8 +24,13 @@ def test_undamped_step_torque_matches_pyelastica_after_half_a_second(x64, torque
     ref = pyelastica_ref.ReferenceRod(n, L, RADIUS, RHO, E, E / 3, dt=dt, tip_torque=torque)
     ref.run(steps)
     params, state = straight_rod(n, L, RADIUS, RHO, E, E / 3)
-    scene = Scene(params=params, dt=jnp.asarray(dt), base=base_at_rest(state), rigid_clamp=True,
-                  loads=tip_loads(state, torque=torque))
+    scene = Scene(
+        params=params,
+        dt=jnp.asarray(dt),
+        base=base_at_rest(state),
+        rigid_clamp=True,
+        loads=tip_loads(state, torque=torque),
+    )
     final, _, _ = run(scene, state, 10, steps // 10)
     tip_gap = np.linalg.norm(np.asarray(final.x[:, -1]) - ref.positions[:, -1])
     moved = np.linalg.norm(ref.positions[:, -1] - np.asarray(state.x[:, -1]))

@@ -62,8 +62,21 @@ def test_rod_sim_command_writes_the_trajectory_contract(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(textwrap.dedent(GOOD))
     out, png = tmp_path / "traj.npz", tmp_path / "rod.png"
-    proc = subprocess.run([sys.executable, "-m", "jaxiil.cli", "rod-sim", str(path), "--out",
-                           str(out), "--plot", str(png)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "jaxiil.cli",
+            "rod-sim",
+            str(path),
+            "--out",
+            str(out),
+            "--plot",
+            str(png),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     traj = np.load(out)
     assert traj["t"].shape == (5,)
@@ -78,8 +91,19 @@ def test_rod_sim_command_writes_the_trajectory_contract(tmp_path):
 def test_rod_sim_bad_input_is_one_line_and_exit_code_2(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(GOOD.replace("radius: 0.012", "radius: -1"))
-    proc = subprocess.run([sys.executable, "-m", "jaxiil.cli", "rod-sim", str(path), "--out",
-                           str(tmp_path / "t.npz")], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "jaxiil.cli",
+            "rod-sim",
+            str(path),
+            "--out",
+            str(tmp_path / "t.npz"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "rod.radius must be > 0" in proc.stderr
     assert "Traceback" not in proc.stderr

@@ -21,7 +21,9 @@ def test_stretched_rod_has_axial_strain(x64, n):
 def test_circular_arc_has_curvature_one_over_radius(x64, n):
     # directors of an arc of radius R in the x-z plane, bending about d2 = y
     R, L = 0.2, 0.3
-    params, state = straight_rod(n, L, 0.01, 1000.0, 1e6, 3e5, direction=(0, 0, 1), normal=(1, 0, 0))
+    params, state = straight_rod(
+        n, L, 0.01, 1000.0, 1e6, 3e5, direction=(0, 0, 1), normal=(1, 0, 0)
+    )
     s_mid = (np.arange(n) + 0.5) * L / n
     ang = s_mid / R
     d3 = np.stack([np.sin(ang), np.zeros(n), np.cos(ang)])
@@ -35,7 +37,9 @@ def test_circular_arc_has_curvature_one_over_radius(x64, n):
 
 def test_twisted_rod_has_twist_rate(x64):
     n, L, rate = 20, 0.3, 5.0
-    params, state = straight_rod(n, L, 0.01, 1000.0, 1e6, 3e5, direction=(0, 0, 1), normal=(1, 0, 0))
+    params, state = straight_rod(
+        n, L, 0.01, 1000.0, 1e6, 3e5, direction=(0, 0, 1), normal=(1, 0, 0)
+    )
     ang = (np.arange(n) + 0.5) * L / n * rate
     d1 = np.stack([np.cos(ang), np.sin(ang), np.zeros(n)])
     d2 = np.stack([-np.sin(ang), np.cos(ang), np.zeros(n)])
