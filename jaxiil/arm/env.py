@@ -540,7 +540,8 @@ class BlindGraspEnv:
         terminated = done & ~blown
         truncated = blown
         obs_before = imu.observation(new.rod, self.imu_elements)
-        reset_obs, reset_state = self.reset(key, params)
+        # the new episode's key is split from this step's (docs/env_contract.md)
+        reset_obs, reset_state = self.reset(reset_key(key), params)
         end = terminated | truncated
         obs = jnp.where(end, reset_obs, obs_before)
         out_state = jax.tree.map(lambda a, b: jnp.where(end, a, b), reset_state, new)
@@ -572,6 +573,11 @@ class BlindGraspEnv:
             "episode_step": new.step,
         }
         return obs, out_state, reward.astype(jnp.float32), terminated, truncated, info
+
+
+def reset_key(step_key: jax.Array) -> jax.Array:
+    """The key an auto-reset in `step(step_key, ...)` resets with."""
+    return jax.random.split(step_key)[0]
 
 
 def _range(value) -> jax.Array:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxiil.agents.envs import INFO_KEYS
+from jaxiil.arm.env import reset_key
 
 from .helpers import batch_params, with_object
 
@@ -156,7 +157,7 @@ def test_episode_ends_with_the_lift_and_auto_resets(arm):
     assert base_z[arm.cfg.task.task_steps - 1] == pytest.approx(arm.cfg.arm.base_height, abs=1e-4)
     assert base_z[-1] - base_z[0] == pytest.approx(arm.cfg.task.lift_height, rel=0.03)
     assert not bool(info["success"])  # nothing was grasped
-    reset_obs, reset_state = arm.reset(key, arm.params)
+    reset_obs, reset_state = arm.reset(reset_key(key), arm.params)
     np.testing.assert_array_equal(np.asarray(obs), np.asarray(reset_obs))
     assert int(s.step) == 0
     np.testing.assert_array_equal(np.asarray(s.obj.position), np.asarray(reset_state.obj.position))
@@ -172,7 +173,8 @@ def test_a_blown_up_env_is_marked_reset_and_not_passed_on(arm):
     assert float(r) == 0.0 and float(info["reward_exploration"]) == 0.0
     assert float(info["reward_grasp"]) == 0.0
     assert int(s2.step) == 0 and not bool(s2.rod.blown_up)
-    reset_obs, _ = arm.reset(KEY, arm.params)
+    reset_obs, reset_state = arm.reset(reset_key(KEY), arm.params)
+    np.testing.assert_array_equal(np.asarray(s2.obj.position), np.asarray(reset_state.obj.position))
     np.testing.assert_array_equal(np.asarray(obs), np.asarray(reset_obs))
     # a healthy step is not marked
     _, _, _, _, _, ok = arm.step(KEY, s, PULL, arm.params)
