@@ -16,6 +16,14 @@ from jaxiil.errors import InputError
 # subcommand -> (module, one-line help)
 _COMMANDS: dict[str, tuple[str, str]] = {
     "rod-sim": ("jaxiil.rod.command", "simulate one rod scenario (YAML) and save its trajectory"),
+    "train": (
+        "jaxiil.agents.command",
+        "train the exploration policy, then the IIP with IIL, from a config (checkpoints, --resume)",
+    ),
+    "export": (
+        "jaxiil.agents.export_command",
+        "write a run's newest actor as policy.npz for the numpy deploy path",
+    ),
     "eval": (
         "jaxiil.analysis.eval_command",
         "success, encounter and wrap maps over the workspace from episode records",
