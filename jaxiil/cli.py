@@ -24,6 +24,10 @@ _COMMANDS: dict[str, tuple[str, str]] = {
         "jaxiil.agents.export_command",
         "write a run's newest actor as policy.npz for the numpy deploy path",
     ),
+    "render": (
+        "jaxiil.arm.render",
+        "an episode of the blind-grasp env as a picture (.png) or an animation (.gif)",
+    ),
     "eval": (
         "jaxiil.analysis.eval_command",
         "success, encounter and wrap maps over the workspace from episode records",

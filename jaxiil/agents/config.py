@@ -259,11 +259,13 @@ def load_config(path: str | Path) -> TrainConfig:
     """
     import yaml
 
+    from jaxiil.yamlio import Loader as YamlLoader
+
     path = Path(path)
     if not path.is_file():
         raise InputError(f"config file {path} does not exist")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=YamlLoader)
     except yaml.YAMLError as err:
         raise InputError(f"config file {path} is not valid YAML: {err}") from None
     try:

@@ -89,3 +89,6 @@ _point_mass.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
 
 register_env("memory", _memory)
 register_env("point_mass", _point_mass)
+
+# the soft arm registers itself ("blind_grasp", "soft_arm"); its module imports no JAX
+import jaxiil.arm.register  # noqa: E402, F401

@@ -348,13 +348,15 @@ def load(path: str | Path) -> ArmEnvConfig:
     """
     import yaml
 
+    from jaxiil.yamlio import Loader as YamlLoader
+
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as err:
         raise InputError(f"cannot read arm config {path}: {err.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=YamlLoader)
     except yaml.YAMLError as err:
         raise InputError(f"{path}: not valid YAML: {err}") from None
     if data is not None and not isinstance(data, dict):

@@ -16,6 +16,7 @@ import yaml
 from jaxiil.deploy.base import Workspace
 from jaxiil.deploy.motors import MotorsConfig, ServoConfig
 from jaxiil.errors import InputError
+from jaxiil.yamlio import Loader as YamlLoader
 
 
 @dataclass(frozen=True)
@@ -240,7 +241,7 @@ def load_config(path: str | os.PathLike) -> RobotConfig:
     if not path.is_file():
         raise InputError(f"robot config {path}: no such file")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=YamlLoader)
     except yaml.YAMLError as err:
         msg = f"robot config {path}: not valid YAML ({err})".replace("\n", " ")
         raise InputError(msg) from None
