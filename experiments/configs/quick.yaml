@@ -44,8 +44,8 @@ loop:
   steps_per_iter: 8             # control steps per env per iteration (one stored sequence)
   updates_per_iter: 8           # gradient updates per iteration
   warmup_iters: 3               # first iterations act uniformly at random and do not update
-  exploration_iters: 40         # iterations of the exploration stage (warm-up included)
-  iil_iters: 15                 # iterations of the iil stage (warm-up included)
+  exploration_iters: 100        # iterations of the exploration stage (warm-up included)
+  iil_iters: 25                 # iterations of the iil stage (warm-up included)
   eval_every: 10                # iterations between deterministic evaluations (0: only at the end)
   eval_envs: 32                 # envs per evaluation
   eval_steps: 55                # control steps per evaluation: one episode (8 s task + 3 s lift test)
