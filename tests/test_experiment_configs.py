@@ -1,0 +1,38 @@
+"""Every shipped config and scenario loads and validates (a typo there is caught before a run)."""
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAIN_CONFIGS = ["quick", "iil", "rsac", "mlp_sac", "toy_memory"]
+
+
+@pytest.mark.parametrize("name", TRAIN_CONFIGS)
+def test_training_configs_validate_and_name_a_registered_env(name, monkeypatch):
+    from jaxiil.agents import envs
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)  # the arm configs name their env file relative to the repository
+    cfg = load_config(ROOT / "experiments" / "configs" / f"{name}.yaml")
+    assert cfg.env.name in envs._REGISTRY
+    assert cfg.loop.num_envs >= 1
+
+
+def test_the_paper_config_uses_the_paper_network():
+    from jaxiil.agents.config import load_config
+
+    cfg = load_config(ROOT / "experiments" / "configs" / "iil.yaml")
+    assert tuple(cfg.network.gru_sizes) == (256, 256) and tuple(cfg.network.mlp_hidden) == (256,)
+    rsac = load_config(ROOT / "experiments" / "configs" / "rsac.yaml")
+    assert rsac.iil.start == 0.0 and rsac.iil.floor == 0.0
+    mlp = load_config(ROOT / "experiments" / "configs" / "mlp_sac.yaml")
+    assert tuple(mlp.network.gru_sizes) == () and tuple(mlp.network.critic_gru_sizes) == ()
+
+
+def test_shipped_rod_scenarios_validate():
+    from jaxiil.rod.scenario import load_scenario
+
+    for path in sorted((ROOT / "experiments" / "scenarios").glob("*.yaml")):
+        scenario = load_scenario(str(path))
+        assert scenario.sim.n_saves >= 1
