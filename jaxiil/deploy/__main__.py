@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from jaxiil.errors import InputError
+from ..errors import InputError
 
 PROG = "python -m jaxiil.deploy"
 
@@ -47,10 +47,10 @@ def _run(args) -> int:
     # imported here so that --help is instant and a bad argument is reported first
     from dataclasses import replace
 
-    from jaxiil.deploy.config import load_config
-    from jaxiil.deploy.journal import recover_journal
-    from jaxiil.deploy.loop import run_trial
-    from jaxiil.deploy.policy import NumpyPolicy
+    from .config import load_config
+    from .journal import recover_journal
+    from .loop import run_trial
+    from .policy import NumpyPolicy
 
     if args.recover:
         out = recover_journal(args.recover, args.out)
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
-    from jaxiil.deploy.faults import HardwareFault
+    from .faults import HardwareFault
 
     try:
         return _run(args)

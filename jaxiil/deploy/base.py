@@ -25,8 +25,8 @@ from typing import Protocol
 
 import numpy as np
 
-from jaxiil.deploy.faults import HardwareFault
-from jaxiil.errors import InputError
+from ..errors import InputError
+from .faults import HardwareFault
 
 log = logging.getLogger("jaxiil.deploy.base")
 

@@ -13,10 +13,10 @@ from typing import Any
 
 import yaml
 
-from jaxiil.deploy.base import Workspace
-from jaxiil.deploy.motors import MotorsConfig, ServoConfig
-from jaxiil.errors import InputError
-from jaxiil.yamlio import Loader as YamlLoader
+from ..errors import InputError
+from ..yamlio import Loader as YamlLoader
+from .base import Workspace
+from .motors import MotorsConfig, ServoConfig
 
 
 @dataclass(frozen=True)

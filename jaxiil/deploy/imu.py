@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxiil.deploy.faults import HardwareFault
-from jaxiil.deploy.madgwick import DEFAULT_BETA, Madgwick, orientation_from_gravity
+from .faults import HardwareFault
+from .madgwick import DEFAULT_BETA, Madgwick, orientation_from_gravity
 
 SYNC = b"\xa5\x5a"
 FRAME_LEN = 33

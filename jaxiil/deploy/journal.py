@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxiil.errors import InputError
-from jaxiil.triallog import N_IMU, write_trial
+from ..errors import InputError
+from ..triallog import N_IMU, write_trial
 
 KINDS = ("header", "imu", "step", "motor", "lift", "event", "end")
 

@@ -25,15 +25,15 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxiil.deploy.base import Base, BaseCommand, make_base
-from jaxiil.deploy.config import RobotConfig
-from jaxiil.deploy.faults import HardwareFault
-from jaxiil.deploy.imu import Frame, ImuReader, OrientationEstimator
-from jaxiil.deploy.journal import Journal, journal_to_trial
-from jaxiil.deploy.motors import TargetInterpolator, TendonMotors
-from jaxiil.deploy.policy import NumpyPolicy
-from jaxiil.deploy.watchdog import Watchdog
-from jaxiil.errors import InputError
+from ..errors import InputError
+from .base import Base, BaseCommand, make_base
+from .config import RobotConfig
+from .faults import HardwareFault
+from .imu import Frame, ImuReader, OrientationEstimator
+from .journal import Journal, journal_to_trial
+from .motors import TargetInterpolator, TendonMotors
+from .policy import NumpyPolicy
+from .watchdog import Watchdog
 
 log = logging.getLogger("jaxiil.deploy.loop")
 

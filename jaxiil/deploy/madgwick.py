@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxiil.errors import InputError
+from ..errors import InputError
 
 # the paper's value range: 0.033 (Madgwick's recommendation for slow motion) to ~0.1
 DEFAULT_BETA = 0.05

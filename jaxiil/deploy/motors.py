@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxiil.deploy.faults import HardwareFault
-from jaxiil.errors import InputError
+from ..errors import InputError
+from .faults import HardwareFault
 
 # control table of protocol 2.0 MX-series (and X-series) servos: address, size in bytes
 ADDR_MODEL = (0, 2)

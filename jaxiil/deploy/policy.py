@@ -11,8 +11,8 @@ import os
 
 import numpy as np
 
-from jaxiil.deploy.policy_format import read_policy_npz
-from jaxiil.errors import InputError
+from ..errors import InputError
+from .policy_format import read_policy_npz
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxiil.errors import InputError
+from ..errors import InputError
 
 FORMAT = "jaxiil-policy"
 VERSION = 1
