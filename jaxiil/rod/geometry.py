@@ -167,8 +167,3 @@ def arc_length_positions(params: RodParams) -> jax.Array:
     """Rest arc length of each node from node 0, (n+1, *B)."""
     zero = jnp.zeros_like(params.rest_lengths[:1])
     return jnp.concatenate([zero, jnp.cumsum(params.rest_lengths, axis=0)], axis=0)
-
-
-def element_centers(x: jax.Array) -> jax.Array:
-    """Midpoints of the elements, (3, n, *B)."""
-    return 0.5 * (x[:, 1:] + x[:, :-1])
