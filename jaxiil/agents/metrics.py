@@ -89,7 +89,7 @@ def plot_curves(csv_path: str | Path, out_path: str | Path, title: str = "") -> 
     data = read_csv(csv_path)
     x = data["env_steps"]
     panels = (("return", ("return", "eval_return")),
-              ("rates", ("success", "encounter", "coverage", "eval_success")),
+              ("rates", ("success", "encounter", "coverage", "eval_success", "eval_coverage")),
               ("critic", ("critic_loss",)),
               ("actor", ("actor_grasp_loss", "actor_exploration_loss")),
               ("temperature", ("alpha",)), ("entropy", ("entropy",)))
