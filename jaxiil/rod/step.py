@@ -82,10 +82,12 @@ def _stage(fn, *args):
     shared intermediates in each of their consumers, and drops `optimization_barrier`; a
     conditional's branch is a separate computation, so its inputs and outputs are
     materialised once. The predicate is true whenever the state is finite, and XLA cannot
-    fold it. Measured side by side on the reference arm (B = 256, one XLA device, a busy
-    2-core host): 2.0 vs 2.8 us per env-substep without contact; with cylinder contact the
-    two are within noise (4.2 vs 3.9). Under `vmap` the cond becomes a select: the same
-    values, without the staging.
+    fold it. Measured on the reference arm (2-core host): without obstacles, 1.5 vs 2.1 us
+    per env-substep staged vs not (B = 256, one XLA device); with a cylinder, staging the
+    contact as well matters at scale: 1.0e6 vs 3.9e5 env-substeps/s with the contact left
+    unstaged (B = 1024 over two XLA devices, benchmarks/rod_throughput.py), although at
+    B = 256 on one device the unstaged contact was ~25 % faster. Under `vmap` the cond
+    becomes a select: the same values, without the staging.
     """
     if not STAGED:
         return fn(*args)
