@@ -18,7 +18,7 @@ _COMMANDS: dict[str, tuple[str, str]] = {
     "rod-sim": ("jaxiil.rod.command", "simulate one rod scenario (YAML) and save its trajectory"),
     "train": (
         "jaxiil.agents.command",
-        "train the exploration policy, then the IIP with IIL, from a config (checkpoints, --resume)",
+        "train the exploration policy, then the IIP with IIL (checkpoints, --resume)",
     ),
     "export": (
         "jaxiil.agents.export_command",

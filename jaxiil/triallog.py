@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jaxiil.atomic import atomic_open
 from jaxiil.errors import InputError
 
 # a row of `obs` holds 3x3 blocks that must be rotations: |R R^T - I|_max and |det R - 1| below
@@ -203,17 +203,8 @@ def write_trial(path: str | os.PathLike, meta: dict | None = None, **arrays: Any
     to_save["meta"] = np.array(meta_json)
     if not path.parent.is_dir():
         raise InputError(f"trial log {path}: folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **to_save)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "wb", fsync=True) as f:
+        np.savez(f, **to_save)
     return path
 
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
+
+from jaxiil.atomic import atomic_open, atomic_path
 
 BASE_COLUMNS = ("iteration", "env_steps", "updates", "wall_s", "env_steps_per_s", "updates_per_s")
 EPISODE_COLUMNS = ("episodes", "return", "success", "encounter", "coverage", "episode_length",
@@ -35,12 +35,10 @@ class CsvLog:
             with self.path.open(newline="") as f:
                 rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= resume_from]
         # rewrite (atomically) so the file holds exactly the rows up to the restored iteration
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=".metrics.", suffix=".tmp")
-        with os.fdopen(fd, "w", newline="") as f:
+        with atomic_open(self.path, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=COLUMNS)
             writer.writeheader()
             writer.writerows(rows)
-        os.replace(tmp, self.path)
         self._file = self.path.open("a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=COLUMNS, extrasaction="ignore")
 
@@ -106,8 +104,7 @@ def plot_curves(csv_path: str | Path, out_path: str | Path, title: str = "") -> 
         fig.suptitle(title)
     fig.tight_layout()
     out_path = Path(out_path)
-    tmp = out_path.with_name(f".{out_path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    with atomic_path(out_path, ".png") as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(tmp, out_path)
     return out_path

@@ -8,12 +8,12 @@ functions so that importing the analysis package stays cheap.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping
 
 import numpy as np
 
 from jaxiil.analysis.records import ACTION_NAMES, EpisodeRecords
+from jaxiil.atomic import atomic_path
 
 PRE_COLOUR = "#4C72B0"
 POST_COLOUR = "#DD8452"
@@ -35,17 +35,11 @@ def _plt():
 def save_figure(fig, path: str | os.PathLike, dpi: int = 150) -> None:
     """Write `fig` as a PNG to `path` atomically and close it."""
     plt = _plt()
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".png.tmp")
-    os.close(fd)
     try:
-        fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic_path(path, ".png") as tmp:
+            fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def _mode_colours(k: int):

@@ -47,12 +47,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from jaxiil.atomic import atomic_open
 from jaxiil.errors import InputError
 
 ACTION_DIM = 4
@@ -207,18 +207,8 @@ def concatenate(parts: Sequence[EpisodeRecords], meta: dict | None = None) -> Ep
 
 def save_records(records: EpisodeRecords, path: str | os.PathLike) -> None:
     """Write `records` to `path` (.npz) atomically: a reader never sees a half-written file."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **records.to_arrays())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    with atomic_open(path, "wb") as f:
+        np.savez_compressed(f, **records.to_arrays())
 
 
 def load_records(path: str | os.PathLike) -> EpisodeRecords:

@@ -10,10 +10,11 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from typing import Any
 
 import numpy as np
+
+from jaxiil.atomic import atomic_open
 
 REPORT_NAME = "report.md"
 METRICS_NAME = "metrics.json"
@@ -39,16 +40,8 @@ def to_json(value: Any) -> Any:
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     """Write `text` to `path` via a temporary file in the same folder and a rename."""
-    path = os.fspath(path)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    with atomic_open(path, "w", encoding="utf-8") as f:
+        f.write(text)
 
 
 def update_outputs(out_dir: str | os.PathLike, section: str, data: dict) -> dict:

@@ -11,10 +11,9 @@ and object rise. A `.png` output is the last frame, a `.gif` the animation (Pill
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
 
+from jaxiil.atomic import atomic_path
 from jaxiil.errors import InputError
 
 POLICIES = ("raster", "random", "still")
@@ -140,20 +139,18 @@ def save(rec: dict, cfg, out: str | Path, fps: float = 10.0) -> Path:
     if suffix not in (".png", ".gif"):
         raise InputError(f"--out: {out.name}: use .png (last frame) or .gif (animation)")
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
-    fd, tmp = tempfile.mkstemp(suffix=suffix, dir=out.parent if str(out.parent) else ".")
-    os.close(fd)
     try:
-        if suffix == ".png":
-            _draw(fig, axes, rec, len(rec["t"]) - 1, cfg)
-            fig.savefig(tmp, dpi=100)
-        else:
-            anim = FuncAnimation(fig, lambda k: _draw(fig, axes, rec, k, cfg), frames=len(rec["t"]))
-            anim.save(tmp, writer=PillowWriter(fps=fps))
-        os.replace(tmp, out)
+        with atomic_path(out, suffix) as tmp:
+            if suffix == ".png":
+                _draw(fig, axes, rec, len(rec["t"]) - 1, cfg)
+                fig.savefig(tmp, dpi=100)
+            else:
+                anim = FuncAnimation(
+                    fig, lambda k: _draw(fig, axes, rec, k, cfg), frames=len(rec["t"])
+                )
+                anim.save(tmp, writer=PillowWriter(fps=fps))
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return out
 
 

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..atomic import atomic_open
 from ..errors import InputError
 
 FORMAT = "jaxiil-policy"
@@ -179,15 +179,8 @@ def write_policy_npz(path: str | os.PathLike, header: dict, arrays: dict[str, An
         header_json = json.dumps(header, allow_nan=False)
     except (TypeError, ValueError) as err:
         raise InputError(f"policy {path}: header is not JSON-able ({err})") from None
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, header=np.array(header_json), **checked)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "wb") as f:
+        np.savez(f, header=np.array(header_json), **checked)
     return path
 
 
