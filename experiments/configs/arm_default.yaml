@@ -19,6 +19,8 @@ tendons:
   slack: 0.001                # tendon length beyond the straight arm's path when the spool is at 0
   max_pull: 0.05              # spool travel at command +1 (command -1: released)
   speed: 0.05                 # m/s, servo speed limit of the spool
+  friction: 0.0               # capstan coefficient mu of the tendon in its channel (0: frictionless)
+  friction_length: 5.0e-4     # m of spool travel over which the friction reverses (hysteresis width)
 base:
   workspace_x: [-0.15, 0.15]  # bounds of the base target in x
   workspace_y: [-0.15, 0.15]  # bounds of the base target in y
@@ -29,6 +31,7 @@ base:
   integral_pole_ratio: 5.0    # PID design: the third pole this many times faster
 sensors:
   imu_fractions: [0.2, 0.45, 0.7, 0.95]   # IMU positions along the arm, base to tip (fractions of length)
+  raw: false                  # also put the IMU chips' readings in info at every sample (imu_raw)
 object:
   shape: cylinder             # cylinder (training) | box | bottle | spheres | capsule (generalisation)
   radius: 0.035               # size across: cylinder radius, half the box side, ... (range ok)

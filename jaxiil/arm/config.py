@@ -68,6 +68,8 @@ class TendonConfig:
     slack: float = 0.001
     max_pull: float = 0.05
     speed: float = 0.05
+    friction: float = 0.0
+    friction_length: float = 5.0e-4
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,7 @@ class SensorConfig:
     """IMU positions as fractions of the arm's length, base to tip."""
 
     imu_fractions: tuple[float, float, float, float] = (0.2, 0.45, 0.7, 0.95)
+    raw: bool = False
 
 
 @dataclass(frozen=True)
@@ -208,7 +211,7 @@ SHAPES = ("cylinder", "box", "bottle", "spheres", "capsule")
 # (lower bound, strictly greater?) per positive field; checked after parsing
 _POSITIVE = {
     "arm": ("length", "radius", "density", "youngs_modulus", "base_height"),
-    "tendons": ("offset", "stiffness", "max_pull", "speed"),
+    "tendons": ("offset", "stiffness", "max_pull", "speed", "friction_length"),
     "base": ("speed", "settling_time", "integral_pole_ratio"),
     "object": ("radius", "height", "mass"),
     "task": ("control_hz", "dt", "task_time", "lift_height", "lift_time", "settle_time"),
@@ -290,6 +293,8 @@ def _validate(cfg: ArmEnvConfig) -> None:
         )
     if cfg.object.shape not in SHAPES:
         raise InputError(f"object.shape: {cfg.object.shape!r}; allowed: {', '.join(SHAPES)}")
+    if cfg.tendons.friction < 0.0:
+        raise InputError(f"tendons.friction: must be >= 0, got {cfg.tendons.friction}")
     if cfg.tendons.offset >= cfg.arm.radius:
         raise InputError("tendons.offset: must be smaller than arm.radius (inside the arm)")
     for f in cfg.sensors.imu_fractions:

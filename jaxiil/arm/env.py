@@ -80,6 +80,8 @@ class EnvParams:
       rest_rod: the cached rest state (hanging, settled), a RodState.
       tendon_offsets: (2, 3, n) material offsets; tendon_anchors: (2, 3) base-frame offsets.
       tendon_rest_length: natural tendon lengths (path at rest + slack), (2,) m.
+      tendon_friction: capstan coefficient mu of each tendon's channel, (2,) (0: frictionless);
+        tendon_friction_length: spool travel that reverses the friction, () m (tendons.py).
       max_pull, spool_speed: servo range (m) and speed (m/s), ().
       kp, ki, kd: base PID gains, ().
       workspace_lo, workspace_hi: base x, y bounds, (2,) each; base_speed: m/s at |a| = 1.
@@ -97,6 +99,8 @@ class EnvParams:
     tendon_offsets: jax.Array
     tendon_anchors: jax.Array
     tendon_rest_length: jax.Array
+    tendon_friction: jax.Array
+    tendon_friction_length: jax.Array
     max_pull: jax.Array
     spool_speed: jax.Array
     kp: jax.Array
@@ -132,7 +136,8 @@ class EnvState:
 
     Attributes:
       rod: the arm; base: base and PID; spool: reeled-in tendon lengths (2,) m;
-      spool_target: (2,) m; tension: last tendon tensions (2,) N.
+      spool_target: (2,) m; tension: last tendon tensions (2,) N (servo end).
+      tendon_sigma: sliding direction of each tendon in its channel, (2,) in [-1, 1].
       obj: the object's pose and velocity; body: its sampled geometry and mass.
       drawn: the episode's randomised physics.
       step: control steps done in this episode, () int32.
@@ -150,6 +155,7 @@ class EnvState:
     spool: jax.Array
     spool_target: jax.Array
     tension: jax.Array
+    tendon_sigma: jax.Array
     obj: objects.ObjectState
     body: objects.ObjectBody
     drawn: Drawn
@@ -302,6 +308,7 @@ class BlindGraspEnv:
             spool=jnp.zeros(2),
             spool_target=jnp.zeros(2),
             tension=jnp.zeros(2),
+            tendon_sigma=jnp.zeros(2),
             obj=obj,
             body=body,
             drawn=Drawn(
@@ -345,6 +352,9 @@ class BlindGraspEnv:
             omega=jnp.zeros(3),
         )
         spool = tendons.servo_step(state.spool, state.spool_target, params.spool_speed, dt)
+        sigma = tendons.friction_direction(
+            state.tendon_sigma, spool - state.spool, params.tendon_friction_length
+        )
         with jax.named_scope("tendons"):
             mid = integrator.kinematic_half(state.rod, half)
             base_mid = b_old.position + half * b_new.velocity
@@ -362,6 +372,7 @@ class BlindGraspEnv:
                 base_mid,
                 params.base_directors,
                 tension,
+                params.tendon_friction * sigma,
             )
         with jax.named_scope("ground"):
             # the ground's push on the arm, evaluated on the same midpoint configuration the rod
@@ -394,7 +405,10 @@ class BlindGraspEnv:
             f_sum=acc.f_sum + f_obj,
             f_max=jnp.maximum(acc.f_max, f_obj),
         )
-        return state.replace(rod=rod_state, base=b_new, spool=spool, tension=tension, obj=obj), acc
+        new = state.replace(
+            rod=rod_state, base=b_new, spool=spool, tension=tension, tendon_sigma=sigma, obj=obj
+        )
+        return new, acc
 
     def _sample(self, params, rod_params, state: EnvState, in_hold, visited):
         """Privileged measures at the end of a chunk."""
@@ -433,29 +447,46 @@ class BlindGraspEnv:
         # object's geometry, the drawn physics, the targets) are loop constants, which keeps
         # the per-iteration copies small
         def with_dyn(dyn, **extra):
-            rod_s, base_s, spool, tension, obj = dyn
+            rod_s, base_s, spool, tension, sigma, obj = dyn
             return state.replace(
-                rod=rod_s, base=base_s, spool=spool, tension=tension, obj=obj, **extra
+                rod=rod_s,
+                base=base_s,
+                spool=spool,
+                tension=tension,
+                tendon_sigma=sigma,
+                obj=obj,
+                **extra,
             )
 
         def substep(carry, _):
             dyn, acc = carry
             st, acc = self._substep(params, rod_params, with_dyn(dyn), acc)
-            return ((st.rod, st.base, st.spool, st.tension, st.obj), acc), None
+            return ((st.rod, st.base, st.spool, st.tension, st.tendon_sigma, st.obj), acc), None
 
         def run_chunk(carry, _):
             dyn, acc, visited, hold = carry
+            rod_start = dyn[0]
             (dyn, acc), _ = jax.lax.scan(substep, (dyn, acc), None, length=chunk)
             st, visited = self._sample(
                 params, rod_params, with_dyn(dyn, hold_min_rise=hold), in_hold, visited
             )
-            return (dyn, acc, visited, st.hold_min_rise), None
+            raw = None
+            if cfg.sensors.raw:
+                # what the chips read over this sample period: the mean acceleration over it
+                # (as an accelerometer's output filter averages) and the rate at its end
+                raw = (
+                    imu.measurements(
+                        rod_start, st.rod, chunk * task.dt, params.gravity, self.imu_elements
+                    ),
+                    imu.orientations(st.rod, self.imu_elements),
+                )
+            return (dyn, acc, visited, st.hold_min_rise), raw
 
         zeros = jnp.zeros(self.n_elem)
         acc0 = _Acc(v_sum=jnp.zeros(3), v_sq=jnp.zeros(()), f_sum=zeros, f_max=zeros)
-        dyn0 = (state.rod, state.base, state.spool, state.tension, state.obj)
+        dyn0 = (state.rod, state.base, state.spool, state.tension, state.tendon_sigma, state.obj)
         carry0 = (dyn0, acc0, state.visited, state.hold_min_rise)
-        (dyn, acc, visited, hold), _ = jax.lax.scan(
+        (dyn, acc, visited, hold), raw = jax.lax.scan(
             run_chunk, carry0, None, length=task.samples_per_step
         )
         state = with_dyn(dyn, hold_min_rise=hold)
@@ -467,7 +498,7 @@ class BlindGraspEnv:
         state = state.replace(rod=state.rod.replace(Q=q))
         mean_v = acc.v_sum / task.substeps
         tip_osc = jnp.sqrt(jnp.maximum(acc.v_sq / task.substeps - jnp.dot(mean_v, mean_v), 0.0))
-        return state, visited, acc.f_sum / task.substeps, acc.f_max, tip_osc
+        return state, visited, acc.f_sum / task.substeps, acc.f_max, tip_osc, raw
 
     # ---- step ----------------------------------------------------------------------------
     def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams):
@@ -488,7 +519,7 @@ class BlindGraspEnv:
         action = jnp.asarray(action, jnp.float32)
         action, n_bad = clean_action(action)
         prev = state
-        new, visited, force, force_max, tip_osc = self._control_step(params, state, action)
+        new, visited, force, force_max, tip_osc, raw = self._control_step(params, state, action)
         new_cells = jnp.sum(visited) - jnp.sum(prev.visited)
         t_end = (prev.step + 1).astype(jnp.float32) * task.control_dt
         # in contact: touched at any substep of the step; forces are the step's means
@@ -572,6 +603,14 @@ class BlindGraspEnv:
             "object_position": new.obj.position.astype(jnp.float32),
             "episode_step": new.step,
         }
+        if raw is not None:
+            # the IMU chips at every sample of the step (sensors.raw): times from the episode's
+            # start, readings (accelerometer m/s^2, gyroscope rad/s, sensor frame), orientations
+            samples = task.samples_per_step
+            frac = jnp.arange(1, samples + 1, dtype=jnp.float32) / samples
+            info["imu_t"] = (prev.step.astype(jnp.float32) + frac) * task.control_dt
+            info["imu_raw"] = raw[0].astype(jnp.float32)
+            info["imu_orientations"] = raw[1].astype(jnp.float32)
         return obs, out_state, reward.astype(jnp.float32), terminated, truncated, info
 
 
@@ -651,6 +690,8 @@ def _default_params(cfg: ArmEnvConfig) -> EnvParams:
         tendon_offsets=offsets,
         tendon_anchors=anchors,
         tendon_rest_length=rest_len,
+        tendon_friction=f32([td.friction, td.friction]),
+        tendon_friction_length=f32(td.friction_length),
         max_pull=f32(td.max_pull),
         spool_speed=f32(td.speed),
         kp=f32(gains.kp),

@@ -29,6 +29,19 @@ Servos. Each tendon is wound on a position-controlled spool: the command sets a 
 delta* in [0, max_pull]; the spool moves towards it no faster than `speed`. The tendon is
 elastic with stiffness k (N/m) and natural length ell_0 - delta when the spool has reeled in
 delta, so T = k max(ell - ell_0 + delta, 0) with ell the current path length: zero when slack.
+
+Friction in the channel (default off). A tendon sliding in its channel loses tension by the
+capstan law, T(theta) = T_servo exp(-mu sigma theta), with theta the path's accumulated turning
+angle from the spool to that segment and sigma the sliding direction: +1 while the spool reels in
+(tension falls towards the tip, the arm bends less than frictionless) and -1 while it pays out
+(tension rises towards the tip, the arm stays bent): a hysteresis loop between pulling and
+releasing. sigma is a Dahl-like state: it moves by the spool's travel over `friction_length`
+(the pre-sliding displacement) and saturates at +-1, so a reversal needs that much travel and a
+held spool keeps the last direction. theta is the current path's, so bending adds wrap. The
+elastic tension k (stretch) is taken as the servo-end value T_servo. Every segment's tension
+enters the loads; their differences are the friction the channel passes to the arm. The load
+depends on the path's shape (a follower load); mu up to 0.4 is covered by the tests, and a mu of
+0.8 on a fully curled arm (T_tip / T_servo ~ 0.1) was seen to blow up at dt = 2e-4 s.
 """
 
 from __future__ import annotations
@@ -107,16 +120,44 @@ def tension(
     return stiffness * jnp.maximum(length - rest_length + spool, 0.0)
 
 
+# the turning angle at a point is measured by the chord |u_j - u_{j-1}| (= 2 sin(angle / 2)),
+# smoothed at zero so that its gradient exists on a straight path
+_TURN_EPS2 = 1e-12
+
+
+def turning_angles(u: jax.Array) -> jax.Array:
+    """Accumulated turning of a polyline before each segment, (n,) radians (0 for the first).
+
+    Args:
+      u: unit directions of the n segments, (3, n).
+    """
+    du = u[:, 1:] - u[:, :-1]
+    turn = jnp.sqrt(jnp.sum(du * du, axis=0) + _TURN_EPS2) - jnp.sqrt(_TURN_EPS2)
+    return jnp.concatenate([jnp.zeros((1,), u.dtype), jnp.cumsum(turn)])
+
+
+def friction_direction(
+    sigma: jax.Array, spool_travel: jax.Array, friction_length: jax.Array
+) -> jax.Array:
+    """The sliding-direction state after the spool moved by `spool_travel` (m), in [-1, 1]."""
+    return jnp.clip(sigma + spool_travel / friction_length, -1.0, 1.0)
+
+
 def tendon_loads(
-    points: jax.Array, anchor: jax.Array, offsets_world: jax.Array, tension_value: jax.Array
+    points: jax.Array,
+    anchor: jax.Array,
+    offsets_world: jax.Array,
+    tension_value: jax.Array,
+    capstan: jax.Array | float = 0.0,
 ) -> tuple[jax.Array, jax.Array]:
-    """Forces and couples one tendon of tension T puts on the elements.
+    """Forces and couples one tendon of servo-end tension T puts on the elements.
 
     Args:
       points: tendon points p_j, (3, n), world.
       anchor: spool anchor on the base, (3,), world (its reaction goes to the base).
       offsets_world: p_j - c_j, (3, n), world.
       tension_value: T, (), N.
+      capstan: mu * sigma, (): the segment arriving at p_j carries T exp(-capstan theta_j).
     Returns:
       (element forces (3, n), element torques (3, n)), world frame, for `jaxiil.rod.Loads`.
     """
@@ -124,9 +165,11 @@ def tendon_loads(
     seg = chain[:, 1:] - chain[:, :-1]
     # segments never vanish (the points lie on distinct elements), so the plain norm is safe
     u = seg / rm.norm(seg)  # u[:, j]: direction of the segment arriving at p_j
+    t_seg = tension_value * jnp.exp(-capstan * turning_angles(u))
+    pull = t_seg * u
     # the tendon pulls p_j back along its arriving segment and on along the leaving one
-    leaving = jnp.concatenate([u[:, 1:], jnp.zeros_like(u[:, :1])], axis=1)
-    forces = tension_value * (leaving - u)
+    leaving = jnp.concatenate([pull[:, 1:], jnp.zeros_like(pull[:, :1])], axis=1)
+    forces = leaving - pull
     torques = rm.cross(offsets_world, forces)
     return forces, torques
 
@@ -138,6 +181,7 @@ def all_tendon_loads(
     base_position: jax.Array,
     base_directors: jax.Array,
     tensions: jax.Array,
+    capstan: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Sum of the loads of both tendons.
 
@@ -145,7 +189,8 @@ def all_tendon_loads(
       state: the rod (single).
       offsets: (2, 3, n) material offsets; anchors: (2, 3) anchor offsets in the base frame.
       base_position: (3,); base_directors: (3, 3).
-      tensions: (2,) N.
+      tensions: (2,) N, at the servo end.
+      capstan: (2,) mu * sigma per tendon (channel friction), or None for frictionless.
     Returns:
       (element forces (3, n), element torques (3, n)), world frame.
     """
@@ -154,7 +199,8 @@ def all_tendon_loads(
     for k in range(offsets.shape[0]):
         pts = tendon_points(state, offsets[k])
         anchor = anchor_point(base_position, base_directors, anchors[k])
-        f, t = tendon_loads(pts, anchor, rm.matTvec(state.Q, offsets[k]), tensions[k])
+        c = 0.0 if capstan is None else capstan[k]
+        f, t = tendon_loads(pts, anchor, rm.matTvec(state.Q, offsets[k]), tensions[k], c)
         forces, torques = forces + f, torques + t
     return forces, torques
 

@@ -1,0 +1,136 @@
+"""Tendon friction in the channel (capstan law, hysteresis) and the IMU chips' raw readings.
+
+These two env features exist for the reality model (jaxiil/reality): a real tendon rubs in its
+channel, and a real IMU reports specific force and angular rate, not a rotation matrix.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxiil.arm import config as arm_config
+from jaxiil.arm import env as arm_env
+from jaxiil.arm import tendons
+from tests.arm.helpers import batch_params
+
+
+def _arc_tendon(n: int, sweep: float, radius: float = 0.1):
+    """A tendon lying on a circular arc: anchor at angle 0, n points up to angle `sweep`."""
+    phi = sweep * np.arange(n + 1) / n
+    chain = radius * np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)])
+    chain = jnp.asarray(chain)
+    return chain[:, 0], chain[:, 1:]
+
+
+@pytest.mark.parametrize("mu", [0.0, 0.2, 0.5])
+def test_capstan_law_on_an_arc_and_the_forces_balance_the_spool(mu):
+    jax.config.update("jax_enable_x64", True)
+    try:
+        sweep, tension, n = math.pi, 3.0, 400
+        anchor, points = _arc_tendon(n, sweep)
+        forces, _ = tendons.tendon_loads(points, anchor, jnp.zeros_like(points), tension, mu)
+        # the tendon leaves the last point with the tension the capstan law leaves it
+        # (Euler-Eytelwein): T exp(-mu * total turning), the turning of an arc being its sweep;
+        # the n chords turn by sweep (n - 1) / n only, an O(mu sweep / n) discretisation error
+        tip = float(jnp.linalg.norm(forces[:, -1]))
+        truth = tension * math.exp(-mu * sweep)
+        assert abs(tip / truth - 1.0) <= 1.2 * mu * sweep / n + 1e-9
+        # the tendon is massless: everything it puts on the arm sums to minus its pull at the
+        # spool, T along the first segment, whatever the friction in between
+        u0 = (points[:, 0] - anchor) / jnp.linalg.norm(points[:, 0] - anchor)
+        np.testing.assert_allclose(np.asarray(forces.sum(axis=1)), -tension * u0, atol=1e-9)
+    finally:
+        jax.config.update("jax_enable_x64", False)
+
+
+def test_friction_direction_reverses_after_its_travel_and_saturates():
+    length = 5e-4
+    sigma = tendons.friction_direction(jnp.zeros(2), jnp.array([0.25 * length, -length]), length)
+    np.testing.assert_allclose(sigma, [0.25, -1.0], rtol=1e-6)
+    # from sliding in (+1), paying out one length only halts it; two reverse it
+    s1 = tendons.friction_direction(jnp.ones(()), -length, length)
+    s2 = tendons.friction_direction(s1, -length, length)
+    assert float(s1) == pytest.approx(0.0, abs=1e-6)
+    assert float(s2) == pytest.approx(-1.0)
+    assert float(tendons.friction_direction(jnp.ones(()), 3 * length, length)) == 1.0
+
+
+@pytest.fixture(scope="module")
+def raw_env():
+    cfg = arm_config.from_dict(
+        {
+            "arm": {"n_elem": 10},
+            "task": {"dt": 2e-4, "task_time": 4.0, "samples_per_step": 4, "settle_time": 1.0},
+            "sensors": {"raw": True},
+        }
+    )
+    env = arm_env.make_env(cfg)
+    vstep = jax.jit(jax.vmap(env.step))
+    vreset = jax.jit(jax.vmap(env.reset))
+    return env, vreset, vstep
+
+
+def test_imu_chips_at_rest_read_gravity_and_no_rate(raw_env):
+    env, vreset, vstep = raw_env
+    params = batch_params(env.default_params, 1)
+    keys = jax.random.split(jax.random.key(0), 1)
+    obs, state = vreset(keys, params)
+    # tendons released, base still: the arm stays hanging at rest
+    action = jnp.array([[-1.0, -1.0, 0.0, 0.0]])
+    obs, state, _, _, _, info = vstep(keys, state, action, params)
+    samples = env.config.task.samples_per_step
+    assert info["imu_raw"].shape == (1, samples, 4, 6)
+    assert info["imu_orientations"].shape == (1, samples, 4, 3, 3)
+    np.testing.assert_allclose(
+        info["imu_t"][0], np.arange(1, samples + 1) / samples * env.config.task.control_dt, 1e-6
+    )
+    rot = np.asarray(info["imu_orientations"][0])  # (S, 4, 3, 3), sensor -> world
+    raw = np.asarray(info["imu_raw"][0])
+    # at rest an accelerometer reads -g: 9.81 m/s^2 "up", expressed in the sensor frame
+    up = np.einsum("skji,j->ski", rot, np.array([0.0, 0.0, 9.81]))
+    np.testing.assert_allclose(raw[..., :3], up, atol=0.05)
+    np.testing.assert_allclose(raw[..., 3:], 0.0, atol=0.02)
+    # the last sample is the step's observation
+    np.testing.assert_allclose(rot[-1].reshape(-1), np.asarray(obs[0]), atol=1e-6)
+
+
+def test_channel_friction_lessens_the_pull_and_holds_the_bend_on_release(raw_env):
+    env, vreset, vstep = raw_env
+    base = env.default_params
+    frictions = jnp.array([0.0, 0.4])
+    params = batch_params(base, 2)
+    params = params.replace(tendon_friction=jnp.stack([frictions, frictions], axis=1))
+    keys = jax.random.split(jax.random.key(1), 2)
+    _, state = vreset(keys, params)
+
+    def distal_share(state):
+        """Turning of the distal half of the centreline over that of the proximal half."""
+        d3 = np.asarray(state.rod.Q[:, 2])  # (B, 3, n): the tangents
+        cos = np.sum(d3[:, :, 1:] * d3[:, :, :-1], axis=1)
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))  # between successive tangents
+        half = angle.shape[1] // 2
+        return angle[:, half:].sum(axis=1) / angle[:, :half].sum(axis=1), angle.sum(axis=1)
+
+    def run(state, command, steps):
+        action = jnp.tile(jnp.array([command, -1.0, 0.0, 0.0]), (2, 1))
+        for _ in range(steps):
+            _, state, _, _, _, _ = vstep(keys, state, action, params)
+        return state, distal_share(state)
+
+    state, (pulled, bend) = run(state, 1.0, 6)  # reel in the whole travel (1 s at the speed limit)
+    assert np.all(bend > 1.0)  # rad: both arms curl
+    # the stiff tendon fixes the path's length, so friction moves the curl rather than removing
+    # it: reeling in, it takes tension off the distal arm, which bends less, the proximal more
+    assert pulled[1] < 0.7 * pulled[0]
+    state, (released, _) = run(state, 0.0, 6)  # pay half of the travel out
+    np.testing.assert_allclose(np.asarray(state.spool[:, 0]), 0.5 * env.config.tendons.max_pull)
+    # paying out reverses it: friction now holds tension in the distal arm, which stays bent
+    # more than the frictionless arm's at the same spool position (the hysteresis loop)
+    assert released[1] > 1.3 * released[0]
+    assert float(state.tendon_sigma[1, 0]) == -1.0
+    assert np.all(np.abs(np.asarray(state.tendon_sigma[1])) <= 1.0)
