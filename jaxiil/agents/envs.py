@@ -3,8 +3,9 @@
 An environment follows docs/env_contract.md (gymnax style: stateless, `reset(key, params)`,
 `step(key, state, action, params)`, `observation_size`, `action_size`, `default_params`).
 A factory is any callable `factory(**options) -> env`; the options are the `env:` keys other
-than `name`. The toy tasks are registered here; the arm env registers itself with
-`register_env("soft_arm", factory)`.
+than `name`. The toy tasks and the wrapped envs of the sim-to-real adaptation (`reality`: the
+reality model around another registered env, optionally behind a frozen observation mapper)
+are registered here; the arm env registers itself with `register_env("soft_arm", factory)`.
 """
 
 from __future__ import annotations
@@ -17,8 +18,17 @@ from jaxiil.errors import InputError
 
 _REGISTRY: dict[str, Callable[..., Any]] = {}
 
-INFO_KEYS = ("terminal_obs", "phase", "reward_exploration", "reward_grasp", "success",
-             "encounter", "coverage", "blowup", "nan_action")
+INFO_KEYS = (
+    "terminal_obs",
+    "phase",
+    "reward_exploration",
+    "reward_grasp",
+    "success",
+    "encounter",
+    "coverage",
+    "blowup",
+    "nan_action",
+)
 
 
 def register_env(name: str, factory: Callable[..., Any]) -> None:
@@ -45,7 +55,8 @@ def make_env(name: str, options: dict[str, Any] | None = None) -> Any:
     options = dict(options or {})
     if name not in _REGISTRY:
         raise InputError(
-            f"env.name: unknown env {name!r}; registered: {', '.join(registered_envs())}")
+            f"env.name: unknown env {name!r}; registered: {', '.join(registered_envs())}"
+        )
     factory = _REGISTRY[name]
     try:
         signature = inspect.signature(factory)
@@ -83,12 +94,32 @@ _memory.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
     [inspect.Parameter("length", inspect.Parameter.KEYWORD_ONLY)]
 )
 _point_mass.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
-    [inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY)
-     for n in ("max_steps", "goal_radius", "success_radius")]
+    [
+        inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY)
+        for n in ("max_steps", "goal_radius", "success_radius")
+    ]
+)
+
+
+def _reality(**kwargs: Any) -> Any:
+    from jaxiil.reality.adapt_env import reality_env
+
+    return reality_env(**kwargs)
+
+
+# the reality model (jaxiil.reality) wrapped around a registered env, optionally seen through
+# a frozen observation mapper: `env: {name: reality, base: {name: blind_grasp, ...},
+# effects: "imu_misalignment=4,...", seed: 0, mapper: path/mapper.npz}`
+_reality.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
+    [
+        inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY)
+        for n in ("base", "effects", "seed", "mapper")
+    ]
 )
 
 register_env("memory", _memory)
 register_env("point_mass", _point_mass)
+register_env("reality", _reality)
 
 # the soft arm registers itself ("blind_grasp", "soft_arm"); its module imports no JAX
 import jaxiil.arm.register  # noqa: E402, F401

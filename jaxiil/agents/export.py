@@ -5,7 +5,9 @@ actor's GRU layers (`jaxiil.agents.networks.GRUCell`) already hold `w_x`, `b_x`,
 in the documented layout (gates r, z, n); the `mlp{j}`, `mean`, `log_std` Dense layers become
 (w, b) = (kernel, bias).
 `export_policy(run_dir, out_path)` reads a run's newest checkpoint and writes the file with
-`jaxiil.deploy.policy_format.write_policy_npz` (checked, atomic).
+`jaxiil.deploy.policy_format.write_policy_npz` (checked, atomic), with the run's observation
+mapper (`mapper.npz`, `jaxiil.reality.mapper`) in the `mapper` entry and `mapper/...` arrays
+when the run has one.
 """
 
 from __future__ import annotations
@@ -34,8 +36,10 @@ def policy_arrays(params: Any, network: dict[str, Any]) -> dict[str, np.ndarray]
     p = params["params"] if "params" in params else params
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
     obs_dim = int(network["obs_dim"])
-    arrays = {"obs_offset": np.zeros(obs_dim, np.float32),
-              "obs_scale": np.ones(obs_dim, np.float32)}
+    arrays = {
+        "obs_offset": np.zeros(obs_dim, np.float32),
+        "obs_scale": np.ones(obs_dim, np.float32),
+    }
     for layer in range(len(network["gru_sizes"])):
         cell = p[f"gru{layer}"]
         for name in ("w_x", "b_x", "w_h", "b_hn"):
@@ -50,16 +54,26 @@ def policy_arrays(params: Any, network: dict[str, Any]) -> dict[str, np.ndarray]
 def policy_header(network: dict[str, Any], source: dict[str, Any]) -> dict[str, Any]:
     """The documented header of an actor without observation mapper."""
     return {
-        "obs_dim": int(network["obs_dim"]), "act_dim": int(network["act_dim"]),
+        "obs_dim": int(network["obs_dim"]),
+        "act_dim": int(network["act_dim"]),
         "gru_sizes": [int(h) for h in network["gru_sizes"]],
         "mlp_hidden": [int(h) for h in network["mlp_hidden"]],
-        "activation": network["activation"], "prev_action": bool(network["prev_action"]),
-        "mapper": None, "control_hz": float(network.get("control_hz", 1.0)), "source": source,
+        "activation": network["activation"],
+        "prev_action": bool(network["prev_action"]),
+        "mapper": None,
+        "control_hz": float(network.get("control_hz", 1.0)),
+        "source": source,
     }
 
 
+# stage directories in the order export prefers them: a fine-tuned policy (jaxiil gap adapt)
+# over the IIP over the exploration policy
+STAGE_DIRS = ("finetune", "iil", "exploration")
+MAPPER_FILE = "mapper.npz"  # a run directory's observation mapper, exported with its actor
+
+
 def _pick_stage(run_dir: Path, stage: str | None) -> str:
-    stages = [stage] if stage else ["iil", "exploration"]
+    stages = [stage] if stage else list(STAGE_DIRS)
     for s in stages:
         ckpts = run_dir / s / "checkpoints"
         if ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir()):
@@ -67,12 +81,30 @@ def _pick_stage(run_dir: Path, stage: str | None) -> str:
     raise InputError(f"{run_dir}: no checkpoint of stage {' or '.join(stages)} to export")
 
 
-def export_policy(run_dir: str | Path, out_path: str | Path, stage: str | None = None) -> Path:
-    """Write the newest actor of a run (its iil stage if any, else exploration) as policy.npz.
+def mapper_entry(mapper_path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The header's `mapper` entry and the `mapper/...` arrays of a mapper file."""
+    from jaxiil.reality.mapper import load_mapper, mapper_arrays
+
+    spec, params, _ = load_mapper(mapper_path)
+    return spec.header(), mapper_arrays(params)
+
+
+def export_policy(
+    run_dir: str | Path,
+    out_path: str | Path,
+    stage: str | None = None,
+    mapper: str | Path | None = None,
+    include_mapper: bool = True,
+) -> Path:
+    """Write the newest actor of a run as policy.npz, with its observation mapper if any.
+
+    The actor is the run's fine-tuned one if any, else its iil stage's, else exploration's
+    (or `stage`'s). The mapper is `mapper` if given, else the run's `mapper.npz` if present
+    (`jaxiil gap adapt` writes one); `include_mapper=False` leaves it out.
 
     Raises:
-        InputError: no run or checkpoint there, or a feedforward actor (the deployed format is
-            recurrent).
+        InputError: no run or checkpoint there, a feedforward actor (the deployed format is
+            recurrent), or a mapper of another observation size.
     """
     from jaxiil.agents.checkpoint import restore_actor
     from jaxiil.deploy.policy_format import write_policy_npz
@@ -86,9 +118,24 @@ def export_policy(run_dir: str | Path, out_path: str | Path, stage: str | None =
         raise InputError(f"{net_path} is missing: not a jaxiil run directory")
     network = json.loads(net_path.read_text())
     if not network["gru_sizes"]:
-        raise InputError(f"{run_dir}: the actor is feedforward (gru_sizes: []); "
-                         "docs/policy_format.md holds recurrent actors only")
+        raise InputError(
+            f"{run_dir}: the actor is feedforward (gru_sizes: []); "
+            "docs/policy_format.md holds recurrent actors only"
+        )
     params, step = restore_actor(run_dir / stage / "checkpoints")
     source = {"run": str(run_dir), "stage": stage, "step": step, "jaxiil": __version__}
-    return write_policy_npz(Path(out_path), policy_header(network, source),
-                            policy_arrays(params, network))
+    header = policy_header(network, source)
+    arrays = policy_arrays(params, network)
+    if mapper is None and include_mapper and (run_dir / MAPPER_FILE).is_file():
+        mapper = run_dir / MAPPER_FILE
+    if mapper is not None and include_mapper:
+        entry, mapper_arrs = mapper_entry(mapper)
+        d = mapper_arrs["mapper/out/b"].shape[0]
+        if d != header["obs_dim"]:
+            raise InputError(
+                f"mapper {mapper} maps {d} observations, the policy takes {header['obs_dim']}"
+            )
+        header["mapper"] = entry
+        source["mapper"] = str(mapper)
+        arrays.update(mapper_arrs)
+    return write_policy_npz(Path(out_path), header, arrays)

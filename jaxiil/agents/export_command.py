@@ -1,6 +1,7 @@
 """`jaxiil export`: write a run's newest actor as policy.npz for the numpy deploy path.
 
-    jaxiil export --run DIR --out policy.npz [--stage exploration|iil]
+jaxiil export --run DIR --out policy.npz [--stage finetune|iil|exploration]
+              [--mapper mapper.npz | --no-mapper]
 """
 
 from __future__ import annotations
@@ -9,16 +10,34 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--run", required=True, metavar="DIR",
-                        help="a `jaxiil train` run directory")
+    parser.add_argument(
+        "--run", required=True, metavar="DIR", help="a `jaxiil train` run directory"
+    )
     parser.add_argument("--out", required=True, metavar="policy.npz", help="the file to write")
-    parser.add_argument("--stage", choices=("exploration", "iil"), default=None,
-                        help="which stage's actor (default: iil if trained, else exploration)")
+    parser.add_argument(
+        "--stage",
+        choices=("finetune", "iil", "exploration"),
+        default=None,
+        help="which stage's actor (default: finetune if fine-tuned, else iil if "
+        "trained, else exploration)",
+    )
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--mapper",
+        metavar="mapper.npz",
+        default=None,
+        help="observation mapper to include (default: the run's mapper.npz, if it has one)",
+    )
+    group.add_argument(
+        "--no-mapper", action="store_true", help="leave the run's observation mapper out"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from jaxiil.agents.export import export_policy
 
-    path = export_policy(args.run, args.out, args.stage)
+    path = export_policy(
+        args.run, args.out, args.stage, mapper=args.mapper, include_mapper=not args.no_mapper
+    )
     print(f"wrote {path}")
     return 0

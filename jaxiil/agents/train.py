@@ -148,9 +148,14 @@ def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
         return optax.chain(optax.clip_by_global_norm(cfg.sac.max_grad_norm), optax.adam(lr))
 
     return Context(
-        cfg=cfg, stage=stage, nets=nets, env=env, env_params=env.default_params,
+        cfg=cfg,
+        stage=stage,
+        nets=nets,
+        env=env,
+        env_params=env.default_params,
         losses=make_losses(nets, cfg, stage),
-        actor_tx=tx(cfg.sac.actor_lr), critic_tx=tx(cfg.sac.critic_lr),
+        actor_tx=tx(cfg.sac.actor_lr),
+        critic_tx=tx(cfg.sac.critic_lr),
         alpha_tx=optax.adam(cfg.sac.alpha_lr),
     )
 
@@ -159,8 +164,16 @@ def _stage_reward(ctx: Context, info: dict[str, jax.Array]) -> jax.Array:
     return info["reward_exploration"] if ctx.stage == "exploration" else info["reward_grasp"]
 
 
-def policy_step(ctx: Context, learner: LearnerState, reference_params: Any, carry: RecurrentState,
-                obs: jax.Array, reset: jax.Array, key: jax.Array, mode: str):
+def policy_step(
+    ctx: Context,
+    learner: LearnerState,
+    reference_params: Any,
+    carry: RecurrentState,
+    obs: jax.Array,
+    reset: jax.Array,
+    key: jax.Array,
+    mode: str,
+):
     """One control step of the policy for a batch of envs.
 
     Args:
@@ -175,16 +188,19 @@ def policy_step(ctx: Context, learner: LearnerState, reference_params: Any, carr
     nets = ctx.nets
     prev = jnp.where(reset[:, None], 0.0, carry.prev_action)
     x = nets.policy_input(obs, prev)
-    actor_carry, (mean, log_std) = nets.actor_step(learner.actor_params,
-                                                   reset_carry(carry.actor, reset), x)
+    actor_carry, (mean, log_std) = nets.actor_step(
+        learner.actor_params, reset_carry(carry.actor, reset), x
+    )
     critic_carry, reference_carry = carry.critic, carry.reference
     if mode != "deterministic":
         # the critics' and the reference's states are stored with each sequence as its start
-        critic_carry, _ = nets.critic_encode(learner.critic_params,
-                                             reset_carry(carry.critic, reset), x)
+        critic_carry, _ = nets.critic_encode(
+            learner.critic_params, reset_carry(carry.critic, reset), x
+        )
         if ctx.stage == "iil":
-            reference_carry, _ = nets.actor_step(reference_params,
-                                                 reset_carry(carry.reference, reset), x)
+            reference_carry, _ = nets.actor_step(
+                reference_params, reset_carry(carry.reference, reset), x
+            )
     if mode == "sample":
         action, _ = distributions.sample(key, mean, log_std)
     elif mode == "random":
@@ -196,8 +212,15 @@ def policy_step(ctx: Context, learner: LearnerState, reference_params: Any, carr
     return RecurrentState(actor_carry, critic_carry, reference_carry, action), action
 
 
-def collect(ctx: Context, learner: LearnerState, reference_params: Any, collector: CollectorState,
-            key: jax.Array, num_steps: int, mode: str = "sample"):
+def collect(
+    ctx: Context,
+    learner: LearnerState,
+    reference_params: Any,
+    collector: CollectorState,
+    key: jax.Array,
+    num_steps: int,
+    mode: str = "sample",
+):
     """Run `num_steps` control steps in every env (lax.scan over steps, vmap over envs).
 
     Returns:
@@ -210,36 +233,53 @@ def collect(ctx: Context, learner: LearnerState, reference_params: Any, collecto
     def body(carry, step_key):
         col, stats = carry
         k_act, k_env = jax.random.split(step_key)
-        new_carry, action = policy_step(ctx, learner, reference_params, col.carry, col.obs,
-                                        col.reset, k_act, mode)
+        new_carry, action = policy_step(
+            ctx, learner, reference_params, col.carry, col.obs, col.reset, k_act, mode
+        )
         env_keys = jax.random.split(k_env, n)
         obs, env_state, _, terminated, truncated, info = jax.vmap(
-            env.step, in_axes=(0, 0, 0, None))(env_keys, col.env_state, action, params)
+            env.step, in_axes=(0, 0, 0, None)
+        )(env_keys, col.env_state, action, params)
         done = terminated | truncated
         f = lambda b: b.astype(jnp.float32)  # noqa: E731
         transition = Transition(
-            obs=col.obs, next_obs=info["terminal_obs"], action=action,
-            reward_exploration=info["reward_exploration"], reward_grasp=info["reward_grasp"],
-            terminated=f(terminated), done=f(done), reset=col.reset,
-            phase=info["phase"].astype(jnp.int32), valid=jnp.ones((n,), jnp.float32),
+            obs=col.obs,
+            next_obs=info["terminal_obs"],
+            action=action,
+            reward_exploration=info["reward_exploration"],
+            reward_grasp=info["reward_grasp"],
+            terminated=f(terminated),
+            done=f(done),
+            reset=col.reset,
+            phase=info["phase"].astype(jnp.int32),
+            valid=jnp.ones((n,), jnp.float32),
         )
         ret = col.episode_return + _stage_reward(ctx, info)
         length = col.episode_length + 1
         d = f(done)
         stats = stats + EpisodeStats(
-            episodes=d.sum(), return_sum=(d * ret).sum(), success=(d * f(info["success"])).sum(),
+            episodes=d.sum(),
+            return_sum=(d * ret).sum(),
+            success=(d * f(info["success"])).sum(),
             encounter=(d * f(info["encounter"])).sum(),
             coverage=(d * info["coverage"].astype(jnp.float32)).sum(),
-            length=(d * length).sum(), blowups=f(info["blowup"]).sum(),
+            length=(d * length).sum(),
+            blowups=f(info["blowup"]).sum(),
             nan_actions=info["nan_action"].astype(jnp.float32).sum(),
         )
-        col = col.replace(env_state=env_state, obs=obs, reset=done, carry=new_carry,
-                          episode_return=jnp.where(done, 0.0, ret),
-                          episode_length=jnp.where(done, 0.0, length))
+        col = col.replace(
+            env_state=env_state,
+            obs=obs,
+            reset=done,
+            carry=new_carry,
+            episode_return=jnp.where(done, 0.0, ret),
+            episode_length=jnp.where(done, 0.0, length),
+        )
         return (col, stats), transition
 
     (collector, stats), transitions = jax.lax.scan(
-        body, (collector, EpisodeStats.zero()), jax.random.split(key, num_steps))
+        body, (collector, EpisodeStats.zero()), jax.random.split(key, num_steps)
+    )
     return collector, transitions, stats
 
 
@@ -253,8 +293,9 @@ def collect_sequences(ctx: Context, state: TrainState, key: jax.Array, mode: str
     burn, steps = ctx.cfg.replay.burn_in, ctx.cfg.loop.steps_per_iter
     k1, k2 = jax.random.split(key)
     old = state.collector
-    col, first, stats = collect(ctx, state.learner, state.reference_params, old, k1,
-                                steps - burn, mode)
+    col, first, stats = collect(
+        ctx, state.learner, state.reference_params, old, k1, steps - burn, mode
+    )
     mid_state = col.carry
     parts = [old.tail, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), first)]
     if burn:
@@ -267,8 +308,7 @@ def collect_sequences(ctx: Context, state: TrainState, key: jax.Array, mode: str
     sequences = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *parts)
     buffer = replay.add(state.buffer, sequences, old.tail_state)
     n = old.obs.shape[0]
-    return state.replace(collector=col, buffer=buffer,
-                         env_steps=state.env_steps + n * steps), stats
+    return state.replace(collector=col, buffer=buffer, env_steps=state.env_steps + n * steps), stats
 
 
 def sgd_step(ctx: Context, learner: LearnerState, reference_params: Any, batch, key: jax.Array):
@@ -284,42 +324,67 @@ def sgd_step(ctx: Context, learner: LearnerState, reference_params: Any, batch, 
     k_mask, k_critic, k_actor = jax.random.split(key, 3)
     share = iil.exploration_share(ctx.cfg.iil, learner.updates)
     masks = iil.assign(k_mask, batch.phase, batch.valid, share, ctx.stage == "iil")
-    pre = prepare(learner.actor_params, learner.critic_params, learner.target_critic_params,
-                  reference_params, batch)
+    pre = prepare(
+        learner.actor_params,
+        learner.critic_params,
+        learner.target_critic_params,
+        reference_params,
+        batch,
+    )
 
     (_, c_metrics), grads = jax.value_and_grad(critic_loss, has_aux=True)(
-        learner.critic_params, learner.target_critic_params, pre, learner.log_alpha, batch,
-        k_critic)
+        learner.critic_params, learner.target_critic_params, pre, learner.log_alpha, batch, k_critic
+    )
     upd, critic_opt = ctx.critic_tx.update(grads, learner.critic_opt, learner.critic_params)
     critic_params = optax.apply_updates(learner.critic_params, upd)
 
     (_, (a_metrics, logp)), grads = jax.value_and_grad(actor_loss, has_aux=True)(
-        learner.actor_params, learner.critic_params, pre, learner.log_alpha, batch, masks,
-        k_actor)
+        learner.actor_params, learner.critic_params, pre, learner.log_alpha, batch, masks, k_actor
+    )
     upd, actor_opt = ctx.actor_tx.update(grads, learner.actor_opt, learner.actor_params)
     actor_params = optax.apply_updates(learner.actor_params, upd)
 
     (_, t_metrics), grad = jax.value_and_grad(alpha_loss, has_aux=True)(
-        learner.log_alpha, logp, masks[1])
+        learner.log_alpha, logp, masks[1]
+    )
     upd, alpha_opt = ctx.alpha_tx.update(grad, learner.alpha_opt, learner.log_alpha)
     log_alpha = optax.apply_updates(learner.log_alpha, upd)
 
     target = optax.incremental_update(critic_params, learner.target_critic_params, ctx.cfg.sac.tau)
     pre_contact = batch.valid * (batch.phase == 0)
-    metrics = {**c_metrics, **a_metrics, **t_metrics, "exploration_share": share,
-               "exploration_assigned": masks[0].sum() / jnp.maximum(pre_contact.sum(), 1.0)}
-    learner = LearnerState(actor_params, critic_params, target, log_alpha, actor_opt, critic_opt,
-                           alpha_opt, learner.updates + 1)
+    metrics = {
+        **c_metrics,
+        **a_metrics,
+        **t_metrics,
+        "exploration_share": share,
+        "exploration_assigned": masks[0].sum() / jnp.maximum(pre_contact.sum(), 1.0),
+    }
+    learner = LearnerState(
+        actor_params,
+        critic_params,
+        target,
+        log_alpha,
+        actor_opt,
+        critic_opt,
+        alpha_opt,
+        learner.updates + 1,
+    )
     return learner, metrics
 
 
 def _episode_metrics(stats: EpisodeStats) -> Metrics:
     n = jnp.maximum(stats.episodes, 1.0)
     nan_if_none = lambda x: jnp.where(stats.episodes > 0, x / n, jnp.nan)  # noqa: E731
-    return {"episodes": stats.episodes, "return": nan_if_none(stats.return_sum),
-            "success": nan_if_none(stats.success), "encounter": nan_if_none(stats.encounter),
-            "coverage": nan_if_none(stats.coverage), "episode_length": nan_if_none(stats.length),
-            "blowups": stats.blowups, "nan_actions": stats.nan_actions}
+    return {
+        "episodes": stats.episodes,
+        "return": nan_if_none(stats.return_sum),
+        "success": nan_if_none(stats.success),
+        "encounter": nan_if_none(stats.encounter),
+        "coverage": nan_if_none(stats.coverage),
+        "episode_length": nan_if_none(stats.length),
+        "blowups": stats.blowups,
+        "nan_actions": stats.nan_actions,
+    }
 
 
 def update_many(ctx: Context, state: TrainState, key: jax.Array) -> tuple[LearnerState, Metrics]:
@@ -336,8 +401,9 @@ def update_many(ctx: Context, state: TrainState, key: jax.Array) -> tuple[Learne
         batch = make_batch(ctx.nets, cfg, ctx.stage, seq, start)
         return sgd_step(ctx, learner, state.reference_params, batch, k_sgd)
 
-    learner, metrics = jax.lax.scan(update, state.learner,
-                                    jax.random.split(key, cfg.loop.updates_per_iter))
+    learner, metrics = jax.lax.scan(
+        update, state.learner, jax.random.split(key, cfg.loop.updates_per_iter)
+    )
     return learner, jax.tree.map(jnp.mean, metrics)
 
 
@@ -350,10 +416,13 @@ def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
     return state, {**metrics, **_episode_metrics(stats)}
 
 
-def warmup_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
-    """One warm-up iteration: uniform random actions, stored; no update."""
+def warmup_step(
+    ctx: Context, state: TrainState, mode: str = "random"
+) -> tuple[TrainState, Metrics]:
+    """One warm-up iteration: uniform random actions (or, with mode "sample", the policy's
+    sampled actions, as fine-tuning a trained policy does), stored; no update."""
     key, k_collect = jax.random.split(state.key)
-    state, stats = collect_sequences(ctx, state, k_collect, "random")
+    state, stats = collect_sequences(ctx, state, k_collect, mode)
     state = state.replace(key=key, iteration=state.iteration + 1)
     return state, _episode_metrics(stats)
 
@@ -368,9 +437,14 @@ def init_collector(ctx: Context, key: jax.Array, n: int) -> CollectorState:
     nets = ctx.nets
     zero = nets.zero_state((n,))
     return CollectorState(
-        env_state=env_state, obs=obs, reset=jnp.ones((n,), bool), carry=zero,
+        env_state=env_state,
+        obs=obs,
+        reset=jnp.ones((n,), bool),
+        carry=zero,
         tail=replay.empty_transitions((n, ctx.cfg.replay.burn_in), nets.obs_dim, nets.act_dim),
-        tail_state=zero, episode_return=jnp.zeros((n,)), episode_length=jnp.zeros((n,)),
+        tail_state=zero,
+        episode_return=jnp.zeros((n,)),
+        episode_length=jnp.zeros((n,)),
     )
 
 
@@ -383,10 +457,14 @@ def init_learner(ctx: Context, key: jax.Array, actor_params: Any = None) -> Lear
     critic_params = nets.init_critics(k_critic)
     log_alpha = jnp.log(jnp.asarray(ctx.cfg.sac.init_alpha, jnp.float32))
     return LearnerState(
-        actor_params=actor_params, critic_params=critic_params,
-        target_critic_params=jax.tree.map(jnp.copy, critic_params), log_alpha=log_alpha,
-        actor_opt=ctx.actor_tx.init(actor_params), critic_opt=ctx.critic_tx.init(critic_params),
-        alpha_opt=ctx.alpha_tx.init(log_alpha), updates=jnp.zeros((), jnp.int32),
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_critic_params=jax.tree.map(jnp.copy, critic_params),
+        log_alpha=log_alpha,
+        actor_opt=ctx.actor_tx.init(actor_params),
+        critic_opt=ctx.critic_tx.init(critic_params),
+        alpha_opt=ctx.alpha_tx.init(log_alpha),
+        updates=jnp.zeros((), jnp.int32),
     )
 
 
@@ -399,8 +477,9 @@ def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> Tr
     if ctx.stage == "iil" and reference_params is None:
         raise ValueError("the iil stage needs the exploration policy's parameters")
     k_learn, k_env, k_run = jax.random.split(key, 3)
-    init_actor = reference_params if (ctx.stage == "iil" and ctx.cfg.iil.init_from_reference) \
-        else None
+    init_actor = (
+        reference_params if (ctx.stage == "iil" and ctx.cfg.iil.init_from_reference) else None
+    )
     learner = init_learner(ctx, k_learn, init_actor)
     if reference_params is None:
         reference_params = learner.actor_params
@@ -408,9 +487,15 @@ def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> Tr
     collector = init_collector(ctx, k_env, n)
     example = replay.empty_transitions((ctx.cfg.seq_len,), ctx.nets.obs_dim, ctx.nets.act_dim)
     buffer = replay.init(example, ctx.nets.zero_state(), ctx.cfg.replay.capacity)
-    return TrainState(learner=learner, reference_params=reference_params, buffer=buffer,
-                      collector=collector, key=k_run, iteration=jnp.zeros((), jnp.int32),
-                      env_steps=jnp.zeros((), jnp.int32))
+    return TrainState(
+        learner=learner,
+        reference_params=reference_params,
+        buffer=buffer,
+        collector=collector,
+        key=k_run,
+        iteration=jnp.zeros((), jnp.int32),
+        env_steps=jnp.zeros((), jnp.int32),
+    )
 
 
 def evaluate(ctx: Context, actor_params: Any, key: jax.Array) -> Metrics:
@@ -423,24 +508,32 @@ def evaluate(ctx: Context, actor_params: Any, key: jax.Array) -> Metrics:
     k_env, k_run = jax.random.split(key)
     collector = init_collector(ctx, k_env, cfg.loop.eval_envs)
     learner = LearnerState(actor_params, None, None, None, None, None, None, None)
-    _, _, stats = collect(ctx, learner, None, collector, k_run, cfg.loop.eval_steps,
-                          "deterministic")
+    _, _, stats = collect(
+        ctx, learner, None, collector, k_run, cfg.loop.eval_steps, "deterministic"
+    )
     return _episode_metrics(stats)
 
 
 def jitted(ctx: Context) -> dict[str, Any]:
-    """The compiled functions of a stage: train_step, warmup_step, evaluate."""
+    """The compiled functions of a stage: train_step, warmup_step (random actions),
+    policy_warmup_step (the policy's sampled actions), evaluate (each compiled on first use)."""
     return {
         # no buffer donation: init_state shares arrays between fields (zero carries, the
         # reference copy), and XLA refuses to donate one buffer twice
         "train_step": jax.jit(partial(train_step, ctx)),
         "warmup_step": jax.jit(partial(warmup_step, ctx)),
+        "policy_warmup_step": jax.jit(partial(warmup_step, ctx, mode="sample")),
         "evaluate": jax.jit(partial(evaluate, ctx)),
     }
 
 
-def train(cfg: TrainConfig, run_dir: Any, stages: tuple[str, ...] = STAGES, resume: bool = False,
-          progress: bool | None = None) -> dict[str, Any]:
+def train(
+    cfg: TrainConfig,
+    run_dir: Any,
+    stages: tuple[str, ...] = STAGES,
+    resume: bool = False,
+    progress: bool | None = None,
+) -> dict[str, Any]:
     """Run the stages into `run_dir` (see `jaxiil.agents.program.train`, which this calls)."""
     from jaxiil.agents import program  # program imports this module: import it late
 
@@ -448,8 +541,14 @@ def train(cfg: TrainConfig, run_dir: Any, stages: tuple[str, ...] = STAGES, resu
 
 
 # keys that change nothing inside the jitted functions (the seed enters through the state)
-_UNTRACED_LOOP_KEYS = ("exploration_iters", "iil_iters", "eval_every", "checkpoint_every",
-                       "keep_checkpoints", "progress")
+_UNTRACED_LOOP_KEYS = (
+    "exploration_iters",
+    "iil_iters",
+    "eval_every",
+    "checkpoint_every",
+    "keep_checkpoints",
+    "progress",
+)
 _LOOP_DEFAULTS = LoopConfig()
 _COMPILED: dict[Any, tuple[Context, dict[str, Any]]] = {}
 
@@ -460,8 +559,9 @@ def compiled(cfg: TrainConfig, env: Any, stage: str) -> tuple[Context, dict[str,
     Runs that differ only in seed, length, evaluation or checkpoint cadence reuse the compiled
     functions (a resumed stage, a second seed, the test suite), which saves the compile time.
     """
-    loop = dataclasses.replace(cfg.loop, **{k: getattr(_LOOP_DEFAULTS, k)
-                                            for k in _UNTRACED_LOOP_KEYS})
+    loop = dataclasses.replace(
+        cfg.loop, **{k: getattr(_LOOP_DEFAULTS, k) for k in _UNTRACED_LOOP_KEYS}
+    )
     try:
         key = (dataclasses.replace(cfg, seed=0, loop=loop), env, stage)
         hash(key)

@@ -1,7 +1,9 @@
 """The numpy forward pass of an exported policy (docs/policy_format.md), for the robot.
 
 Stacked GRU cells (the cell of `flax.linen.GRUCell`, gate order r, z, n), an MLP head and the
-deterministic action `tanh(mean)`, optionally after a recurrent observation mapper. All in
+deterministic action `tanh(mean)`, optionally after a recurrent observation mapper (whose
+output's 3x3 blocks are projected to rotations when its header entry has
+`project_rotations: true`, as `jaxiil gap adapt` writes it). All in
 float32, one observation at a time, the hidden states kept between calls.
 """
 
@@ -61,6 +63,18 @@ def gru_step(
     return (np.float32(1.0) - z) * n + z * h
 
 
+def project_rotations(obs: np.ndarray) -> np.ndarray:
+    """Each row-major 3x3 block of (9k,) replaced by its nearest rotation (the polar factor
+    U diag(1, 1, det(U V^T)) V^T of M = U S V^T), as `jaxiil.reality.mapper` does."""
+    m = obs.reshape(-1, 3, 3)
+    u, _, vt = np.linalg.svd(m)
+    d = np.sign(np.linalg.det(u @ vt))
+    d = np.where(d == 0, np.float32(1.0), d).astype(np.float32)
+    u = u.copy()
+    u[:, :, 2] *= d[:, None]
+    return (u @ vt).reshape(obs.shape).astype(np.float32)
+
+
 class _GRUStack:
     """Stacked GRU layers `{prefix}/gru{l}/...` with their hidden states."""
 
@@ -112,6 +126,11 @@ class NumpyPolicy:
             self._mapper = _GRUStack(arrays, "mapper", mapper["gru_sizes"])
             self._mapper_out = (arrays["mapper/out/w"], arrays["mapper/out/b"])
             self._residual = bool(mapper.get("residual", True))
+            self._project = bool(mapper.get("project_rotations", False))
+            if self._project and self.obs_dim % 9:
+                raise InputError(
+                    f"policy: mapper.project_rotations needs 3x3 blocks, obs_dim {self.obs_dim}"
+                )
         self.reset()
 
     @classmethod
@@ -145,7 +164,8 @@ class NumpyPolicy:
             return obs
         w, b = self._mapper_out
         out = self._mapper(obs) @ w + b
-        return obs + out if self._residual else out
+        mapped = obs + out if self._residual else out
+        return project_rotations(mapped) if self._project else mapped
 
     def step(self, obs: np.ndarray) -> np.ndarray:
         """One control step.

@@ -1,0 +1,61 @@
+# The "effect in the training simulator" comparison of `jaxiil gap adapt` (docs/adaptation.md):
+# quick.yaml's run with the training env replaced by the reality model showing the effects a
+# real arm would plausibly show (the same set `jaxiil gap adapt` measures on by default), so the
+# policy learns on what it will be measured on instead of being adapted afterwards.
+# Run: jaxiil train --config experiments/configs/adapt_effect_quick.yaml --out runs/effect_quick
+seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
+env:
+  name: reality                 # the reality model (jaxiil/reality/model.py) around the arm env
+  base:                         # the wrapped env: quick.yaml's arm env, unchanged
+    name: blind_grasp
+    arm: {n_elem: 10}
+    task: {dt: 2.0e-4, task_time: 8.0, samples_per_step: 2}
+  # the effects and magnitudes (units in docs/reality.md) of adapt_command.REAL_ARM_EFFECTS
+  effects: imu_misalignment=5,imu_filter=1,sensor_latency=100,tendon_friction=0.15,tendon_slack=2,actuator_latency=50,base_lag=0.3,stiffness=0.2,damping=0.5,precurvature=0.5,imu_mass=4
+  seed: 0                       # what the effects draw (mounting axes, biases, noise)
+network:
+  gru_sizes: [64, 64]           # actor GRU layers (the paper: [256, 256])
+  mlp_hidden: [64]              # actor MLP head hidden layers (the paper: [256])
+  critic_gru_sizes: [64]        # each critic's own recurrent encoder of the observation history
+  critic_mlp_hidden: [64]       # critic head hidden layers on concat(encoding, action)
+  activation: relu              # relu | tanh | elu | gelu, for the MLP layers
+  prev_action: false            # input = obs only (paper: h_k = f(o_k, h_{k-1}))
+  log_std_min: -5.0             # lower bound of the actor's log standard deviation
+  log_std_max: 2.0              # upper bound of the actor's log standard deviation
+replay:
+  capacity: 2048                # stored sequences (each burn_in + steps_per_iter steps)
+  burn_in: 4                    # steps replayed under stop_gradient from the stored state
+  start_state: stored           # stored: R2D2 stored recurrent state; zero: windows start at zero
+sac:
+  gamma: 0.95                   # discount per control step (0.2 s)
+  tau: 0.01                     # target-critic Polyak rate per update
+  actor_lr: 0.001               # Adam learning rate of the actor
+  critic_lr: 0.001              # Adam learning rate of the critics
+  alpha_lr: 0.001               # Adam learning rate of log(alpha)
+  init_alpha: 0.2               # initial entropy temperature
+  batch_size: 32                # sequences per gradient update
+  max_grad_norm: 10.0           # global-norm gradient clip (actor and critics)
+  target_entropy_scale: 1.0     # target entropy = -scale * act_dim
+  reward_scale: 1.0             # rewards are multiplied by this before the Bellman target
+iil:
+  schedule: linear              # linear | cosine | constant: exploration share of phase-0 steps
+  start: 1.0                    # share at the first update of the iil stage
+  floor: 0.2                    # share after decay_updates updates
+  decay_updates: 200            # updates over which the share falls from start to floor
+  exploration_weight: 1.0       # lambda_exp of Eq. 1 (reference-guided exploration loss)
+  grasp_weight: 1.0             # lambda_grasp of Eq. 1 (SAC loss)
+  init_from_reference: false    # start the IIP from the reference's weights instead of fresh
+loop:
+  num_envs: 32                  # parallel envs (vmapped)
+  steps_per_iter: 8             # control steps per env per iteration (one stored sequence)
+  updates_per_iter: 8           # gradient updates per iteration
+  warmup_iters: 3               # first iterations act uniformly at random and do not update
+  exploration_iters: 100        # iterations of the exploration stage (warm-up included)
+  iil_iters: 25                 # iterations of the iil stage (warm-up included)
+  eval_every: 10                # iterations between deterministic evaluations (0: only at the end)
+  eval_envs: 32                 # envs per evaluation
+  eval_steps: 55                # control steps per evaluation: one episode (8 s task + 3 s lift test)
+  checkpoint_every: 10          # iterations between checkpoints (a kill loses at most this)
+  keep_checkpoints: 3           # newest checkpoints kept per stage
+  shard_envs: false             # spread the envs over all devices with jax.sharding
+  progress: true                # show a progress bar

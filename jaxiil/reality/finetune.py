@@ -1,0 +1,168 @@
+"""Fine-tuning a trained IIP on mapped observations: the paper's second adaptation stage.
+
+The run's newest checkpoint of a stage (`iil` by default) is restored whole on the learner's
+side: actor, twin critics, target critics, temperature, the optimiser states and the update
+count (so the IIL assignment schedule continues where it stopped), and the frozen exploration
+reference. Recurrent SAC with that stage's objective then continues in another env, normally
+`MappedEnv(reality model, frozen mapper)`: the networks and their sizes are the run's own
+(architecture unchanged); only the weights move. The replay buffer starts empty and is first
+filled with the policy's own sampled actions (`warmup_mode="sample"`), not random ones.
+
+    out_dir/config.json       the fine-tuning config (the run's, with the new env and loop)
+    out_dir/finetune/...      a stage directory like the trainer's (checkpoints, network.json,
+                              metrics.csv, complete.json): `jaxiil export --run out_dir` reads it
+    out_dir/source.json       the run, stage and step it started from
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+from jaxiil.agents import checkpoint, program
+from jaxiil.agents.config import TrainConfig, config_from_dict, config_to_dict, replace
+from jaxiil.agents.envs import make_env
+from jaxiil.agents.train import LearnerState, init_state, make_context
+from jaxiil.errors import InputError
+
+FINETUNE_STAGE_DIR = "finetune"
+
+
+def load_run_config(run_dir: str | Path) -> TrainConfig:
+    """The validated config a run was trained with (its `config.json`)."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise InputError(f"{run_dir}: no config.json (not a `jaxiil train` run directory)")
+    try:
+        return config_from_dict(json.loads(path.read_text()))
+    except json.JSONDecodeError as err:
+        raise InputError(f"{path}: not valid JSON ({err.msg})") from None
+
+
+def pick_stage(run_dir: str | Path, stage: str | None = None) -> str:
+    """`stage`, or the run's most advanced stage with a checkpoint (iil, else exploration)."""
+    stages = [stage] if stage else ["iil", "exploration"]
+    for s in stages:
+        ckpts = Path(run_dir) / s / "checkpoints"
+        if ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir()):
+            return s
+    raise InputError(f"{run_dir}: no checkpoint of stage {' or '.join(stages)}")
+
+
+def restore_learner(
+    run_dir: str | Path, stage: str | None = None
+) -> tuple[TrainConfig, str, LearnerState, Any, int]:
+    """The learner side of a run's newest checkpoint of `stage`.
+
+    The saved state is a flat list of leaves (`jaxiil.agents.checkpoint`); its structure comes
+    from the run's own config and env, traced abstractly (`jax.eval_shape`: nothing simulated).
+
+    Returns:
+        (the run's config, the stage, LearnerState, reference actor parameters, step).
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"run directory {run_dir} does not exist")
+    cfg = load_run_config(run_dir)
+    stage = pick_stage(run_dir, stage)
+    env = make_env(cfg.env.name, cfg.env.kwargs)
+    ctx = make_context(cfg, env, stage)
+
+    def fresh():
+        ref = ctx.nets.init_actor(jax.random.key(0)) if stage == "iil" else None
+        return init_state(ctx, jax.random.key(0), ref)
+
+    like = jax.eval_shape(fresh)
+    leaves, treedef = jax.tree.flatten(like)
+    abstract = {f"leaf{i:05d}": x for i, x in enumerate(leaves)}
+    directory = (run_dir / stage / "checkpoints").absolute()
+    manager = ocp.CheckpointManager(
+        directory,
+        options=ocp.CheckpointManagerOptions(create=False, enable_async_checkpointing=False),
+    )
+    try:
+        step = manager.latest_step()
+        if step is None:
+            raise InputError(f"{directory}: no complete checkpoint")
+        restored = manager.restore(
+            step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
+        )["state"]
+    finally:
+        manager.close()
+    state = jax.tree.unflatten(treedef, [restored[f"leaf{i:05d}"] for i in range(len(leaves))])
+    return cfg, stage, state.learner, state.reference_params, int(step)
+
+
+def finetune_config(cfg: TrainConfig, env: dict[str, Any], loop: dict[str, Any]) -> TrainConfig:
+    """The run's config with another env section and loop keys overridden (validated).
+
+    The network, SAC and IIL sections are the run's: the architecture is unchanged.
+    """
+    allowed = {
+        "num_envs", "steps_per_iter", "updates_per_iter", "warmup_iters", "eval_every",
+        "eval_envs", "eval_steps", "checkpoint_every", "keep_checkpoints", "progress",
+    }  # fmt: skip
+    bad = sorted(set(loop) - allowed - {"iters"})
+    if bad:
+        raise InputError(f"fine-tuning: loop.{bad[0]} cannot be set; allowed: {sorted(allowed)}")
+    loop = dict(loop)
+    iters = int(loop.pop("iters", 10))
+    # the stage that continues is named by the checkpoint; both iteration counts are set so
+    # whichever it is runs `iters` iterations
+    loop.update(exploration_iters=iters, iil_iters=iters)
+    return replace(cfg, env=env, loop=loop)
+
+
+def finetune(
+    run_dir: str | Path,
+    out_dir: str | Path,
+    env_section: dict[str, Any],
+    loop: dict[str, Any],
+    stage: str | None = None,
+    env: Any = None,
+    resume: bool = False,
+    progress: bool | None = None,
+) -> dict[str, Any]:
+    """Continue a run's training in another env (normally the mapped reality model).
+
+    Args:
+        run_dir: a `jaxiil train` run directory.
+        out_dir: where the fine-tuning run goes (config.json, source.json, finetune/).
+        env_section: the config's `env` mapping for the new env (recorded, and used to build
+            the env unless `env` is given).
+        loop: loop keys to override, plus `iters` (fine-tuning iterations, warm-up included).
+        stage: the run's stage to continue (default: iil if trained, else exploration).
+        env: an env object to use instead of building `env_section` (tests, stand-ins).
+
+    Returns:
+        run_stage's result plus "config", "source" and "initial_learner".
+    """
+    src_cfg, stage, learner, reference, step = restore_learner(run_dir, stage)
+    cfg = finetune_config(src_cfg, env_section, loop)
+    if env is None:
+        env = make_env(cfg.env.name, cfg.env.kwargs)
+    network = json.loads((Path(run_dir) / stage / "network.json").read_text())
+    sizes = (env.observation_size, env.action_size)
+    if sizes != (network["obs_dim"], network["act_dim"]):
+        raise InputError(
+            f"fine-tuning: the env's observation and action sizes {sizes} differ from the run's "
+            f"networks ({network['obs_dim']}, {network['act_dim']})"
+        )
+    out_dir = Path(out_dir)
+    stage_dir = out_dir / FINETUNE_STAGE_DIR
+    ckpts = stage_dir / "checkpoints"
+    if not resume and ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir()):
+        raise InputError(f"{stage_dir} already holds checkpoints: pass --resume or another --out")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    checkpoint.write_json_atomic(out_dir / "config.json", config_to_dict(cfg))
+    source = {"run": str(run_dir), "stage": stage, "step": step}
+    checkpoint.write_json_atomic(out_dir / "source.json", source)
+    result = program.run_stage(
+        cfg, env, stage, stage_dir, resume, reference, progress,
+        initial_learner=learner, warmup_mode="sample",
+    )  # fmt: skip
+    return {**result, "config": cfg, "source": source, "initial_learner": learner}
