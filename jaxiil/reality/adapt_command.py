@@ -372,9 +372,12 @@ def run(args: argparse.Namespace) -> int:
         stage)  # fmt: skip
     if effect:
         e_stage = finetune.pick_stage(e_dir)
-        e_actor, _ = restore_actor(e_dir / e_stage / "checkpoints")
+        e_actor, e_step = restore_actor(e_dir / e_stage / "checkpoints")
         same = config_to_dict(e_cfg.env).get("effects") == fx_section
         note = "" if same else " (its own effects)"
+        if not (e_dir / e_stage / "complete.json").is_file() or e_stage != "iil":
+            note += f" (unfinished: {e_stage} stage at iteration {e_step})"
+        effect.update(stage=e_stage, step=e_step)
         row(f"trained with the effects in simulation{note}", "reality model", "raw IMU", e_cfg,
             real, e_actor, e_stage)  # fmt: skip
     else:

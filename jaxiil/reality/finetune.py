@@ -17,6 +17,7 @@ filled with the policy's own sampled actions (`warmup_mode="sample"`), not rando
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,7 @@ import orbax.checkpoint as ocp
 from jaxiil.agents import checkpoint, program
 from jaxiil.agents.config import TrainConfig, config_from_dict, config_to_dict, replace
 from jaxiil.agents.envs import make_env
-from jaxiil.agents.train import LearnerState, init_state, make_context
+from jaxiil.agents.train import LearnerState, init_learner, make_context
 from jaxiil.errors import InputError
 
 FINETUNE_STAGE_DIR = "finetune"
@@ -53,32 +54,46 @@ def pick_stage(run_dir: str | Path, stage: str | None = None) -> str:
     raise InputError(f"{run_dir}: no checkpoint of stage {' or '.join(stages)}")
 
 
+@dataclass(frozen=True)
+class _Sizes:
+    """Just the sizes of an env: enough to shape the networks and optimisers."""
+
+    observation_size: int
+    action_size: int
+    default_params: Any = None
+
+
 def restore_learner(
     run_dir: str | Path, stage: str | None = None
 ) -> tuple[TrainConfig, str, LearnerState, Any, int]:
     """The learner side of a run's newest checkpoint of `stage`.
 
-    The saved state is a flat list of leaves (`jaxiil.agents.checkpoint`); its structure comes
-    from the run's own config and env, traced abstractly (`jax.eval_shape`: nothing simulated).
+    The saved state is the flat list of a TrainState's leaves (`jaxiil.agents.checkpoint`),
+    whose first ones are the learner's and then the reference actor's. Only those are taken,
+    checked against the shapes the run's network config gives (`jax.eval_shape`: nothing is
+    computed): the env's and the buffer's leaves that follow may have another layout in a newer
+    jaxiil (an env that grew a state field) without touching what fine-tuning needs.
 
     Returns:
         (the run's config, the stage, LearnerState, reference actor parameters, step).
+
+    Raises:
+        InputError: no run, config, network.json or checkpoint, or a checkpoint that does not
+            hold the networks of the run's config.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"run directory {run_dir} does not exist")
     cfg = load_run_config(run_dir)
     stage = pick_stage(run_dir, stage)
-    env = make_env(cfg.env.name, cfg.env.kwargs)
-    ctx = make_context(cfg, env, stage)
-
-    def fresh():
-        ref = ctx.nets.init_actor(jax.random.key(0)) if stage == "iil" else None
-        return init_state(ctx, jax.random.key(0), ref)
-
-    like = jax.eval_shape(fresh)
+    net_path = run_dir / stage / "network.json"
+    if not net_path.is_file():
+        raise InputError(f"{net_path} is missing: not a jaxiil run directory")
+    network = json.loads(net_path.read_text())
+    ctx = make_context(cfg, _Sizes(int(network["obs_dim"]), int(network["act_dim"])), stage)
+    key = jax.random.key(0)
+    like = jax.eval_shape(lambda: (init_learner(ctx, key), ctx.nets.init_actor(key)))
     leaves, treedef = jax.tree.flatten(like)
-    abstract = {f"leaf{i:05d}": x for i, x in enumerate(leaves)}
     directory = (run_dir / stage / "checkpoints").absolute()
     manager = ocp.CheckpointManager(
         directory,
@@ -88,13 +103,21 @@ def restore_learner(
         step = manager.latest_step()
         if step is None:
             raise InputError(f"{directory}: no complete checkpoint")
-        restored = manager.restore(
-            step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
-        )["state"]
+        saved = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))
     finally:
         manager.close()
-    state = jax.tree.unflatten(treedef, [restored[f"leaf{i:05d}"] for i in range(len(leaves))])
-    return cfg, stage, state.learner, state.reference_params, int(step)
+    saved = saved["state"]
+    prefix = []
+    for i, want in enumerate(leaves):
+        got = saved.get(f"leaf{i:05d}")
+        if got is None or got.shape != want.shape or got.dtype != want.dtype:
+            raise InputError(
+                f"{directory}: checkpoint leaf {i} is {None if got is None else got.shape}, the "
+                f"run's network config needs {want.shape} {want.dtype}: not this run's networks"
+            )
+        prefix.append(jax.numpy.asarray(got))
+    learner, reference = jax.tree.unflatten(treedef, prefix)
+    return cfg, stage, learner, reference, int(step)
 
 
 def finetune_config(cfg: TrainConfig, env: dict[str, Any], loop: dict[str, Any]) -> TrainConfig:

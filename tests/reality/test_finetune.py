@@ -9,6 +9,7 @@ moves the weights; the mapper sits in front of every observation and restarts wi
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import dataclass
 from typing import Any
 
@@ -161,6 +162,13 @@ def test_finetune_refuses_bad_inputs(trained_run, tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(InputError, match="config.json"):
         ft.restore_learner(tmp_path / "empty")
+    other = tmp_path / "other"
+    shutil.copytree(trained_run, other)
+    cfg = json.loads((other / "config.json").read_text())
+    cfg["network"]["gru_sizes"] = [8]
+    (other / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(InputError, match="not this run's networks"):
+        ft.restore_learner(other)
     with pytest.raises(InputError, match="loop.capacity"):
         ft.finetune(trained_run, tmp_path / "o", {"name": "memory"}, {"capacity": 3})
     with pytest.raises(InputError, match="observation and action sizes"):
