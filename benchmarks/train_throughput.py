@@ -64,15 +64,25 @@ def main(argv: list[str] | None = None) -> dict:
         warmup_step,
     )
 
-    cfg = config_from_dict({
-        "env": {"name": args.env},
-        "network": {"gru_sizes": args.gru, "mlp_hidden": args.mlp, "critic_gru_sizes": args.gru,
-                    "critic_mlp_hidden": args.mlp},
-        "replay": {"capacity": max(4 * args.num_envs, args.batch), "burn_in": args.burn_in},
-        "sac": {"batch_size": args.batch},
-        "loop": {"num_envs": args.num_envs, "steps_per_iter": args.steps,
-                 "updates_per_iter": args.updates, "progress": False},
-    })
+    cfg = config_from_dict(
+        {
+            "env": {"name": args.env},
+            "network": {
+                "gru_sizes": args.gru,
+                "mlp_hidden": args.mlp,
+                "critic_gru_sizes": args.gru,
+                "critic_mlp_hidden": args.mlp,
+            },
+            "replay": {"capacity": max(4 * args.num_envs, args.batch), "burn_in": args.burn_in},
+            "sac": {"batch_size": args.batch},
+            "loop": {
+                "num_envs": args.num_envs,
+                "steps_per_iter": args.steps,
+                "updates_per_iter": args.updates,
+                "progress": False,
+            },
+        }
+    )
     env = make_env(cfg.env.name, cfg.env.kwargs)
     ctx = make_context(cfg, env, "exploration")
     state = init_state(ctx, jax.random.key(0))
@@ -85,31 +95,62 @@ def main(argv: list[str] | None = None) -> dict:
     upd_c, upd_t = _time(lambda s: update_many(ctx, s, key), state, args.iters)
     steps = args.num_envs * args.steps
     result = {
-        "device": jax.devices()[0].device_kind, "platform": jax.default_backend(),
-        "env": args.env, "num_envs": args.num_envs, "steps_per_iter": args.steps,
-        "updates_per_iter": args.updates, "batch": args.batch, "seq_len": cfg.seq_len,
-        "gru": args.gru, "mlp": args.mlp,
+        "device": jax.devices()[0].device_kind,
+        "platform": jax.default_backend(),
+        "env": args.env,
+        "num_envs": args.num_envs,
+        "steps_per_iter": args.steps,
+        "updates_per_iter": args.updates,
+        "batch": args.batch,
+        "seq_len": cfg.seq_len,
+        "gru": args.gru,
+        "mlp": args.mlp,
         "compile_s": {"train_step": full_c, "collect": col_c, "update": upd_c},
         "iteration_s": full_t,
-        "env_steps_per_s": steps / full_t, "updates_per_s": args.updates / full_t,
-        "collect_s": col_t, "update_s": upd_t,
-        "collect_share": col_t / (col_t + upd_t), "update_share": upd_t / (col_t + upd_t),
+        "env_steps_per_s": steps / full_t,
+        "updates_per_s": args.updates / full_t,
+        "collect_s": col_t,
+        "update_s": upd_t,
+        "collect_share": col_t / (col_t + upd_t),
+        "update_share": upd_t / (col_t + upd_t),
         "collect_only_env_steps_per_s": steps / col_t,
         "update_only_updates_per_s": args.updates / upd_t,
     }
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"device: {result['device']} ({result['platform']})   env: {args.env}   "
-              f"envs {args.num_envs} x steps {args.steps}, {args.updates} updates of "
-              f"{args.batch} x {cfg.seq_len} steps, GRU {args.gru}, MLP {args.mlp}")
-        rows = [("", "compile s", "per iter ms", "env steps/s", "updates/s", "share"),
-                ("full iteration", f"{full_c:.2f}", f"{1e3 * full_t:.2f}",
-                 f"{steps / full_t:.0f}", f"{args.updates / full_t:.1f}", ""),
-                ("collection only", f"{col_c:.2f}", f"{1e3 * col_t:.2f}", f"{steps / col_t:.0f}",
-                 "", f"{result['collect_share']:.0%}"),
-                ("learning only", f"{upd_c:.2f}", f"{1e3 * upd_t:.2f}", "",
-                 f"{args.updates / upd_t:.1f}", f"{result['update_share']:.0%}")]
+        print(
+            f"device: {result['device']} ({result['platform']})   env: {args.env}   "
+            f"envs {args.num_envs} x steps {args.steps}, {args.updates} updates of "
+            f"{args.batch} x {cfg.seq_len} steps, GRU {args.gru}, MLP {args.mlp}"
+        )
+        rows = [
+            ("", "compile s", "per iter ms", "env steps/s", "updates/s", "share"),
+            (
+                "full iteration",
+                f"{full_c:.2f}",
+                f"{1e3 * full_t:.2f}",
+                f"{steps / full_t:.0f}",
+                f"{args.updates / full_t:.1f}",
+                "",
+            ),
+            (
+                "collection only",
+                f"{col_c:.2f}",
+                f"{1e3 * col_t:.2f}",
+                f"{steps / col_t:.0f}",
+                "",
+                f"{result['collect_share']:.0%}",
+            ),
+            (
+                "learning only",
+                f"{upd_c:.2f}",
+                f"{1e3 * upd_t:.2f}",
+                "",
+                f"{args.updates / upd_t:.1f}",
+                f"{result['update_share']:.0%}",
+            ),
+        ]
         for row in rows:
             print(f"{row[0]:<16}" + "".join(f"{c:>14}" for c in row[1:]))
     return result

@@ -36,6 +36,7 @@ def test_bad_input_is_one_line_and_exit_code_2(dispatcher, capsys, tmp_path):
     assert "\n" not in err and "Traceback" not in err
 
 
-def test_run_is_refused_with_exit_code_2(dispatcher, capsys, tmp_path):
+def test_run_that_is_no_training_run_is_refused_with_exit_code_2(dispatcher, capsys, tmp_path):
+    # an empty folder: named as not a run before anything is simulated
     assert cli.main(["eval", "--run", str(tmp_path)]) == 2
-    assert "--records" in capsys.readouterr().err
+    assert "no config.json" in capsys.readouterr().err

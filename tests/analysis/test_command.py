@@ -80,9 +80,12 @@ def test_eval_command_end_to_end(saved, tmp_path):
     assert metrics["eval"]["coverage_over_training"]["IIP"][0]["step"] == 500
 
 
-def test_run_dir_is_refused_clearly(tmp_path):
+def test_folder_that_is_no_run_is_refused_clearly(tmp_path):
     args = _parse(analyze_command, ["--run", str(tmp_path)])
-    with pytest.raises(InputError, match="--records"):
+    with pytest.raises(InputError, match="no config.json"):
+        analyze_command.run(args)
+    args = _parse(analyze_command, ["--run", str(tmp_path / "absent")])
+    with pytest.raises(InputError, match="no such folder"):
         analyze_command.run(args)
 
 
