@@ -9,7 +9,10 @@ apart from the measured ones, every result is `block_until_ready`-ed, and the de
 printed. Besides the whole control step, the parts of its substeps are timed on their own, at
 the same batch size and the same number of calls a control step makes:
 
-- rod: the rod's substep without obstacles (internal forces, gravity, integration);
+- rod: the bare rod: `rod.advance` without obstacles or tendons (internal forces, gravity,
+  damping, integration), timed alternately with the whole step `--rounds` times; its
+  env-substeps/s and the ratio env / bare rod (the median of the rounds' ratios) are the
+  issue's floor (at least 50 % at B = 1024);
 - contact: the rod's substep with the object and the ground, minus `rod` (the env passes the
   ground's push as a load, at the same cost);
 - tendons: midpoint configuration, path lengths, tensions and loads of both tendons;
@@ -33,7 +36,6 @@ from jaxiil import rod
 from jaxiil.arm import config as arm_config
 from jaxiil.arm import coverage, imu, interaction, objects, tendons
 from jaxiil.arm import env as arm_env
-from jaxiil.rod import integrator
 
 
 def _timed(fn, *args, repeats):
@@ -73,7 +75,7 @@ def _parts(env, params, substeps, samples):
 
     def tendon_part(state):
         def body(acc, _):
-            mid = integrator.kinematic_half(state.rod, 0.5 * env.dt)
+            mid = state.rod  # the env evaluates them on the rod's midpoint configuration
             lengths = tendons.path_lengths(
                 mid,
                 params.tendon_offsets,
@@ -89,6 +91,7 @@ def _parts(env, params, substeps, samples):
                 params.base_start,
                 params.base_directors,
                 tension,
+                params.tendon_friction * acc[:2],
             )
             return acc + 1e-9 * (jnp.sum(f) + jnp.sum(t)), None
 
@@ -130,7 +133,12 @@ def _parts(env, params, substeps, samples):
     }
 
 
-def run(batches, repeats, cfg, parts=True):
+def _median(xs):
+    xs = sorted(xs)
+    return xs[len(xs) // 2] if len(xs) % 2 else 0.5 * (xs[len(xs) // 2 - 1] + xs[len(xs) // 2])
+
+
+def run(batches, repeats, cfg, parts=True, rounds=3):
     env = arm_env.make_env(cfg)
     params = env.default_params
     task = cfg.task
@@ -141,15 +149,27 @@ def run(batches, repeats, cfg, parts=True):
         _, states = jax.jit(jax.vmap(env.reset))(keys, pb)
         actions = jax.random.uniform(jax.random.PRNGKey(1), (b, 4), minval=-1.0, maxval=1.0)
         step = jax.jit(jax.vmap(env.step))
-        compile_s, step_s = _timed(
-            lambda s, step=step, keys=keys, actions=actions, pb=pb: step(keys, s, actions, pb)[0],
-            states,
-            repeats=repeats,
-        )
+        part_fns = _parts(env, params, task.substeps, task.samples_per_step)
+        bare = jax.jit(jax.vmap(part_fns.pop("rod")))
+
+        def whole(s, step=step, keys=keys, actions=actions, pb=pb):
+            return step(keys, s, actions, pb)[0]
+
+        # the whole step and the bare rod alternately, `rounds` times: the floor is their ratio
+        # measured side by side, and the medians resist the shared machine's noise
+        compile_s, _ = _timed(whole, states, repeats=1)
+        bare_compile_s, _ = _timed(bare, states, repeats=1)
+        step_times, bare_times = [], []
+        for _ in range(rounds):
+            step_times.append(_timed(whole, states, repeats=repeats)[1])
+            bare_times.append(_timed(bare, states, repeats=repeats)[1])
+        step_s, bare_s = _median(step_times), _median(bare_times)
+        ratio = _median([r / s for r, s in zip(bare_times, step_times, strict=True)])
         shares = dict.fromkeys(("rod", "contact", "tendons", "object", "sensors"), float("nan"))
+        shares["rod"] = bare_s / step_s
         if parts:
-            times = {}
-            for name, fn in _parts(env, params, task.substeps, task.samples_per_step).items():
+            times = {"rod": bare_s}
+            for name, fn in part_fns.items():
                 _, times[name] = _timed(jax.jit(jax.vmap(fn)), states, repeats=repeats)
             contact = max(times["rod+contact"] - times["rod"], 0.0)
             shares = {
@@ -166,6 +186,10 @@ def run(batches, repeats, cfg, parts=True):
                 "step_s": step_s,
                 "control_steps_per_s": b / step_s,
                 "substeps_per_s": b * task.substeps / step_s,
+                "bare_rod_compile_s": bare_compile_s,
+                "bare_rod_substeps_per_s": b * task.substeps / bare_s,
+                "env_over_bare_rod": ratio,
+                "rounds": rounds,
                 "share": shares,
             }
         )
@@ -177,6 +201,9 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="small batches (1, 8, 32)")
     parser.add_argument("--batches", type=int, nargs="*", help="batch sizes to measure")
     parser.add_argument("--repeats", type=int, default=2, help="timed calls per measurement")
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="alternating env/bare-rod timings (medians)"
+    )
     parser.add_argument("--config", help="arm config YAML (default: the built-in defaults)")
     parser.add_argument("--json", help="write the results here as JSON")
     parser.add_argument(
@@ -186,13 +213,14 @@ def main(argv=None) -> int:
     batches = args.batches or ([1, 8, 32] if args.quick else [1, 256, 1024, 4096])
     cfg = arm_config.load(args.config) if args.config else arm_config.ArmEnvConfig()
     device = jax.devices()[0]
-    rows = run(batches, args.repeats, cfg, parts=not args.no_parts)
+    rows = run(batches, args.repeats, cfg, parts=not args.no_parts, rounds=args.rounds)
     print(
         f"device: {device.platform} {device.device_kind}  control {cfg.task.control_hz} Hz, "
         f"{cfg.task.substeps} substeps of {cfg.task.dt} s, n_elem {cfg.arm.n_elem}"
     )
     print(
         f"{'B':>6} {'compile s':>10} {'step s':>9} {'ctrl steps/s':>13} {'substeps/s':>12} "
+        f"{'bare rod/s':>11} {'env/bare':>9} "
         f"{'rod':>5} {'contact':>8} {'tendons':>8} {'object':>7} {'sensors':>8}"
     )
     for r in rows:
@@ -200,6 +228,7 @@ def main(argv=None) -> int:
         print(
             f"{r['batch']:>6} {r['compile_s']:>10.1f} {r['step_s']:>9.3f} "
             f"{r['control_steps_per_s']:>13.1f} {r['substeps_per_s']:>12.3g} "
+            f"{r['bare_rod_substeps_per_s']:>11.3g} {r['env_over_bare_rod']:>9.0%} "
             f"{s['rod']:>5.0%} {s['contact']:>8.0%} {s['tendons']:>8.0%} {s['object']:>7.0%} "
             f"{s['sensors']:>8.0%}"
         )

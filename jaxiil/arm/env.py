@@ -11,16 +11,18 @@ One control step (1 / control_hz seconds) holds the action and runs `substeps` r
 in `samples_per_step` chunks. The object's contact force on each element is accumulated over
 every substep (mean and largest: an element is "in contact" for the step if it was touched at
 any substep); coverage and the hold's lift are sampled at the end of each chunk, wrap and tilt
-at the end of the step. A substep, in order:
+at the end of the step. A chunk is one `rod.advance_coupled`: the rod and the env's
+subsystem (base, servos, tendons, object) step together, and a substep, in order, is
 
-    base PID -> servos -> tendon loads and the ground's push (midpoint configuration) -> object
-    parts as cylinders (midpoint pose) -> rod substep (elastic, gravity, tendons, ground, object
-    contact) -> object velocity from the rod's reaction and the ground -> object pose
+    servos -> tendon loads and the ground's push (on the rod's midpoint configuration) ->
+    object parts as cylinders (midpoint pose) -> rod kick (elastic, gravity, tendons, ground,
+    object contact) -> object velocity from the rod's reaction and the ground -> object pose
+    -> base PID (its velocity moves the clamp over the next substep) -> rod drift
 
-The tendon loads are evaluated at the substep's midpoint configuration (a kinematic half step
-ahead), as the rod's own forces are: evaluated at the start instead, a stiff tendon
-(k = 1e4 N/m) pumps energy into the arm's axial mode at a rate ~ omega^2 dt / 2, faster than
-the damping removes it.
+The tendon loads are evaluated at the substep's midpoint configuration, as the rod's own forces
+are: evaluated at the start instead, a stiff tendon (k = 1e4 N/m) pumps energy into the arm's
+axial mode at a rate ~ omega^2 dt / 2, faster than the damping removes it. The rod's merged
+drifts, and its blow-up test once a chunk, are why the env keeps most of the bare rod's speed.
 
 An episode: `task_steps` control steps in which the policy moves the base target in x, y
 (velocity commands) and pulls the tendons; then the lift test (`lift_steps`): the base target
@@ -45,7 +47,6 @@ from jaxiil.arm import base as base_mod
 from jaxiil.arm import coverage, imu, interaction, objects, rewards, tendons
 from jaxiil.arm.config import ArmEnvConfig, _as_range
 from jaxiil.rod import contact as rod_contact
-from jaxiil.rod import integrator
 from jaxiil.rod import math as rm
 from jaxiil.rod.types import RodParams, RodState
 
@@ -181,6 +182,23 @@ class _Acc(struct.PyTreeNode):
     v_sq: jax.Array
     f_sum: jax.Array
     f_max: jax.Array
+
+
+class _Coupled(struct.PyTreeNode):
+    """What steps along with the rod inside a chunk (`rod.advance_coupled`'s aux).
+
+    base: the base at the substep's start; base_next: the PID's output for the substep (its
+    velocity moves the clamp over it); spool, tension, tendon_sigma: as in EnvState; obj: the
+    object (at its midpoint pose between couple and react); acc: the running sums.
+    """
+
+    base: base_mod.BaseState
+    base_next: base_mod.BaseState
+    spool: jax.Array
+    tension: jax.Array
+    tendon_sigma: jax.Array
+    obj: objects.ObjectState
+    acc: _Acc
 
 
 def clean_action(action: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -339,76 +357,102 @@ class BlindGraspEnv:
         )
 
     # ---- physics -------------------------------------------------------------------------
-    def _substep(self, params: EnvParams, rod_params: RodParams, state: EnvState, acc: _Acc):
+    def _coupling(self, params: EnvParams, rod_params: RodParams, state: EnvState):
+        """The env's side of `rod.advance_coupled`: base, servos, tendons, ground, object.
+
+        Per substep, in order: (couple) servos -> tendon loads and the ground's push on the
+        rod's midpoint configuration -> object parts as cylinders at the object's midpoint
+        pose; the rod kicks; (react) object velocity from the rod's reaction and the ground ->
+        object pose -> running sums -> the base's PID for the next substep.
+
+        Returns (couple, react, pose_mid(base, base_next)) for a chunk of substeps; the carried
+        `_Coupled` holds the base at the substep's start and the PID's output for it.
+        """
         dt = self.dt
         half = 0.5 * dt
         gains = base_mod.PIDGains(params.kp, params.ki, params.kd)
-        b_old = state.base
-        b_new = base_mod.pid_step(b_old, gains, dt)
-        pose = rod.BasePose(
-            position=b_old.position,
-            directors=params.base_directors,
-            velocity=b_new.velocity,
-            omega=jnp.zeros(3),
-        )
-        spool = tendons.servo_step(state.spool, state.spool_target, params.spool_speed, dt)
-        sigma = tendons.friction_direction(
-            state.tendon_sigma, spool - state.spool, params.tendon_friction_length
-        )
-        with jax.named_scope("tendons"):
-            mid = integrator.kinematic_half(state.rod, half)
-            base_mid = b_old.position + half * b_new.velocity
-            mid = mid.replace(x=mid.x.at[:, 0].set(base_mid))
-            lengths = tendons.path_lengths(
-                mid, params.tendon_offsets, params.tendon_anchors, base_mid, params.base_directors
+        zeros3 = jnp.zeros(3)
+
+        def pose_at(position, velocity):
+            return rod.BasePose(
+                position=position, directors=params.base_directors, velocity=velocity, omega=zeros3
             )
-            tension = tendons.tension(
-                lengths, params.tendon_rest_length, spool, state.drawn.tendon_stiffness
+
+        def pose_mid(b_old, b_new):
+            return pose_at(b_old.position + half * b_new.velocity, b_new.velocity)
+
+        def couple(mid: RodState, c: _Coupled):
+            pose = pose_mid(c.base, c.base_next)
+            spool = tendons.servo_step(c.spool, state.spool_target, params.spool_speed, dt)
+            sigma = tendons.friction_direction(
+                c.tendon_sigma, spool - c.spool, params.tendon_friction_length
             )
-            f, tq = tendons.all_tendon_loads(
-                mid,
-                params.tendon_offsets,
-                params.tendon_anchors,
-                base_mid,
-                params.base_directors,
-                tension,
-                params.tendon_friction * sigma,
+            with jax.named_scope("tendons"):
+                lengths = tendons.path_lengths(
+                    mid,
+                    params.tendon_offsets,
+                    params.tendon_anchors,
+                    pose.position,
+                    params.base_directors,
+                )
+                tension = tendons.tension(
+                    lengths, params.tendon_rest_length, spool, state.drawn.tendon_stiffness
+                )
+                f, tq = tendons.all_tendon_loads(
+                    mid,
+                    params.tendon_offsets,
+                    params.tendon_anchors,
+                    pose.position,
+                    params.base_directors,
+                    tension,
+                    params.tendon_friction * sigma,
+                )
+            with jax.named_scope("ground"):
+                # the ground's push on the arm, passed as a load: the rod's contact_forces then
+                # hold the object's forces alone, every substep (brief knocks are not missed)
+                ground = rod_contact.plane_contact(rod_params, mid, _ground(), params.contact, dt)
+            obj_mid = objects.half_kinematic(c.obj, half)
+            scene = rod.Scene(
+                params=rod_params,
+                dt=jnp.asarray(dt),
+                base=pose,
+                loads=rod.Loads(
+                    node_forces=ground.node_forces, element_forces=f, element_torques=tq
+                ),
+                cylinders=_cylinders(state.body, obj_mid),
+                contact=params.contact,
             )
-        with jax.named_scope("ground"):
-            # the ground's push on the arm, evaluated on the same midpoint configuration the rod
-            # would use, but passed as a load: the rod's contact_forces then hold the object's
-            # forces alone, every substep (brief knocks are not missed between samples)
-            ground = rod_contact.plane_contact(rod_params, mid, _ground(), params.contact, dt)
-        obj_mid = objects.half_kinematic(state.obj, half)
-        scene = rod.Scene(
-            params=rod_params,
-            dt=jnp.asarray(dt),
-            base=pose,
-            loads=rod.Loads(node_forces=ground.node_forces, element_forces=f, element_torques=tq),
-            cylinders=_cylinders(state.body, obj_mid),
-            contact=params.contact,
-        )
-        with jax.named_scope("rod"):
-            rod_state, info = rod.substep(scene, state.rod)
-        with jax.named_scope("object"):
-            f_arm, t_arm = objects.arm_wrench(state.body, obj_mid, *info.cylinder_reaction)
-            f_gr, t_gr = objects.ground_wrench(state.body, obj_mid, dt)
-            obj = objects.dynamic(
-                state.body, obj_mid, f_arm + f_gr, t_arm + t_gr, params.gravity, dt
+            return scene, c.replace(spool=spool, tension=tension, tendon_sigma=sigma, obj=obj_mid)
+
+        def react(c: _Coupled, kicked: RodState, info):
+            obj_mid = c.obj
+            with jax.named_scope("object"):
+                f_arm, t_arm = objects.arm_wrench(state.body, obj_mid, *info.cylinder_reaction)
+                f_gr, t_gr = objects.ground_wrench(state.body, obj_mid, dt)
+                obj = objects.dynamic(
+                    state.body, obj_mid, f_arm + f_gr, t_arm + t_gr, params.gravity, dt
+                )
+                obj = objects.half_kinematic(obj, half)
+            b_new = c.base_next
+            # the kick set the velocities of the whole substep (position Verlet)
+            v_rel = kicked.v[:, -1] - b_new.velocity
+            f_obj = rm.norm(info.contact_forces)
+            acc = _Acc(
+                v_sum=c.acc.v_sum + v_rel,
+                v_sq=c.acc.v_sq + jnp.dot(v_rel, v_rel),
+                f_sum=c.acc.f_sum + f_obj,
+                f_max=jnp.maximum(c.acc.f_max, f_obj),
             )
-            obj = objects.half_kinematic(obj, half)
-        v_rel = rod_state.v[:, -1] - b_new.velocity
-        f_obj = rm.norm(info.contact_forces)
-        acc = _Acc(
-            v_sum=acc.v_sum + v_rel,
-            v_sq=acc.v_sq + jnp.dot(v_rel, v_rel),
-            f_sum=acc.f_sum + f_obj,
-            f_max=jnp.maximum(acc.f_max, f_obj),
-        )
-        new = state.replace(
-            rod=rod_state, base=b_new, spool=spool, tension=tension, tendon_sigma=sigma, obj=obj
-        )
-        return new, acc
+            pose_end = pose_at(c.base.position + dt * b_new.velocity, b_new.velocity)
+            b_after = base_mod.pid_step(b_new, gains, dt)  # the PID of the next substep
+            c = c.replace(base=b_new, base_next=b_after, obj=obj, acc=acc)
+            return c, pose_mid(b_new, b_after), pose_end
+
+        def first(base):
+            """The PID's output for a chunk's first substep."""
+            return base_mod.pid_step(base, gains, dt)
+
+        return couple, react, pose_mid, first
 
     def _sample(self, params, rod_params, state: EnvState, in_hold, visited):
         """Privileged measures at the end of a chunk."""
@@ -443,6 +487,8 @@ class BlindGraspEnv:
         in_hold = k_lift >= rise_steps
         chunk = task.substeps // task.samples_per_step
 
+        couple, react, pose_mid, first = self._coupling(params, rod_params, state)
+
         # only the fields a substep changes are carried through the scans; the rest (the
         # object's geometry, the drawn physics, the targets) are loop constants, which keeps
         # the per-iteration copies small
@@ -458,15 +504,24 @@ class BlindGraspEnv:
                 **extra,
             )
 
-        def substep(carry, _):
-            dyn, acc = carry
-            st, acc = self._substep(params, rod_params, with_dyn(dyn), acc)
-            return ((st.rod, st.base, st.spool, st.tension, st.tendon_sigma, st.obj), acc), None
-
         def run_chunk(carry, _):
             dyn, acc, visited, hold = carry
-            rod_start = dyn[0]
-            (dyn, acc), _ = jax.lax.scan(substep, (dyn, acc), None, length=chunk)
+            rod_start, base_s, spool, tension, sigma, obj = dyn
+            base_next = first(base_s)
+            c0 = _Coupled(
+                base=base_s,
+                base_next=base_next,
+                spool=spool,
+                tension=tension,
+                tendon_sigma=sigma,
+                obj=obj,
+                acc=acc,
+            )
+            with jax.named_scope("rod"):
+                rod_end, c = rod.advance_coupled(
+                    rod_start, c0, pose_mid(base_s, base_next), chunk, self.dt, couple, react
+                )
+            dyn = (rod_end, c.base, c.spool, c.tension, c.tendon_sigma, c.obj)
             st, visited = self._sample(
                 params, rod_params, with_dyn(dyn, hold_min_rise=hold), in_hold, visited
             )
@@ -480,7 +535,7 @@ class BlindGraspEnv:
                     ),
                     imu.orientations(st.rod, self.imu_elements),
                 )
-            return (dyn, acc, visited, st.hold_min_rise), raw
+            return (dyn, c.acc, visited, st.hold_min_rise), raw
 
         zeros = jnp.zeros(self.n_elem)
         acc0 = _Acc(v_sum=jnp.zeros(3), v_sq=jnp.zeros(()), f_sum=zeros, f_max=zeros)
@@ -489,13 +544,9 @@ class BlindGraspEnv:
         (dyn, acc, visited, hold), raw = jax.lax.scan(
             run_chunk, carry0, None, length=task.samples_per_step
         )
+        # (each chunk ends with a Newton step back to orthonormal directors, so the
+        # observation stays a rotation; see rod.advance_coupled)
         state = with_dyn(dyn, hold_min_rise=hold)
-        # float32 Rodrigues updates let the directors drift from orthonormality by ~1e-8 per
-        # substep; one Newton step of the polar decomposition per control step undoes it
-        # (quadratic: an error of 1e-4 becomes 1e-8) and keeps the observation a rotation
-        q = state.rod.Q
-        q = 1.5 * q - 0.5 * rm.matmul(rm.matmul(q, rm.transpose(q)), q)
-        state = state.replace(rod=state.rod.replace(Q=q))
         mean_v = acc.v_sum / task.substeps
         tip_osc = jnp.sqrt(jnp.maximum(acc.v_sq / task.substeps - jnp.dot(mean_v, mean_v), 0.0))
         return state, visited, acc.f_sum / task.substeps, acc.f_max, tip_osc, raw

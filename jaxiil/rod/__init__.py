@@ -9,7 +9,7 @@ from jaxiil.rod.energy import kinetic_energy, total_energy
 from jaxiil.rod.geometry import arc_length_positions, geometry, straight_rod
 from jaxiil.rod.loads import tip_loads
 from jaxiil.rod.stability import stable_dt
-from jaxiil.rod.step import Scene, StepInfo, advance, simulate, substep
+from jaxiil.rod.step import Scene, StepInfo, advance, advance_coupled, simulate, substep
 from jaxiil.rod.types import (
     BasePose,
     ContactParams,
@@ -35,6 +35,7 @@ __all__ = [
     "Scene",
     "StepInfo",
     "advance",
+    "advance_coupled",
     "arc_length_positions",
     "base_at_rest",
     "default_contact",

@@ -246,6 +246,68 @@ def advance(scene: Scene, state: RodState, n_substeps: int) -> tuple[RodState, S
     return _freeze_if_bad(scene, state, new), info
 
 
+def advance_coupled(
+    state: RodState,
+    aux,
+    base_mid: BasePose | None,
+    n_substeps: int,
+    dt,
+    couple,
+    react,
+    rigid_clamp: bool = False,
+):
+    """n_substeps substeps of the rod stepping together with a subsystem it is coupled to.
+
+    The subsystem (`aux`, any pytree: a base under feedback control, actuators, rigid bodies)
+    reads the rod's midpoint configuration each substep and is advanced by the kick's result,
+    so loads that depend on the state (tendons, contact with moving bodies) are evaluated
+    where the rod's own forces are. The drifts are merged as in `advance` (one rotation of the
+    directors per substep), and the blow-up test runs once, at the end.
+
+    Args:
+      state: the rod at the start, RodState.
+      aux: the subsystem's state at the start.
+      base_mid: the clamp's pose at the first substep's midpoint (None: a free rod).
+      n_substeps: static.
+      dt: the substep, seconds.
+      couple: (mid: RodState, aux) -> (scene: Scene, aux); the substep's scene, with its
+        `base` the clamp's pose at the midpoint and its loads and obstacles evaluated on `mid`
+        (the rod at the midpoint, clamp applied).
+      react: (aux, kicked: RodState, info: StepInfo) -> (aux, base_next_mid, base_end); the
+        subsystem advanced by dt from the kick (`kicked`: the rod's new velocities, still at
+        the midpoint configuration; `info`: its contact forces and reactions), the clamp's pose
+        at the next substep's midpoint and at this substep's end.
+      rigid_clamp: as in `Scene` (static).
+
+    Returns:
+      (rod at the end, blown-up rods kept as they were at the start and flagged; aux).
+    """
+    hold = boundary.clamp_pose if rigid_clamp else boundary.clamp_node
+
+    def drift(rod, tau, pose):
+        with jax.named_scope("drift"):
+            new = _stage(integrator.kinematic_half, rod, tau)
+            return new if pose is None else hold(new, pose)
+
+    def one(mid, aux):
+        scene, aux = couple(mid, aux)
+        kicked, info = _kick(scene, mid, scene.base)
+        aux, pose_next, pose_end = react(aux, kicked, info)
+        return scene, kicked, aux, pose_next, pose_end
+
+    def body(carry, _):
+        mid, aux = carry
+        _, kicked, aux, pose_next, _ = one(mid, aux)
+        return (drift(kicked, dt, pose_next), aux), None
+
+    mid = drift(state, 0.5 * dt, base_mid)
+    (mid, aux), _ = jax.lax.scan(jax.checkpoint(body), (mid, aux), None, length=n_substeps - 1)
+    scene, kicked, aux, _, pose_end = one(mid, aux)
+    new = drift(kicked, 0.5 * dt, pose_end)
+    new = new.replace(t=state.t + n_substeps * dt, Q=rm.reorthonormalize(new.Q))
+    return _freeze_if_bad(scene, state, new), aux
+
+
 def simulate(
     scene: Scene, state: RodState, n_saves: int, save_every: int
 ) -> tuple[RodState, RodState, jax.Array]:
