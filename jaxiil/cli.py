@@ -36,6 +36,10 @@ _COMMANDS: dict[str, tuple[str, str]] = {
         "jaxiil.analysis.analyze_command",
         "interaction analyses (actions, encounters, latent probe, wrapping modes)",
     ),
+    "gap": (
+        "jaxiil.reality.gap_command",
+        "sim-to-real gap: reality-model trial logs, diagnose a gap, self-check, adapt",
+    ),
 }
 
 

@@ -153,7 +153,10 @@ class RealityEnv:
           env_params: nominal EnvParams (default: the base env's).
           resettle: re-settle the arm's rest when a body effect is on (static).
         """
-        nominal = self.base_env.default_params if env_params is None else env_params
+        if env_params is None:
+            with jax.ensure_compile_time_eval():  # the env caches them: never cache tracers
+                env_params = self.base_env.default_params
+        nominal = env_params
         env_p = physics.apply_effects(self.config, self.imu_elements, nominal, effects, resettle)
         return RealityParams(env=env_p, effects=effects)
 

@@ -38,14 +38,19 @@ _STRAIGHT: dict = {}
 def _straight_state(cfg: ArmEnvConfig):
     """The straight, unsettled arm the env settles from (cached per config)."""
     if cfg not in _STRAIGHT:
-        arm = cfg.arm
-        start = (cfg.base.start[0], cfg.base.start[1], arm.base_height)
-        e_lo, e_hi = _as_range(arm.youngs_modulus)
-        _, straight = rod.straight_rod(
-            arm.n_elem, arm.length, arm.radius, arm.density, 1.0, arm.shear_ratio(), base=start
-        )
-        _STRAIGHT[cfg] = (straight, 0.5 * (e_lo + e_hi))
+        with jax.ensure_compile_time_eval():  # concrete arrays even when first asked in a trace
+            _STRAIGHT[cfg] = _make_straight(cfg)
     return _STRAIGHT[cfg]
+
+
+def _make_straight(cfg: ArmEnvConfig):
+    arm = cfg.arm
+    start = (cfg.base.start[0], cfg.base.start[1], arm.base_height)
+    e_lo, e_hi = _as_range(arm.youngs_modulus)
+    _, straight = rod.straight_rod(
+        arm.n_elem, arm.length, arm.radius, arm.density, 1.0, arm.shear_ratio(), base=start
+    )
+    return straight, 0.5 * (e_lo + e_hi)
 
 
 def _gains(cfg: ArmEnvConfig, lag: jax.Array):

@@ -181,7 +181,7 @@ class Simulator:
 
     KEEP = ("obs", "r0", "orientations", "raw_true", "contact", "blowup")
 
-    def __init__(self, trials: TrialSet, chunk: int = 12):
+    def __init__(self, trials: TrialSet, chunk: int = 6):
         self.trials = trials
         self.chunk = int(chunk)
         self.env = model.nominal_env(BlindGraspEnv(trials.cfg))

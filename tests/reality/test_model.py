@@ -1,0 +1,125 @@
+"""The reality model on the arm: zero effects are the nominal env, each effect changes what it
+should, the closed-loop env API, and the trial logs it writes."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxiil.arm import base as base_mod
+from jaxiil.arm.env import BlindGraspEnv
+from jaxiil.reality import effect_params as ep
+from jaxiil.reality import model, physics, trials
+from jaxiil.reality.effects import parse_effects
+from jaxiil.reality.rotations import np_geodesic_deg
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cfg = trials.trial_config(seconds=1.4)  # 7 control steps
+    return cfg, BlindGraspEnv(cfg)
+
+
+def test_physics_effects_change_their_parameters_and_nothing_else(setup):
+    cfg, env = setup
+    nominal = env.default_params
+    elements = env.imu_elements
+    fx = ep.resolve(parse_effects("stiffness=1.0,imu_mass=5,tendon_slack=2,base_lag=0.3"))
+    p = physics.apply_effects(cfg, elements, nominal, fx, resettle=False)
+    u0, u1 = nominal.rod_unit, p.rod_unit
+    np.testing.assert_allclose(u1.bend_stiffness, 2.0 * u0.bend_stiffness, rtol=1e-6)
+    np.testing.assert_allclose(u1.shear_stiffness, 2.0 * u0.shear_stiffness, rtol=1e-6)
+    added = np.asarray(u1.node_mass - u0.node_mass)
+    assert added.sum() == pytest.approx(4 * 0.005, rel=1e-5)
+    for e in elements:  # half of each IMU on each node of its element
+        assert added[e] >= 0.0025 - 1e-7 and added[e + 1] >= 0.0025 - 1e-7
+    np.testing.assert_allclose(p.tendon_rest_length, nominal.tendon_rest_length + 0.002, rtol=1e-6)
+    want = base_mod.design_gains(
+        cfg.base.settling_time + 0.3, cfg.base.overshoot, cfg.base.integral_pole_ratio
+    )
+    assert float(p.kp) == pytest.approx(want.kp, rel=1e-5)
+    assert float(p.ki) == pytest.approx(want.ki, rel=1e-5)
+    untouched = ("tendon_offsets", "tendon_anchors", "max_pull", "base_start", "gravity")
+    for name in untouched:
+        np.testing.assert_array_equal(getattr(p, name), getattr(nominal, name))
+    # zero magnitudes: every leaf bit for bit, the rest state included
+    same = physics.apply_effects(cfg, elements, nominal, ep.nominal_effects(), resettle=True)
+    for a, b in zip(jax.tree.leaves(same), jax.tree.leaves(nominal), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.fixture(scope="module")
+def rollouts(setup):
+    """One trial replayed under several effect sets (one compiled batch)."""
+    cfg, env = setup
+    design = trials.design(1, 3, cfg)
+    k = design["actions"].shape[1]
+    acts = np.repeat(design["actions"], 4, 0)
+    acts[:, :, 0] = np.linspace(-1.0, 1.0, k)  # tendon 1 pulled progressively
+    sets = ["", "imu_misalignment=5", "stiffness=1.0", "precurvature=1.0"]
+    fx = model.stack_effects([ep.resolve(parse_effects(s, seed=2)) for s in sets])
+    renv = model.nominal_env(env)
+    place = model.Placement(
+        xy=jnp.asarray(np.repeat(design["object_xy"], 4, 0)),
+        yaw=jnp.asarray(np.repeat(design["object_yaw"], 4, 0)),
+    )
+    out = model.batched_rollout(
+        renv, fx, jnp.asarray(acts), place, jnp.stack([jax.random.PRNGKey(0)] * 4)
+    )
+    out = {k: np.asarray(v) for k, v in out.items()}
+    return dict(
+        zip(sets, [{k: v[i] for k, v in out.items()} for i in range(4)], strict=True)
+    ), acts[0]
+
+
+def test_zero_effects_replay_the_nominal_env_exactly(setup, rollouts):
+    _, env = setup
+    outs, acts = rollouts
+    params = env.default_params
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    # the same object placement as the rollout
+    rs = model.place_object(
+        model.RealityState(env=state, actuation=None, sense=None),
+        model.Placement(
+            xy=jnp.asarray(trials.design(1, 3, env.config)["object_xy"][0]),
+            yaw=jnp.asarray(trials.design(1, 3, env.config)["object_yaw"][0]),
+        ),
+    )
+    state = rs.env
+    step = jax.jit(env.step)
+    got = [np.asarray(obs)]
+    for a in acts[:-1]:
+        obs, state, *_ = step(jax.random.PRNGKey(0), state, jnp.asarray(a), params)
+        got.append(np.asarray(obs))
+    # the batched (vmapped) and the single-env compilations round float32 differently: equal
+    # to ~1e-4 in the matrix entries (0.006 deg), not bit for bit
+    np.testing.assert_allclose(outs[""]["obs"], np.stack(got), atol=2e-4)
+
+
+def test_misalignment_is_a_constant_angle_and_body_effects_move_the_arm(rollouts):
+    outs, _ = rollouts
+    r = {k: v["obs"].reshape(-1, 4, 3, 3) for k, v in outs.items()}
+    np.testing.assert_allclose(np_geodesic_deg(r[""], r["imu_misalignment=5"]), 5.0, atol=1e-3)
+    # the same motion, exactly: its true orientations are the nominal's
+    np.testing.assert_array_equal(
+        outs[""]["orientations"], outs["imu_misalignment=5"]["orientations"]
+    )
+    # a pre-curved arm hangs bent (the rest differs), a stiffer one does not
+    assert np_geodesic_deg(r[""][0], r["precurvature=1.0"][0]).max() > 1.0
+    assert np_geodesic_deg(r[""][0], r["stiffness=1.0"][0]).max() < 0.2
+
+
+def test_reality_env_runs_closed_loop_with_the_env_api(setup):
+    _, env = setup
+    renv = model.RealityEnv(env, "imu_misalignment=3,actuator_latency=100,sensor_latency=50", 1)
+    params = renv.default_params
+    obs, state = renv.reset(jax.random.PRNGKey(1), params)
+    assert obs.shape == (36,) and obs.dtype == jnp.float32
+    step = jax.jit(renv.step)
+    for _ in range(2):
+        action = -0.5 * obs[:4]  # a "policy" that reads its observation
+        obs, state, reward, term, trunc, info = step(jax.random.PRNGKey(2), state, action, params)
+    assert obs.shape == (36,) and reward.shape == () and not bool(term | trunc)
+    for key in ("terminal_obs", "phase", "success", "imu_raw", "obs_true", "executed_action"):
+        assert key in info
+    assert info["imu_raw"].shape == (env.config.task.samples_per_step, 4, 6)
