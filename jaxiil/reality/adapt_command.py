@@ -74,9 +74,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--mapper-gru",
-        default="64",
+        default="32",
         metavar="H[,H...]",
-        help="mapper GRU layer sizes (default 64)",
+        help="mapper GRU layer sizes (default 32)",
     )
     parser.add_argument(
         "--mapper-steps", type=_positive("--mapper-steps"), default=1500, help="mapper updates"
@@ -291,7 +291,8 @@ def run(args: argparse.Namespace) -> int:
             pairs["real"],
             pairs["sim"],
             k_fit,
-            mapper.FitConfig(steps=args.mapper_steps),
+            # few trials: early stopping on a fifth of the training trials, and weight decay
+            mapper.FitConfig(steps=args.mapper_steps, validation_fraction=0.2, weight_decay=1e-2),
             progress=not args.no_progress,
         )
         mapper.save_mapper(mapper_path, spec, mparams, mreport)

@@ -11,6 +11,7 @@ the mapper's parameters are constants of the compiled program (frozen).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,13 +47,15 @@ class MappedEnv:
     def action_size(self) -> int:
         return self.inner.action_size
 
-    @property
+    @functools.cached_property
     def default_params(self) -> Any:
+        # computed once (the reality model re-settles the arm for body effects each time it
+        # is asked); first asked outside any trace by the learner's context
         return self.inner.default_params
 
     def __getattr__(self, name: str) -> Any:
         # rates, sizes and configs of the inner env (control_hz, config, ...) read through
-        if name in ("inner", "spec", "params"):
+        if name in ("inner", "spec", "params", "__dict__"):
             raise AttributeError(name)
         return getattr(self.inner, name)
 

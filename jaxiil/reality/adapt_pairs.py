@@ -31,14 +31,13 @@ from jaxiil.agents.networks import Networks
 SMOOTH_RHO = 0.8  # correlation of the random commands from one control step to the next
 
 
-def _real_rollout(real_env, nets: Networks, actor_params, n_steps: int, use_policy, key):
+def _real_rollout(real_env, params, nets: Networks, actor_params, n_steps: int, use_policy, key):
     """One closed-loop trial of `real_env` (single env; vmapped by the caller).
 
     Returns:
         obs (n_steps + 1, D), actions (n_steps, A), ended_early () bool.
     """
     k_reset, k_run = jax.random.split(key)
-    params = real_env.default_params
     obs0, state0 = real_env.reset(k_reset, params)
     carry0 = nets.zero_state().actor
     a0 = jnp.zeros((nets.act_dim,))
@@ -65,10 +64,9 @@ def _real_rollout(real_env, nets: Networks, actor_params, n_steps: int, use_poli
     return jnp.concatenate([obs0[None], obs]), actions, jnp.any(ended_before)
 
 
-def _sim_replay(sim_env, actions, key):
+def _sim_replay(sim_env, params, actions, key):
     """The same actions open loop in the nominal env from the same reset key."""
     k_reset, k_run = jax.random.split(key)
-    params = sim_env.default_params
     obs0, state0 = sim_env.reset(k_reset, params)
 
     def body(c, inp):
@@ -82,10 +80,14 @@ def _sim_replay(sim_env, actions, key):
     return jnp.concatenate([obs0[None], obs]), jnp.any(ended_before)
 
 
-def _pairs(real_env, sim_env, nets, n_steps, actor_params, keys, use_policy):
+def _pairs(real_env, sim_env, nets, n_steps, env_params, actor_params, keys, use_policy):
+    real_params, sim_params = env_params
+
     def one(k, pol):
-        real, actions, real_end = _real_rollout(real_env, nets, actor_params, n_steps, pol, k)
-        sim, sim_end = _sim_replay(sim_env, actions, k)
+        real, actions, real_end = _real_rollout(
+            real_env, real_params, nets, actor_params, n_steps, pol, k
+        )
+        sim, sim_end = _sim_replay(sim_env, sim_params, actions, k)
         return real, sim, actions, real_end | sim_end
 
     return jax.vmap(one)(keys, use_policy)
@@ -120,7 +122,9 @@ def collect_pairs(
     keys = jax.random.split(key, n_trials)
     n_policy = int(round(policy_fraction * n_trials))
     use_policy = jnp.arange(n_trials) < n_policy
-    # a closure, not static arguments: an env need not be hashable
+    # a closure, not static arguments: an env need not be hashable. The env params are built
+    # here, outside the trace: an env that caches them would otherwise keep tracers
+    env_params = (real_env.default_params, sim_env.default_params)
     pairs = jax.jit(partial(_pairs, real_env, sim_env, nets, n_steps))
     parts: list[tuple] = []
     for start in range(0, n_trials, batch):
@@ -129,10 +133,10 @@ def collect_pairs(
             pad = batch - ks.shape[0]
             ks = jnp.concatenate([ks, keys[:pad]])
             pol = jnp.concatenate([pol, use_policy[:pad]])
-            out = pairs(actor_params, ks, pol)
+            out = pairs(env_params, actor_params, ks, pol)
             out = jax.tree.map(lambda x, p=pad: x[: batch - p], out)
         else:
-            out = pairs(actor_params, ks, pol)
+            out = pairs(env_params, actor_params, ks, pol)
         parts.append(jax.device_get(out))
     real, sim, actions, ended = (np.concatenate(x) for x in zip(*parts, strict=True))
     pol = np.asarray(use_policy)

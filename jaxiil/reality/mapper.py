@@ -185,6 +185,9 @@ class FitConfig:
       batch_size: trials per update (all if fewer).
       learning_rate: Adam step size (cosine-decayed to 10 % over `steps`).
       holdout_fraction: fraction of trials kept out of training, for the reported error.
+      validation_fraction: fraction of the remaining trials set aside for early stopping (the
+        parameters of the checkpoint with the lowest validation MSE are kept; 0: the last).
+      weight_decay: decoupled weight decay (AdamW); paired data are few trials.
       max_grad_norm: global-norm gradient clip.
     """
 
@@ -192,6 +195,8 @@ class FitConfig:
     batch_size: int = 32
     learning_rate: float = 3e-3
     holdout_fraction: float = 0.25
+    validation_fraction: float = 0.0
+    weight_decay: float = 0.0
     max_grad_norm: float = 1.0
 
     def __post_init__(self) -> None:
@@ -201,6 +206,8 @@ class FitConfig:
             raise InputError(
                 f"mapper fit: holdout_fraction must be in (0, 1), got {self.holdout_fraction}"
             )
+        if not 0.0 <= self.validation_fraction < 1.0 or self.weight_decay < 0:
+            raise InputError("mapper fit: validation_fraction in [0, 1), weight_decay >= 0")
         if not self.learning_rate > 0:
             raise InputError(f"mapper fit: learning_rate must be > 0, got {self.learning_rate}")
 
@@ -255,7 +262,8 @@ def fit(
       key: PRNG key (initialisation, split, batches).
 
     Returns:
-      (params, report): report holds the split sizes, the loss curve (every 10 %), and
+      (params, report): report holds the split sizes, the loss curve (every 5 %), the step
+      whose parameters were kept, and
       `train` / `heldout` / `heldout_unmapped` errors (see `errors`).
 
     Raises:
@@ -272,12 +280,21 @@ def fit(
         raise InputError("mapper fit: the paired observations hold non-finite values")
     k_init, k_split, k_batch = jax.random.split(key, 3)
     train_idx, held_idx = split_trials(real.shape[0], cfg.holdout_fraction, k_split)
+    val_idx = train_idx[:0]
+    if cfg.validation_fraction > 0:
+        k_split, k_val = jax.random.split(k_split)
+        fit_pos, val_pos = split_trials(len(train_idx), cfg.validation_fraction, k_val)
+        train_idx, val_idx = train_idx[fit_pos], train_idx[val_pos]
     tm = lambda x: jnp.asarray(np.swapaxes(x, 0, 1))  # noqa: E731 (N, T, D) -> (T, N, D)
     r_train, s_train = tm(real[train_idx]), tm(sim[train_idx])
     r_held, s_held = tm(real[held_idx]), tm(sim[held_idx])
+    r_val, s_val = tm(real[val_idx]), tm(sim[val_idx])
     params = init_params(spec, k_init)
     schedule = optax.cosine_decay_schedule(cfg.learning_rate, cfg.steps, alpha=0.1)
-    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(schedule))
+    tx = optax.chain(
+        optax.clip_by_global_norm(cfg.max_grad_norm),
+        optax.adamw(schedule, weight_decay=cfg.weight_decay),
+    )
     opt = tx.init(params)
     batch = min(cfg.batch_size, len(train_idx))
     n_train = len(train_idx)
@@ -290,28 +307,43 @@ def fit(
         upd, o = tx.update(grads, o, p)
         return (optax.apply_updates(p, upd), o), loss
 
-    # ten chunks (a progress line and a point of the loss curve each); at most two chunk
-    # lengths, so at most two compilations
-    per_chunk = max(1, math.ceil(cfg.steps / 10))
+    # twenty chunks (a progress line, a point of the loss curve and an early-stopping check
+    # each); at most two chunk lengths, so at most two compilations
+    per_chunk = max(1, math.ceil(cfg.steps / 20))
     run_chunk = jax.jit(lambda data, c, ks: jax.lax.scan(partial(update, data), c, ks))
+    val_mse = jax.jit(partial(_mse, spec))
     keys = jax.random.split(k_batch, cfg.steps)
     curve, done, carry = [], 0, (params, opt)
+    best = (float(val_mse(params, r_val, s_val)), 0, params) if len(val_idx) else None
     while done < cfg.steps:
         ks = keys[done : done + per_chunk]
         carry, losses = run_chunk((r_train, s_train), carry, ks)
         done += len(ks)
-        curve.append({"step": done, "train_mse": float(jnp.mean(losses))})
+        point = {"step": done, "train_mse": float(jnp.mean(losses))}
+        if best is not None:
+            point["validation_mse"] = float(val_mse(carry[0], r_val, s_val))
+            if point["validation_mse"] < best[0]:
+                best = (point["validation_mse"], done, carry[0])
+        curve.append(point)
         if progress:
-            print(f"mapper: step {done}/{cfg.steps}, train mse {curve[-1]['train_mse']:.3g}")
-    params = carry[0]
+            extra = f", validation {point['validation_mse']:.3g}" if best is not None else ""
+            print(f"mapper: step {done}/{cfg.steps}, train mse {point['train_mse']:.3g}{extra}")
+    params = carry[0] if best is None else best[2]
     report = {
-        "trials": {"train": int(len(train_idx)), "heldout": int(len(held_idx))},
+        "trials": {
+            "train": int(len(train_idx)),
+            "validation": int(len(val_idx)),
+            "heldout": int(len(held_idx)),
+        },
+        "kept_step": done if best is None else best[1],
         "steps_per_trial": int(real.shape[1]),
         "fit": {
             "steps": cfg.steps,
             "batch_size": batch,
             "learning_rate": cfg.learning_rate,
             "holdout_fraction": cfg.holdout_fraction,
+            "validation_fraction": cfg.validation_fraction,
+            "weight_decay": cfg.weight_decay,
         },
         "curve": curve,
         "train": errors(spec, params, r_train, s_train),

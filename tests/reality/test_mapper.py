@@ -140,5 +140,18 @@ def test_mapper_undoes_a_planted_misalignment_and_delay():
     assert raw > 20.0  # the planted gap is there
     assert held < 0.4 * raw, report
     assert held < 0.75 * delay_only, (held, delay_only)
-    assert report["trials"] == {"train": 36, "heldout": 12}
+    assert report["trials"] == {"train": 36, "validation": 0, "heldout": 12}
     assert report["curve"][-1]["train_mse"] < report["curve"][0]["train_mse"]
+
+
+def test_early_stopping_keeps_the_best_validation_checkpoint():
+    real, sim, _ = planted_pairs(12, 10, 1)
+    spec = mp.MapperSpec(36, (8,))
+    cfg = mp.FitConfig(steps=40, batch_size=4, learning_rate=1e-2, validation_fraction=0.3)
+    _, report = mp.fit(spec, real, sim, jax.random.key(0), cfg)
+    assert report["trials"] == {"train": 6, "validation": 3, "heldout": 3}
+    points = [p for p in report["curve"] if "validation_mse" in p]
+    assert len(points) == 20
+    best = min(points, key=lambda p: p["validation_mse"])
+    # the kept step is the best checkpoint (or 0, the identity, if none beat it)
+    assert report["kept_step"] in (best["step"], 0)
