@@ -118,6 +118,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "coverage comparison and its evolution over training (repeatable)",
     )
     g.add_argument(
+        "--compare-checkpoints",
+        default=None,
+        metavar="WHICH",
+        help="checkpoints of the --compare runs over training: all, last or steps "
+        "(default: as --checkpoints)",
+    )
+    g.add_argument(
         "--no-raster",
         action="store_true",
         help="leave the raster-scan baseline out of the coverage comparison",
@@ -230,7 +237,9 @@ def _from_run(args: argparse.Namespace, grid, out: str):
         raise InputError(
             f"--compare: two runs are named alike ({', '.join(names)}); name them NAME=DIR"
         )
-    steps = {s.name: select_steps(s.steps, args.checkpoints) for s in [main, *others]}
+    steps = {main.name: select_steps(main.steps, args.checkpoints)}
+    for o in others:
+        steps[o.name] = select_steps(o.steps, args.compare_checkpoints or args.checkpoints)
     rr = RunRecords(out, fresh=args.fresh, log=progress)
     shape = main.env().config.object.shape
     base = rr.episodes(main, spec)
