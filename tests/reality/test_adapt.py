@@ -127,3 +127,11 @@ def test_shipped_adapt_configs_validate_and_use_the_real_arm_effects():
         assert cfg.env.name == "reality" and cfg.env.kwargs["base"]["name"] == "blind_grasp"
         fx = effect_set(cfg.env.kwargs["effects"], cfg.env.kwargs["seed"])
         assert fx == effect_set(adapt_command.REAL_ARM_EFFECTS, 0)
+
+
+def test_gap_adapt_through_the_jaxiil_command(tmp_path, capsys):
+    from jaxiil.cli import main
+
+    assert main(["gap", "adapt", "--run", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "does not exist" in err
