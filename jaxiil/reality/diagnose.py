@@ -148,7 +148,9 @@ def where_breakdown(trials: TrialSet, sim_obs: np.ndarray, contact: np.ndarray) 
     # low vs high frequency: a 1 s moving average of the error rotation vector vs the rest
     win = max(1, int(round(1.0 / trials.cfg.task.control_dt)))
     kernel = np.ones(win) / win
-    low = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="same"), 1, err)
+    # a centred average, renormalised at the trial's ends (a constant is all low frequency)
+    norm = np.convolve(np.ones(err.shape[1]), kernel, mode="same")
+    low = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="same") / norm, 1, err)
     high = err - low
     m4 = mask[..., None]
 

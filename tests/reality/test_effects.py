@@ -94,3 +94,16 @@ def test_scalar_round_trip_through_with_scalar():
             value, rel=1e-4
         )
     assert math.isclose(ep.scalar_of(ep.nominal_effects(), "stiffness"), 0.0)
+
+
+def test_the_shipped_effects_file_loads():
+    from pathlib import Path
+
+    from jaxiil.reality.effects import effects_from_yaml
+
+    path = Path(__file__).resolve().parents[2] / "experiments/configs/reality_effects.yaml"
+    e = effects_from_yaml(path)
+    assert set(e.active()) == set(NAMES)
+    for name, value in e.magnitudes.items():
+        lo, hi = SPECS[name].plausible
+        assert lo <= value <= hi
