@@ -146,7 +146,8 @@ def where_breakdown(trials: TrialSet, sim_obs: np.ndarray, contact: np.ndarray) 
     a[:, 0, 2:] = 0.0
     base_moving = np.abs(a[..., 2:]).max(axis=-1) > 0.2
     # low vs high frequency: a 1 s moving average of the error rotation vector vs the rest
-    win = max(1, int(round(1.0 / trials.cfg.task.control_dt)))
+    # (no longer than the trial: np.convolve's "same" output has the longer input's length)
+    win = min(max(1, int(round(1.0 / trials.cfg.task.control_dt))), err.shape[1])
     kernel = np.ones(win) / win
     # a centred average, renormalised at the trial's ends (a constant is all low frequency)
     norm = np.convolve(np.ones(err.shape[1]), kernel, mode="same")

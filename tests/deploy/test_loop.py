@@ -1,10 +1,13 @@
 """Whole dry-run trials: emulated IMUs + emulated servos + dry-run base + a random policy."""
 
+import json
+import shutil
 import threading
 
 import numpy as np
 import pytest
 
+from jaxiil.cli import main
 from jaxiil.deploy.base import DryRunBase
 from jaxiil.deploy.config import load_config
 from jaxiil.deploy.loop import run_trial
@@ -50,6 +53,26 @@ def test_dry_run_trial_writes_a_valid_trial_log(rig):
     assert trial["imu_raw"].shape[1:] == (4, 6) and len(trial["imu_t"]) > 40
     assert trial["imu_t"][0] < 0  # calibration frames come before t = 0
     assert trial["meta"]["stats"]["crc"] == 0
+
+
+def test_dry_run_trial_logs_are_read_by_the_gap_diagnosis(rig):
+    """The robot's logs feed `jaxiil gap diagnose` as they are (issue 7 / issue 6 contract)."""
+    cfg, policy, imu, bus, tmp = rig
+    logs = tmp / "logs"
+    logs.mkdir()
+    result = run_trial(cfg, policy, logs / "trial_0.npz", base=DryRunBase())
+    assert result.completed
+    # the diagnosis fits on some trials and scores on the others: a second, identical trial
+    shutil.copy(result.trial_path, logs / "trial_1.npz")
+    out = tmp / "report"
+    code = main(
+        ["gap", "diagnose", "--logs", str(logs), "--out", str(out), "--effects", "imu_misalignment"]
+    )
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    assert np.isfinite(report["gap_nominal_deg"]) and report["gap_nominal_deg"] >= 0.0
+    assert [r["effect"] for r in report["ranking"]] == ["imu_misalignment"]
+    assert (out / "report.md").exists()
 
 
 def _after(condition_wait, action):
