@@ -46,14 +46,15 @@ from jaxiil.reality.replay import Simulator, TrialSet
 
 # non-zero sweep values of the simulated effects, CLI units (0, the nominal, is always in)
 GRIDS: dict[str, tuple[float, ...]] = {
-    "tendon_friction": (0.1, 0.2, 0.35),
-    "tendon_slack": (1.5, 3.0, 5.0),
-    "actuator_latency": (50.0, 100.0, 160.0),
-    "base_lag": (0.25, 0.5, 0.85),
-    "stiffness": (-0.35, 0.3, 0.65),
-    "damping": (-0.6, 1.0, 2.2),
-    "precurvature": (-1.5, -0.6, 0.6, 1.5),  # signed, along the estimated direction
-    "imu_mass": (2.5, 5.0, 8.5),
+    # each spans its plausible range and a little beyond (docs/reality.md)
+    "tendon_friction": (0.08, 0.16, 0.24, 0.35),
+    "tendon_slack": (1.2, 2.5, 3.8, 5.5),
+    "actuator_latency": (40.0, 80.0, 120.0, 165.0),
+    "base_lag": (0.2, 0.4, 0.6, 0.9),
+    "stiffness": (-0.45, -0.2, 0.2, 0.4, 0.65),
+    "damping": (-0.7, -0.35, 0.7, 1.4, 2.3),
+    "precurvature": (-1.6, -1.0, -0.4, 0.4, 1.0, 1.6),  # signed, along the estimated direction
+    "imu_mass": (2.0, 4.0, 6.0, 9.0),
 }
 LATENCY_GRID_MS = tuple(float(v) for v in np.arange(0.0, 401.0, 10.0))
 MIN_GAIN = 0.1  # a combination grows only when the held-out gap falls by 10 % more
