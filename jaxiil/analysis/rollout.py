@@ -231,7 +231,7 @@ def rollout(
     chunk: int = 64,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Roll `policy` out in every episode of `placements`, `chunk` episodes per device call.
+    """Roll `policy` out in every episode of `placements`, at most `chunk` per device call.
 
     Returns:
       numpy arrays with a leading episode axis E (see `_episode`).
@@ -241,10 +241,11 @@ def rollout(
         raise InputError(f"chunk must be >= 1, got {chunk}")
     fn = _compiled(env, policy, n_steps)
     e = placements.n
-    chunk = min(chunk, e)
+    # equal chunks of at most `chunk` (72 episodes: 2 x 36, not 64 + 8 padded to 64)
+    chunk = -(-e // -(-e // chunk))
     parts = []
     for start in range(0, e, chunk):
-        idx = np.arange(start, start + chunk) % e  # the last chunk padded with repeats
+        idx = np.arange(start, start + chunk) % e  # a short last chunk padded with repeats
         sub = jax.tree.map(lambda a, i=idx: a[i], placements)
         out = jax.device_get(fn(policy_params, sub))
         n_real = min(chunk, e - start)
