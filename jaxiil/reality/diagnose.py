@@ -209,7 +209,7 @@ class Diagnosis:
         sim: Simulator,
         train: list[int],
         test: list[int],
-        grad_steps: int = 1,
+        grad_steps: int = 0,
         candidates: tuple[str, ...] = NAMES,
         progress=None,
     ):
@@ -611,7 +611,7 @@ def _bootstrap_mean_std(values: np.ndarray, reps: int = BOOTSTRAP) -> float:
 def diagnose(
     trials: TrialSet,
     sim: Simulator | None = None,
-    grad_steps: int = 1,
+    grad_steps: int = 0,
     candidates: tuple[str, ...] = NAMES,
     progress=None,
 ) -> tuple[dict, dict]:

@@ -64,7 +64,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--logs", required=True, help="folder of trial logs (*.npz)")
     p.add_argument("--out", required=True, help="folder for report.json, report.md, figures")
     p.add_argument("--effects", default=None, help="candidate effects, comma separated (all)")
-    p.add_argument("--grad-steps", type=int, default=1, help="gradient steps per fit (default 1)")
+    p.add_argument(
+        "--grad-steps",
+        type=int,
+        default=0,
+        help="gradient steps through the simulator on the two best simulated candidates after "
+        "their sweeps (default 0: the reverse pass compiles for minutes on a CPU)",
+    )
     p.set_defaults(_gap=_diagnose)
 
     p = sub.add_parser(
@@ -78,7 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--pairs", type=int, default=3, help="pair draws (default 3)")
     p.add_argument("--trials", type=int, default=6, help="trials per draw (default 6)")
     p.add_argument("--seed", type=int, default=0, help="seed of the draws")
-    p.add_argument("--grad-steps", type=int, default=1, help="gradient steps per fit")
+    p.add_argument("--grad-steps", type=int, default=0, help="as for diagnose (default 0)")
     p.add_argument("--out", required=True, help="folder for selfcheck.json and selfcheck.md")
     p.set_defaults(_gap=_selfcheck)
 

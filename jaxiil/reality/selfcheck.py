@@ -54,7 +54,7 @@ def run_selfcheck(
     pairs: int = 3,
     n_trials: int = 6,
     seed: int = 0,
-    grad_steps: int = 1,
+    grad_steps: int = 0,
     progress=None,
 ) -> dict:
     """Run the self-check and write selfcheck.json / selfcheck.md into `out`.
