@@ -201,8 +201,10 @@ def _markdown(report: dict[str, Any]) -> str:
     mrep = report["mapper"]
     held, raw = mrep["heldout"], mrep["heldout_unmapped"]
     lines += [
-        f"Trained on {mrep['trials']['train']} paired trials, held out {mrep['trials']['heldout']}"
-        f" ({mrep['steps_per_trial']} observations each; {report['pairs']['dropped']} trials "
+        f"Trained on {mrep['trials']['train']} paired trials "
+        f"({mrep['trials'].get('validation', 0)} more for early stopping; kept the parameters "
+        f"after update {mrep.get('kept_step', 'n/a')}), held out {mrep['trials']['heldout']} "
+        f"({mrep['steps_per_trial']} observations each; {report['pairs']['dropped']} trials "
         "dropped for a blow-up).",
         "",
         "| held-out error vs the nominal simulation | mean geodesic (deg) | per sensor (deg) "
@@ -218,7 +220,13 @@ def _markdown(report: dict[str, Any]) -> str:
         f"`{report['command']}`",
         "",
         f"Device: {report['device']}; wall time {report['wall_s']:.0f} s "
-        f"({', '.join(f'{k} {v:.0f} s' for k, v in report['timings_s'].items())}).",
+        f"({', '.join(f'{k} {v:.0f} s' for k, v in report['timings_s'].items())})"
+        + (
+            f"; reused from an earlier invocation (not timed here): {', '.join(report['reused'])}"
+            if report.get("reused")
+            else ""
+        )
+        + ".",
         "",
     ]
     return "\n".join(lines)
@@ -244,6 +252,7 @@ def run(args: argparse.Namespace) -> int:
 
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
+    reused: list[str] = []  # steps done by an earlier invocation (--resume): not in the timings
     run_dir, out = Path(args.run), Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     src_cfg, stage, learner, _, step = finetune.restore_learner(run_dir, args.stage)
@@ -264,6 +273,7 @@ def run(args: argparse.Namespace) -> int:
         with np.load(pairs_path) as data:
             pairs = {k: data[k] for k in data.files}
         pairs["dropped"] = int(pairs["dropped"])
+        reused.append("pairs")
         _say(args, f"reusing {pairs_path}")
     else:
         n_steps = adapt_measure.episode_steps(sim_env)
@@ -282,6 +292,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume and mapper_path.is_file():
         spec, mparams, header = mapper.load_mapper(mapper_path)
         mreport = header["report"]
+        reused.append("mapper")
         _say(args, f"reusing {mapper_path}")
     else:
         spec = mapper.MapperSpec(sim_env.observation_size, gru)
@@ -315,6 +326,7 @@ def run(args: argparse.Namespace) -> int:
     loop = {"iters": args.finetune_iters, "warmup_iters": 1, "eval_every": 0}
     if args.finetune_envs:
         loop["num_envs"] = args.finetune_envs
+    ft_was_done = (out / finetune.FINETUNE_STAGE_DIR / "complete.json").is_file()
     _say(args, f"fine-tuning {args.finetune_iters} iterations in the mapped reality model")
     ft = finetune.finetune(
         run_dir,
@@ -326,8 +338,10 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     timings["finetune"] = time.perf_counter() - t
+    if args.resume and ft_was_done:
+        reused.append("finetune")
     ft_actor = ft["state"].learner.actor_params
-    mapped_env = make_env("reality", mapped_section)
+    mapped_env = make_env("reality", {k: v for k, v in mapped_section.items() if k != "name"})
 
     # 4. a policy trained with the effects in its simulator -----------------------------------
     t = time.perf_counter()
@@ -416,6 +430,7 @@ def run(args: argparse.Namespace) -> int:
         "device": f"{dev.platform} {getattr(dev, 'device_kind', '')}, {os.cpu_count()} cores "
         f"visible, {platform.node()}",
         "timings_s": timings,
+        "reused": reused,
         "wall_s": time.perf_counter() - t_start,
     }
     checkpoint.write_json_atomic(out / "adapt.json", _jsonable(report))

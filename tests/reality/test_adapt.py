@@ -100,11 +100,13 @@ def test_report_table_renders_every_row():
         "mapper": {"trials": {"train": 3, "heldout": 1}, "steps_per_trial": 5, "heldout": errs,
                    "heldout_unmapped": {**errs, "geodesic_deg": 20.0}},
         "command": "jaxiil gap adapt", "device": "cpu", "wall_s": 1.0, "timings_s": {"a": 1.0},
+        "reused": ["pairs"],
     }  # fmt: skip
     text = adapt_command._markdown(report)
     assert "| a | e | raw IMU | 25.0 % | 10.0 % – 50.0 % | 50.0 % | 0.300 | 1.50 | 8 |" in text
     assert "not measured: n" in text and "91.4 %" in text and "71.1 %" in text
     assert "| raw reality-model observations | 20.00 |" in text
+    assert "reused from an earlier invocation (not timed here): pairs." in text
 
 
 def test_module_entry_point_exits_2_with_one_line(tmp_path, capsys):
