@@ -60,7 +60,7 @@ LATENCY_GRID_MS = tuple(float(v) for v in np.arange(0.0, 401.0, 10.0))
 MIN_GAIN = 0.1  # a combination grows only when the held-out gap falls by 10 % more
 MAX_COMBINED = 3
 POOL_GAIN = 0.05  # a candidate for the combination explains at least 5 % of the gap alone
-REFINE_TOP = 2  # gradient steps on this many best-ranked candidates
+REFINE_TOP = 2  # a finer sweep (and gradient steps) on this many best-ranked candidates
 BOOTSTRAP = 200
 
 
@@ -437,6 +437,48 @@ class Diagnosis:
             "span": float(grid[-1] - grid[0]),
         }
 
+    def refine_locally(self, fit: Fit) -> Fit:
+        """A second, finer sweep of a simulated effect around its fitted value.
+
+        Three points a third of the way to the coarse grid's neighbours, a parabola through
+        them, and the best of the parabola's vertex and the three points by the replayed train
+        loss (the coarse parabola is only as good as the loss is quadratic over the grid).
+        """
+        name = fit.effect
+        if not SPECS[name].simulated or fit.base_dir is None:
+            return fit
+        lo, hi = SPECS[name].allowed
+        if name == "precurvature":
+            lo = -hi
+        v = fit.signed
+        delta = fit.span / 12.0
+        points = np.clip(np.array([v - delta, v, v + delta]), lo, hi)
+        points = np.array(sorted(set(points.tolist())))
+        params = [with_scalar(fit.base_dir, name, p) for p in points]
+        jobs = [(i, p) for p in params for i in self.train]
+        res = self.sim.run([(i, physics_only(p)) for i, p in jobs])
+        obs = self.sensed([p for _, p in jobs], res)
+        obs = obs.reshape(len(points), len(self.train), *obs.shape[1:])
+        per = np.stack([self.train_losses(o, self.train) for o in obs])
+        mean = per.mean(axis=1)
+        vertex = float(np.clip(_refine(points, mean), lo, hi)) if len(points) == 3 else v
+        best = float(points[int(np.argmin(mean))])
+        extra = dict(base_dir=fit.base_dir, curvature=fit.curvature, span=fit.span)
+
+        def finish(value):
+            p = with_scalar(fit.base_dir, name, value)
+            self.sim.run([(i, physics_only(p)) for i in self.train + self.test])
+            shown = abs(value) if name == "precurvature" else value
+            return self._finish(
+                name, shown, p, "sweep + parabola + local sweep", fit.samples, None,
+                signed=value, **extra,
+            )  # fmt: skip
+
+        out = finish(vertex)
+        if out.train_loss > mean.min():
+            out = finish(best)
+        return out
+
     def refine_by_gradient(self, fit: Fit) -> Fit:
         """Gradient steps through the simulator on a simulated, differentiable effect's fit.
 
@@ -548,14 +590,15 @@ def physics_only(fx: EffectParams) -> EffectParams:
 
 
 def _refine(grid: np.ndarray, loss: np.ndarray) -> float:
-    """The vertex of the parabola through the best grid point and its neighbours."""
-    j = int(np.argmin(loss))
-    if j == 0 or j == len(grid) - 1:
-        return float(grid[j])
+    """The vertex of the parabola through the best grid point and its neighbours (the three
+    end points when the best is at an end), kept inside those three points."""
+    if len(grid) < 3:
+        return float(grid[int(np.argmin(loss))])
+    j = int(np.clip(np.argmin(loss), 1, len(grid) - 2))
     x, y = grid[j - 1 : j + 2], loss[j - 1 : j + 2]
     a, b, _ = np.polyfit(x, y, 2)
     if a <= 0:
-        return float(grid[j])
+        return float(grid[int(np.argmin(loss))])
     return float(np.clip(-b / (2 * a), x[0], x[2]))
 
 
@@ -639,7 +682,10 @@ def diagnose(
     gap_nominal = float(per_trial_nom.mean())
     fits = sorted(diag.fit_many(candidates, nominal), key=lambda f: f.gap_after_deg)
     # gradient steps on the best-ranked candidates the simulator can differentiate
-    fits = [diag.refine_by_gradient(f) if i < REFINE_TOP else f for i, f in enumerate(fits)]
+    fits = [
+        diag.refine_by_gradient(diag.refine_locally(f)) if i < REFINE_TOP else f
+        for i, f in enumerate(fits)
+    ]
     fits.sort(key=lambda f: f.gap_after_deg)
     ranking = [_fit_record(f, gap_nominal) for f in fits]
     # greedy combination, among the effects that explain some of the gap alone
@@ -652,7 +698,8 @@ def diagnose(
         while len(selected) < MAX_COMBINED and pool:
             progress(f"combine {'+'.join(f.effect for f in selected)} with {', '.join(pool[:2])}")
             tries = diag.fit_many(pool[:2], current)
-            best = diag.refine_by_gradient(min(tries, key=lambda f: f.gap_after_deg))
+            best = min(tries, key=lambda f: f.gap_after_deg)
+            best = diag.refine_by_gradient(diag.refine_locally(best))
             if best.gap_after_deg >= (1 - MIN_GAIN) * current_gap:
                 break
             selected.append(best)

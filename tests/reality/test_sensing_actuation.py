@@ -1,5 +1,6 @@
 """Sensing and actuation effects on synthetic streams, against analytic answers (no physics)."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -21,9 +22,16 @@ def _spin_stream(k=6, rate=0.8):
     return np.eye(3)[None].repeat(4, 0), raw, ori, rate
 
 
+_SENSE = jax.jit(
+    lambda p, r0, raw, ori: sensing.sense_sequence(
+        p, r0, raw, ori, DT / S, sensing.history_length(DT, S)
+    )
+)  # one compilation for every test here (the streams share their shapes)
+
+
 def _sensed(p, r0, raw, ori):
-    h = sensing.history_length(DT, S)
-    out = sensing.sense_sequence(p, jnp.asarray(r0), jnp.asarray(raw), jnp.asarray(ori), DT / S, h)
+    out = _SENSE(p, jnp.asarray(r0, jnp.float32), jnp.asarray(raw, jnp.float32),
+                 jnp.asarray(ori, jnp.float32))  # fmt: skip
     return np.asarray(out, np.float64)
 
 
@@ -53,7 +61,7 @@ def test_latency_shifts_the_stream_by_the_stated_time(latency_ms):
 
 
 def test_filter_at_rest_without_bias_keeps_the_orientation_and_a_bias_drifts_yaw():
-    k = 10
+    k = 6
     r0 = rotations.np_axis_angle(np.array([1.0, 0.0, 0.0]), np.full(4, 0.3))
     ori = np.broadcast_to(r0, (k, S, 4, 3, 3))
     raw = np.zeros((k, S, 4, 6))
