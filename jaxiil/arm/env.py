@@ -388,23 +388,15 @@ class BlindGraspEnv:
                 c.tendon_sigma, spool - c.spool, params.tendon_friction_length
             )
             with jax.named_scope("tendons"):
-                lengths = tendons.path_lengths(
+                tension, f, tq = tendons.drive(
                     mid,
                     params.tendon_offsets,
                     params.tendon_anchors,
                     pose.position,
                     params.base_directors,
-                )
-                tension = tendons.tension(
-                    lengths, params.tendon_rest_length, spool, state.drawn.tendon_stiffness
-                )
-                f, tq = tendons.all_tendon_loads(
-                    mid,
-                    params.tendon_offsets,
-                    params.tendon_anchors,
-                    pose.position,
-                    params.base_directors,
-                    tension,
+                    params.tendon_rest_length,
+                    spool,
+                    state.drawn.tendon_stiffness,
                     params.tendon_friction * sigma,
                 )
             with jax.named_scope("ground"):

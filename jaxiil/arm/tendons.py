@@ -205,6 +205,60 @@ def all_tendon_loads(
     return forces, torques
 
 
+def drive(
+    state: RodState,
+    offsets: jax.Array,
+    anchors: jax.Array,
+    base_position: jax.Array,
+    base_directors: jax.Array,
+    rest_length: jax.Array,
+    spool: jax.Array,
+    stiffness: jax.Array,
+    capstan: jax.Array | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Both tendons at once: their tensions and the loads they put on the rod.
+
+    The same as `path_lengths` -> `tension` -> `all_tendon_loads`, computed on one set of
+    segments for both tendons (a tendon axis beside the element axis), which is what the env
+    runs every substep: the separate functions recompute the points and segment norms.
+
+    Args:
+      state: the rod (single), at the configuration the loads are evaluated on.
+      offsets: (2, 3, n) material offsets; anchors: (2, 3) anchor offsets in the base frame.
+      base_position: (3,); base_directors: (3, 3).
+      rest_length: (2,) natural lengths ell_0, m; spool: (2,) reeled-in lengths delta, m.
+      stiffness: tendon stiffness k, () or (2,), N/m.
+      capstan: (2,) mu * sigma per tendon (channel friction), or None for frictionless.
+    Returns:
+      (tensions at the servo end (2,) N, element forces (3, n), element torques (3, n)).
+    """
+    q = state.Q[:, :, None, :]  # (3, 3, 1, n): broadcast over the tendon axis
+    r = jnp.transpose(offsets, (1, 0, 2))  # (3, 2, n)
+    arm = rm.matTvec(q, r)  # p_j - c_j, world, (3, 2, n)
+    centres = 0.5 * (state.x[:, 1:] + state.x[:, :-1])
+    points = centres[:, None, :] + arm
+    # spool exits: base + Q_base^T r_anchor, (3, 2)
+    exits = base_position[:, None] + sum(
+        base_directors[i][:, None] * anchors[:, i][None, :] for i in range(3)
+    )
+    chain = jnp.concatenate([exits[:, :, None], points], axis=2)  # (3, 2, n + 1)
+    seg = chain[:, :, 1:] - chain[:, :, :-1]
+    seg_len = rm.norm(seg)  # (2, n); never zero (distinct elements)
+    tension_value = tension(jnp.sum(seg_len, axis=-1), rest_length, spool, stiffness)
+    u = seg / seg_len
+    t_seg = tension_value[:, None]
+    if capstan is not None:
+        du = u[:, :, 1:] - u[:, :, :-1]
+        turn = jnp.sqrt(jnp.sum(du * du, axis=0) + _TURN_EPS2) - jnp.sqrt(_TURN_EPS2)
+        wrap = jnp.concatenate([jnp.zeros_like(turn[:, :1]), jnp.cumsum(turn, axis=-1)], axis=-1)
+        t_seg = t_seg * jnp.exp(-capstan[:, None] * wrap)
+    pull = t_seg * u
+    leaving = jnp.concatenate([pull[:, :, 1:], jnp.zeros_like(pull[:, :, :1])], axis=2)
+    forces = leaving - pull
+    torques = rm.cross(arm, forces)
+    return tension_value, jnp.sum(forces, axis=1), jnp.sum(torques, axis=1)
+
+
 def path_lengths(
     state: RodState,
     offsets: jax.Array,

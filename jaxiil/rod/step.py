@@ -289,20 +289,26 @@ def advance_coupled(
             new = _stage(integrator.kinematic_half, rod, tau)
             return new if pose is None else hold(new, pose)
 
-    def one(mid, aux):
-        scene, aux = couple(mid, aux)
-        kicked, info = _kick(scene, mid, scene.base)
-        aux, pose_next, pose_end = react(aux, kicked, info)
-        return scene, kicked, aux, pose_next, pose_end
-
+    # the loop's carry boundary sits between `couple` and the kick: the scene's loads are
+    # then materialised once as loop state, where otherwise XLA:CPU fuses the caller's load
+    # computation into each of the kick's consumers and recomputes it there (the staging
+    # `_stage` does for the rod's own forces is lost under vmap, which turns its cond into a
+    # select). Measured on the blind-grasp env: about a third of its step time.
     def body(carry, _):
-        mid, aux = carry
-        _, kicked, aux, pose_next, _ = one(mid, aux)
-        return (drift(kicked, dt, pose_next), aux), None
+        mid, scene, aux = carry
+        kicked, info = _kick(scene, mid, scene.base)
+        aux, pose_next, _ = react(aux, kicked, info)
+        mid = drift(kicked, dt, pose_next)
+        scene, aux = couple(mid, aux)
+        return (mid, scene, aux), None
 
     mid = drift(state, 0.5 * dt, base_mid)
-    (mid, aux), _ = jax.lax.scan(jax.checkpoint(body), (mid, aux), None, length=n_substeps - 1)
-    scene, kicked, aux, _, pose_end = one(mid, aux)
+    scene, aux = couple(mid, aux)
+    (mid, scene, aux), _ = jax.lax.scan(
+        jax.checkpoint(body), (mid, scene, aux), None, length=n_substeps - 1
+    )
+    kicked, info = _kick(scene, mid, scene.base)
+    aux, _, pose_end = react(aux, kicked, info)
     new = drift(kicked, 0.5 * dt, pose_end)
     new = new.replace(t=state.t + n_substeps * dt, Q=rm.reorthonormalize(new.Q))
     return _freeze_if_bad(scene, state, new), aux

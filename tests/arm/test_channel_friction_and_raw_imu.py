@@ -134,3 +134,22 @@ def test_channel_friction_lessens_the_pull_and_holds_the_bend_on_release(raw_env
     assert released[1] > 1.3 * released[0]
     assert float(state.tendon_sigma[1, 0]) == -1.0
     assert np.all(np.abs(np.asarray(state.tendon_sigma[1])) <= 1.0)
+
+
+def test_both_tendons_at_once_equal_the_separate_functions(raw_env):
+    """`tendons.drive` (the env's fused path) against the separately tested functions."""
+    env, vreset, _ = raw_env
+    p = env.default_params
+    _, state = jax.jit(env.reset)(jax.random.key(3), p)
+    rod_state = state.rod.replace(x=state.rod.x.at[0].add(0.01 * state.rod.x[2]))  # bent a bit
+    spool = jnp.array([0.03, 0.01])
+    capstan = jnp.array([0.3, -0.2])
+    args = (p.tendon_offsets, p.tendon_anchors, p.base_start, p.base_directors)
+    lengths = tendons.path_lengths(rod_state, *args)
+    tension = tendons.tension(lengths, p.tendon_rest_length, spool, 1e4)
+    f, t = tendons.all_tendon_loads(rod_state, *args, tension, capstan)
+    t2, f2, tq2 = tendons.drive(rod_state, *args, p.tendon_rest_length, spool, 1e4, capstan)
+    assert float(jnp.min(tension)) > 0.0  # both taut: the loads are not trivially zero
+    np.testing.assert_allclose(t2, tension, rtol=1e-5)
+    np.testing.assert_allclose(f2, f, atol=1e-5 * float(jnp.max(jnp.abs(f))))
+    np.testing.assert_allclose(tq2, t, atol=1e-5 * float(jnp.max(jnp.abs(t))))
