@@ -45,7 +45,21 @@ def curves(run: Path) -> dict:
     rows = _stage_rows(run, "iil")
     ended = [r for r in rows if _num(r, "episodes") > 0]
     evals = [r for r in rows if r.get("eval_episodes") not in ("", None)]
-    complete = json.loads((run / "iil" / "complete.json").read_text())
+    done = run / "iil" / "complete.json"
+    # a stopped run has no complete.json: its last evaluation in training stands in, marked
+    final = (
+        json.loads(done.read_text())["final_eval"]
+        if done.is_file()
+        else {
+            k: v[-1] if v else float("nan")
+            for k, v in {
+                "return": [_num(r, "eval_return") for r in evals],
+                "coverage": [_num(r, "eval_coverage") for r in evals],
+                "encounter": [_num(r, "eval_encounter") for r in evals],
+                "success": [_num(r, "eval_success") for r in evals],
+            }.items()
+        }
+    )
     return {
         "exploration_env_steps": offset,
         "train": {
@@ -61,7 +75,8 @@ def curves(run: Path) -> dict:
             "encounter": [_num(r, "eval_encounter") for r in evals],
             "success": [_num(r, "eval_success") for r in evals],
         },
-        "final_eval": complete["final_eval"],
+        "final_eval": final,
+        "complete": done.is_file(),
         "total_env_steps": offset + _num(rows[-1], "env_steps"),
         "wall_s": (_num(explo[-1], "wall_s") if explo else 0.0) + _num(rows[-1], "wall_s"),
     }
@@ -130,15 +145,16 @@ def main(argv: list[str] | None = None) -> int:
         json.dump(to_json(dict(by_name)), f, indent=1)
     print(
         "| policy | runs | env steps | wall (min) | final eval return | coverage | "
-        "P(encounter) | success |"
+        "P(encounter) | success | complete |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, runs in by_name.items():
         fe = {k: np.mean([r["final_eval"][k] for r in runs]) for k in runs[0]["final_eval"]}
         print(
             f"| {name} | {len(runs)} | {runs[0]['total_env_steps']:.0f} | "
             f"{np.mean([r['wall_s'] for r in runs]) / 60:.1f} | {fe['return']:.2f} | "
-            f"{fe['coverage']:.3f} | {fe['encounter']:.3f} | {fe['success']:.3f} |"
+            f"{fe['coverage']:.3f} | {fe['encounter']:.3f} | {fe['success']:.3f} | "
+            f"{all(r['complete'] for r in runs)} |"
         )
     return 0
 
