@@ -82,8 +82,9 @@ def test_watchdog_runs_safe_stop_once_on_a_failing_check():
 
 def test_watchdog_turns_ctrl_c_into_a_trip():
     calls = []
+    before = signal.getsignal(signal.SIGINT)  # default, or SIG_IGN under a background shell
     with Watchdog(actions=[lambda: calls.append("release")]) as wd:
         os.kill(os.getpid(), signal.SIGINT)
         assert wd.safe.wait(10.0)
     assert wd.reason == "interrupted (Ctrl-C)" and calls == ["release"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
