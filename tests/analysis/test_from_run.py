@@ -155,9 +155,15 @@ def test_eval_and_analyze_run_end_to_end(tiny_run, tmp_path, capsys):
         "--out",
         str(out),
     ]
-    code = cli.main(["eval", *common, "--objects", "--sizes", "0.03", "--masses", "--no-raster"])
+    # the same run again as a --compare run: same policy, same placements, so the same coverage
+    compare = ["--compare", f"RNN={tiny_run}", "--compare-checkpoints", "last", "--no-raster"]
+    code = cli.main(["eval", *common, "--objects", "--sizes", "0.03", "--masses", *compare])
     assert code == 0, capsys.readouterr().err
     metrics = json.loads((out / "metrics.json").read_text())
+    cov = metrics["eval"]["coverage"]
+    assert set(cov) == {"IIP", "RNN"} and cov["IIP"] == cov["RNN"]
+    over = metrics["eval"]["coverage_over_training"]
+    assert [r["step"] for r in over["RNN"]] == [3] and len(over["IIP"]) == 2
     conds = metrics["eval"]["conditions"]
     assert set(conds) == {"IIP / cylinder", "IIP / cylinder r=0.03 m"}
     n_main = conds["IIP / cylinder"]["n_episodes"]
@@ -165,7 +171,8 @@ def test_eval_and_analyze_run_end_to_end(tiny_run, tmp_path, capsys):
     assert conds["IIP / cylinder r=0.03 m"]["meta"]["object_radius"] == pytest.approx(0.03)
     assert (out / "success_maps.png").is_file() and (out / "report.md").is_file()
     saved = sorted(p.name for p in (out / "records").iterdir())
-    assert len(saved) == 2 + 2  # two conditions, and the two kept checkpoints
+    # two conditions and the two kept checkpoints; the compare run's main set and last checkpoint
+    assert len(saved) == 2 + 2 + 2
     before = {p.name: p.stat().st_mtime_ns for p in (out / "records").iterdir()}
     capsys.readouterr()
     code = cli.main(["analyze", *common])
