@@ -6,7 +6,7 @@
 # Each record set is saved under the folder's records/ and reused by the next command.
 # Usage: experiments/scripts/eval_cpu.sh [SEED]
 #   GRID="6 6" SEEDS=2 OTHER_SEEDS=1: placements (the docs/results.md numbers used these);
-#   COMPARE_CKPTS=50,100,146: the ablations' checkpoints over training.
+#   COMPARE_CKPTS=all: the ablations' checkpoints over training.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RUNS=${RUNS:-/work/runs}
@@ -16,7 +16,7 @@ seed=${1:-0}
 GRID=${GRID:-"6 6"}
 SEEDS=${SEEDS:-2}
 OTHER_SEEDS=${OTHER_SEEDS:-1}
-COMPARE_CKPTS=${COMPARE_CKPTS:-50,100,146}
+COMPARE_CKPTS=${COMPARE_CKPTS:-all}
 out="$RUNS/cpu_results-seed${seed}"
 run() { nice -n 10 taskset -c "$CORE" "$JAXIIL" "$@"; }
 # shellcheck disable=SC2086
