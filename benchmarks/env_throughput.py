@@ -75,22 +75,16 @@ def _parts(env, params, substeps, samples):
 
     def tendon_part(state):
         def body(acc, _):
-            mid = state.rod  # the env evaluates them on the rod's midpoint configuration
-            lengths = tendons.path_lengths(
-                mid,
+            # what the env runs each substep, on the rod's midpoint configuration
+            _, f, t = tendons.drive(
+                state.rod,
                 params.tendon_offsets,
                 params.tendon_anchors,
                 params.base_start,
                 params.base_directors,
-            )
-            tension = tendons.tension(lengths, params.tendon_rest_length, acc[:2], 1e4)
-            f, t = tendons.all_tendon_loads(
-                mid,
-                params.tendon_offsets,
-                params.tendon_anchors,
-                params.base_start,
-                params.base_directors,
-                tension,
+                params.tendon_rest_length,
+                acc[:2],
+                1e4,
                 params.tendon_friction * acc[:2],
             )
             return acc + 1e-9 * (jnp.sum(f) + jnp.sum(t)), None

@@ -365,8 +365,10 @@ class BlindGraspEnv:
         pose; the rod kicks; (react) object velocity from the rod's reaction and the ground ->
         object pose -> running sums -> the base's PID for the next substep.
 
-        Returns (couple, react, pose_mid(base, base_next)) for a chunk of substeps; the carried
-        `_Coupled` holds the base at the substep's start and the PID's output for it.
+        Returns (couple, react, pose_mid, first): the two hooks of `rod.advance_coupled`, the
+        clamp's midpoint pose from (base, PID output), and the PID output for a chunk's first
+        substep. The carried `_Coupled` holds the base at the substep's start and the PID's
+        output for it.
         """
         dt = self.dt
         half = 0.5 * dt
