@@ -430,7 +430,9 @@ class BlindGraspEnv:
             b_new = c.base_next
             # the kick set the velocities of the whole substep (position Verlet)
             v_rel = kicked.v[:, -1] - b_new.velocity
-            f_obj = rm.norm(info.contact_forces)
+            # safe_norm: no contact is a zero force, where the plain norm's gradient is NaN
+            # (and NaN times zero poisons every gradient through the rollout)
+            f_obj = rm.safe_norm(info.contact_forces)
             acc = _Acc(
                 v_sum=c.acc.v_sum + v_rel,
                 v_sq=c.acc.v_sq + jnp.dot(v_rel, v_rel),
@@ -542,7 +544,9 @@ class BlindGraspEnv:
         # observation stays a rotation; see rod.advance_coupled)
         state = with_dyn(dyn, hold_min_rise=hold)
         mean_v = acc.v_sum / task.substeps
-        tip_osc = jnp.sqrt(jnp.maximum(acc.v_sq / task.substeps - jnp.dot(mean_v, mean_v), 0.0))
+        var = acc.v_sq / task.substeps - jnp.dot(mean_v, mean_v)
+        positive = var > 0.0
+        tip_osc = jnp.where(positive, jnp.sqrt(jnp.where(positive, var, 1.0)), 0.0)
         return state, visited, acc.f_sum / task.substeps, acc.f_max, tip_osc, raw
 
     # ---- step ----------------------------------------------------------------------------

@@ -565,7 +565,10 @@ class Diagnosis:
         total = 0.0
         for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(dfx), strict=True):
             if jnp.issubdtype(a.dtype, jnp.floating) and jnp.issubdtype(b.dtype, jnp.floating):
-                total += float(jnp.sum(a * b))
+                # only the leaves the scalar moves: the gradient with respect to another
+                # effect's parameters may be NaN at its nominal value (e.g. a rotation by a zero
+                # angle), and NaN times a zero tangent would still poison the sum
+                total += float(jnp.sum(jnp.where(b != 0, a * b, 0.0)))
         return total
 
 
