@@ -126,14 +126,15 @@ _TURN_EPS2 = 1e-12
 
 
 def turning_angles(u: jax.Array) -> jax.Array:
-    """Accumulated turning of a polyline before each segment, (n,) radians (0 for the first).
+    """Accumulated turning of a polyline before each segment, (*r, n) radians (0 for the first).
 
     Args:
-      u: unit directions of the n segments, (3, n).
+      u: unit directions of the n segments, (3, *r, n) (r: e.g. a tendon axis).
     """
-    du = u[:, 1:] - u[:, :-1]
+    du = u[..., 1:] - u[..., :-1]
     turn = jnp.sqrt(jnp.sum(du * du, axis=0) + _TURN_EPS2) - jnp.sqrt(_TURN_EPS2)
-    return jnp.concatenate([jnp.zeros((1,), u.dtype), jnp.cumsum(turn)])
+    first = jnp.zeros_like(turn[..., :1])
+    return jnp.concatenate([first, jnp.cumsum(turn, axis=-1)], axis=-1)
 
 
 def friction_direction(
@@ -248,10 +249,7 @@ def drive(
     u = seg / seg_len
     t_seg = tension_value[:, None]
     if capstan is not None:
-        du = u[:, :, 1:] - u[:, :, :-1]
-        turn = jnp.sqrt(jnp.sum(du * du, axis=0) + _TURN_EPS2) - jnp.sqrt(_TURN_EPS2)
-        wrap = jnp.concatenate([jnp.zeros_like(turn[:, :1]), jnp.cumsum(turn, axis=-1)], axis=-1)
-        t_seg = t_seg * jnp.exp(-capstan[:, None] * wrap)
+        t_seg = t_seg * jnp.exp(-capstan[:, None] * turning_angles(u))
     pull = t_seg * u
     leaving = jnp.concatenate([pull[:, :, 1:], jnp.zeros_like(pull[:, :, :1])], axis=2)
     forces = leaving - pull
