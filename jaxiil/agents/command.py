@@ -2,6 +2,9 @@
 
     jaxiil train --config CFG.yaml [--out DIR] [--resume] [--stage exploration|iil|both] [--seed N]
 
+Without --stage, the config's stages (`TrainConfig.stages`): the exploration reference, then
+the IIP; a config whose iil stage uses no reference (the SAC ablations) trains that stage alone.
+
 Imports nothing heavy at module level: JAX starts inside `run`, after the config is validated.
 """
 
@@ -22,9 +25,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run directory (default: runs/<config name>[-seed<N>])")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its newest checkpoint")
-    parser.add_argument("--stage", choices=("exploration", "iil", "both"), default="both",
+    parser.add_argument("--stage", choices=("exploration", "iil", "both"), default=None,
                         help="exploration: train the reference policy; iil: train the IIP "
-                             "against a completed exploration stage in --out; both (default)")
+                             "(against a completed exploration stage in --out where the "
+                             "config uses it); both. Default: the stages the config needs "
+                             "(both; iil alone for the SAC ablations, whose iil stage uses "
+                             "no exploration reference)")
     parser.add_argument("--seed", type=int, default=None, help="override the config's seed")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -39,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         Path(args.config).stem + (f"-seed{args.seed}" if args.seed is not None else ""))
     if args.resume and not out.exists():
         raise InputError(f"--resume: run directory {out} does not exist")
-    stages = ("exploration", "iil") if args.stage == "both" else (args.stage,)
+    stages = {None: cfg.stages, "both": ("exploration", "iil")}.get(args.stage, (args.stage,))
 
     from jaxiil.agents.train import train
 

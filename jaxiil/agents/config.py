@@ -124,6 +124,23 @@ class TrainConfig:
         """Length of a stored sequence: the burn-in prefix plus one iteration's new steps."""
         return self.replay.burn_in + self.loop.steps_per_iter
 
+    @property
+    def uses_reference(self) -> bool:
+        """Whether the iil stage needs the frozen exploration policy at all.
+
+        It does when it starts from the reference's weights, or when some pre-contact
+        transitions go to the reference-guided loss (Eq. 2) with a weight: the share of them
+        is at most `iil.start` (the schedules fall from start to floor <= start).
+        """
+        i = self.iil
+        return i.init_from_reference or (i.exploration_weight > 0 and i.start > 0)
+
+    @property
+    def stages(self) -> tuple[str, ...]:
+        """The stages a run of this config trains by default: the exploration reference only
+        where the iil stage uses it (the SAC ablations train the iil stage alone)."""
+        return ("exploration", "iil") if self.uses_reference else ("iil",)
+
 
 # (section, key) -> (check, message) for values whose type alone is not enough
 _POSITIVE_INT = ("must be >= 1", lambda v: v >= 1)

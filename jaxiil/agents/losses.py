@@ -11,6 +11,10 @@ pass) and pure loss closures, each `(params, ..., batch, key) -> (loss, metrics)
   pi_bar_exp(h_exp)|^2 / N_a` (Eq. 2) and `<m l> = sum(m l) / max(sum m, 1)`.
 - `alpha_loss`: temperature regression towards the target entropy `-scale * act_dim`.
 
+The exploration stage is plain SAC (the actor loss is `l_grasp` alone, weight 1, on the
+exploration reward); the frozen reference runs only in an iil stage whose config uses it
+(`TrainConfig.uses_reference`: not in the SAC ablations, where no transition goes to Eq. 2).
+
 Every network is unrolled along the sampled window from the window's stored recurrent state:
 the first `burn_in` steps under `stop_gradient` (R2D2, in `prepare`), then the trained steps
 with backpropagation through time. The actor loss uses the critics from before the update (as
@@ -148,8 +152,13 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
     burn = cfg.replay.burn_in
     gamma = cfg.sac.gamma
     target_entropy = -cfg.sac.target_entropy_scale * nets.act_dim
-    iil_stage = stage == "iil"
-    w_exp, w_grasp = cfg.iil.exploration_weight, cfg.iil.grasp_weight
+    # the frozen reference runs only where Eq. 2 can use it (not in the SAC ablations)
+    with_reference = stage == "iil" and cfg.uses_reference
+    # Eq. 1's weights are the iil stage's: the exploration stage is plain SAC, which keeps
+    # the iil section out of it (a run may change that section until its iil stage starts)
+    w_exp, w_grasp = (
+        (cfg.iil.exploration_weight, cfg.iil.grasp_weight) if stage == "iil" else (0.0, 1.0)
+    )
 
     def prepare(actor_params, critic_params, target_params, reference_params, batch: Batch):
         # one scan runs every network that needs no gradient (the burn-in of the trained ones
@@ -165,7 +174,7 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             c, feature = nets.critic_encode(critic_params, c, x)
             t, _ = nets.critic_encode(target_params, t, x)
             ref_mean = jnp.zeros(x.shape[:-1] + (nets.act_dim,))
-            if iil_stage:
+            if with_reference:
                 r, (ref_mean, _) = nets.actor_step(reference_params, r, x)
             return (a, c, t, r), (a, c, t, feature, ref_mean)
 
@@ -221,7 +230,7 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         grasp = masked_mean(l_grasp, m_grasp)
         metrics = {"actor_grasp_loss": grasp, "entropy": -masked_mean(logp, m_grasp)}
         loss = w_grasp * grasp
-        if iil_stage:
+        if with_reference:
             diff = distributions.mode(mean) - distributions.mode(pre.reference_mean)
             l_exp = jnp.mean(jnp.square(diff), axis=-1)  # Eq. 2: |.|^2 / N_a
             exp = masked_mean(l_exp, m_exp)

@@ -8,7 +8,12 @@
     run_dir/<stage>/complete.json        written last: the stage finished (and its final eval)
 
 A stage is a Python loop over jitted iterations (`jaxiil.agents.train`), one device call each.
-A resumed stage restores the newest checkpoint and continues bit for bit as if never stopped.
+A resumed stage restores the newest checkpoint and continues bit for bit as if never stopped;
+a completed stage (complete.json, as many iterations as the config asks) is not run again: not
+compiled, not evaluated, its metrics.csv untouched.
+
+Which config keys a resumed run may change depends on what it has already trained (see
+`resume_changes`): a stage has started once it holds a checkpoint.
 """
 
 from __future__ import annotations
@@ -28,15 +33,34 @@ from jaxiil.agents.envs import make_env
 from jaxiil.agents.train import STAGES, Context, TrainState, compiled, init_state
 from jaxiil.errors import InputError
 
-# keys that may change between a run and its resume without changing what it computes
-_RESUMABLE_CHANGES = {
-    "loop.exploration_iters",
-    "loop.iil_iters",
+# keys that change nothing that was trained: the display, the evaluation and checkpoint
+# cadences, and the length of the last stage
+_ALWAYS_RESUMABLE = frozenset({
     "loop.progress",
     "loop.eval_every",
     "loop.checkpoint_every",
     "loop.keep_checkpoints",
-}
+    "loop.iil_iters",
+})  # fmt: skip
+
+
+def resume_changes(key: str, started: set[str]) -> bool:
+    """Whether the dotted config key `key` may change when the stages in `started` hold
+    checkpoints (the rule `jaxiil train --resume` applies).
+
+    - the display, the evaluation and checkpoint cadences and `loop.iil_iters`: always (no
+      trained number depends on them; the CSV's eval rows follow the cadence in force);
+    - `loop.exploration_iters` and the `iil` section: until the iil stage starts (the
+      exploration stage never reads the iil section; its length fixes the reference);
+    - everything else (env, networks, replay, SAC, the other loop sizes, the seed): until a
+      stage starts, since both stages read them and config.json must describe what was
+      trained.
+    """
+    if key in _ALWAYS_RESUMABLE:
+        return True
+    if key == "loop.exploration_iters" or key.startswith("iil."):
+        return "iil" not in started
+    return not started
 
 
 def network_config(ctx: Context) -> dict[str, Any]:
@@ -69,21 +93,36 @@ def _flat_dict(d: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _has_checkpoint(stage_dir: Path) -> bool:
+    ckpts = stage_dir / "checkpoints"
+    # orbax names a complete checkpoint by its step alone (a partial one has a suffix)
+    return ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir())
+
+
+def started_stages(run_dir: Path) -> set[str]:
+    """The stages of `run_dir` that hold a complete checkpoint."""
+    return {stage for stage in STAGES if _has_checkpoint(run_dir / stage)}
+
+
 def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
-    """Every invocation on a run directory must use the run's config (up to loop cadences)."""
+    """Every invocation on a run directory must use the run's config, up to the keys that
+    `resume_changes` allows at this point of the run."""
     path = run_dir / "config.json"
     current = json.loads(json.dumps(config_to_dict(cfg)))
     if path.exists():
         old, new = _flat_dict(json.loads(path.read_text())), _flat_dict(current)
+        started = started_stages(run_dir)
         changed = sorted(
             k
             for k in set(old) | set(new)
-            if old.get(k) != new.get(k) and k not in _RESUMABLE_CHANGES
+            if old.get(k) != new.get(k) and not resume_changes(k, started)
         )
         if changed:
+            what = " and ".join(s for s in STAGES if s in started)
+            noun = "stages" if len(started) > 1 else "stage"
             raise InputError(
-                f"{run_dir} was trained with another config: "
-                f"{', '.join(changed)} changed (use another --out)"
+                f"{run_dir} was trained with another config: {', '.join(changed)} changed "
+                f"after its {what} {noun} started (use another --out)"
             )
     checkpoint.write_json_atomic(path, current)
 
@@ -152,6 +191,9 @@ def run_stage(
         warmup_mode: "random" (uniform actions) or "sample" (the policy's own sampled actions,
             for a policy that is already trained) during the `warmup_iters` iterations.
 
+    A stage already complete (complete.json for at least `loop.<stage>_iters` iterations, at
+    its newest checkpoint) is only restored: nothing is compiled, evaluated or logged again.
+
     Returns:
         {"iterations", "final_eval" (metrics of the last evaluation), "state" (the TrainState)}.
     """
@@ -175,6 +217,13 @@ def run_stage(
                 "the run, or choose another --out"
             )
         state = ckpt.restore(latest, state)
+        done = _completed(stage_dir, latest, n_iters)
+        if done is not None:
+            ckpt.close()
+            return {**done, "state": state}
+    # a completed stage asked for more iterations is no longer complete: if it is killed
+    # before it completes again, the iil stage must not take its newest actor as the reference
+    (stage_dir / "complete.json").unlink(missing_ok=True)
     checkpoint.write_json_atomic(stage_dir / "network.json", network_config(ctx))
     log = metrics.CsvLog(stage_dir / "metrics.csv", resume_from=latest or 0)
     eval_key = jax.random.fold_in(key, 1_000_003)
@@ -186,8 +235,9 @@ def run_stage(
         while it < n_iters:
             warm = it < cfg.loop.warmup_iters
             t = time.perf_counter()
-            warmup = "warmup_step" if warmup_mode == "random" else "policy_warmup_step"
-            state, m = fns[warmup if warm else "train_step"](state)
+            # one program for warm-up and training (the flags are traced): one compile
+            random_actions = np.asarray(warm and warmup_mode == "random")
+            state, m = fns["iterate"](state, random_actions, np.asarray(not warm))
             m = jax.device_get(m)  # also waits for the iteration: the timing below is honest
             row = _row(state, m, time.perf_counter() - t, warm, cfg, t_start)
             it = row["iteration"]
@@ -204,7 +254,9 @@ def run_stage(
                 ckpt.save(it, state, state.learner.actor_params)
     log.close()
     ckpt.close()
-    if not final_eval:  # resumed after its last iteration: the same evaluation, recomputed
+    if not final_eval:  # resumed after its last iteration: its evaluation is in the CSV
+        final_eval = _logged_eval(stage_dir / "metrics.csv", it)
+    if not final_eval:  # nothing trained (no iteration) or no row: evaluate now, once
         ev = jax.device_get(
             fns["evaluate"](state.learner.actor_params, jax.random.fold_in(eval_key, it))
         )
@@ -219,6 +271,29 @@ def run_stage(
     except Exception as err:  # a plot is a convenience: never lose a finished run to it
         print(f"warning: could not plot {stage_dir / 'curves.png'}: {err}")
     return {"iterations": it, "final_eval": final_eval, "state": state}
+
+
+def _completed(stage_dir: Path, latest: int, n_iters: int) -> dict[str, Any] | None:
+    """complete.json's record if the stage is done at checkpoint `latest`, else None."""
+    path = stage_dir / "complete.json"
+    if not path.exists():
+        return None
+    done = json.loads(path.read_text())
+    if done.get("iterations") != latest or latest < n_iters:
+        return None
+    return {"iterations": latest, "final_eval": done.get("final_eval", {})}
+
+
+def _logged_eval(csv_path: Path, iteration: int) -> dict[str, float]:
+    """The evaluation logged in the CSV row of `iteration` ({} if none); 6 significant digits
+    (the CSV's), NaN where the row is empty."""
+    data = metrics.read_csv(csv_path) if csv_path.exists() else {}
+    rows = [i for i, it in enumerate(data.get("iteration", [])) if it == iteration]
+    if not rows:
+        return {}
+    row = {k: v[rows[-1]] for k, v in data.items()}
+    ev = {k[len("eval_") :]: row[k] for k in metrics.EVAL_COLUMNS}
+    return ev if not all(np.isnan(v) for v in ev.values()) else {}
 
 
 def exploration_reference(run_dir: Path) -> Any:
@@ -236,24 +311,28 @@ def exploration_reference(run_dir: Path) -> Any:
 def train(
     cfg: TrainConfig,
     run_dir: str | Path,
-    stages: tuple[str, ...] = STAGES,
+    stages: tuple[str, ...] | None = None,
     resume: bool = False,
     progress: bool | None = None,
 ) -> dict[str, Any]:
     """Run the stages ("exploration" then "iil", or one of them) into `run_dir`.
 
+    Args:
+        stages: default `cfg.stages`: both, or the iil stage alone for a config whose iil
+            stage does not use the exploration reference (the SAC ablations).
+
     Returns:
         {stage: run_stage's result} for the stages run.
     """
     run_dir = Path(run_dir)
+    stages = cfg.stages if stages is None else tuple(stages)
     unknown = [s for s in stages if s not in STAGES]
     if unknown:
         raise InputError(f"unknown stage {unknown[0]!r}; stages: {', '.join(STAGES)}")
     env = make_env(cfg.env.name, cfg.env.kwargs)
     if not resume:  # refuse before writing anything into someone's run
         for stage in stages:
-            ckpts = run_dir / stage / "checkpoints"
-            if ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir()):
+            if _has_checkpoint(run_dir / stage):
                 raise InputError(
                     f"{run_dir / stage} already holds checkpoints: pass --resume "
                     "to continue the run, or choose another --out"
@@ -262,7 +341,8 @@ def train(
     _check_run_config(cfg, run_dir)
     results = {}
     for stage in stages:
-        reference = exploration_reference(run_dir) if stage == "iil" else None
+        uses = stage == "iil" and cfg.uses_reference
+        reference = exploration_reference(run_dir) if uses else None
         results[stage] = run_stage(cfg, env, stage, run_dir / stage, resume, reference, progress)
         # a later stage of the same invocation must continue its own checkpoints, if any
         resume = True

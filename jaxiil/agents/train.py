@@ -13,6 +13,7 @@ The orchestration (checkpoints, logs, evaluation, stages) lives in `jaxiil.agent
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from functools import partial
 from typing import Any
@@ -23,7 +24,7 @@ import optax
 from flax import struct
 
 from jaxiil.agents import distributions, iil, replay
-from jaxiil.agents.config import LoopConfig, TrainConfig
+from jaxiil.agents.config import IILConfig, LoopConfig, TrainConfig, config_to_dict
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
 from jaxiil.agents.networks import Networks, RecurrentState, reset_carry
 from jaxiil.agents.replay import SequenceBuffer, Transition
@@ -106,7 +107,7 @@ class TrainState:
     Attributes:
         learner: parameters and optimiser states.
         reference_params: frozen exploration-policy actor parameters (a copy of the actor's in
-            the exploration stage, unused there).
+            the exploration stage and in an iil stage without reference, unused there).
         buffer: the sequence replay buffer.
         collector: the running envs.
         key: PRNG key.
@@ -136,6 +137,12 @@ class Context:
     actor_tx: optax.GradientTransformation
     critic_tx: optax.GradientTransformation
     alpha_tx: optax.GradientTransformation
+
+    @property
+    def uses_reference(self) -> bool:
+        """Whether the frozen exploration policy runs in this stage (collection and losses):
+        only in the iil stage of a config that uses it (`TrainConfig.uses_reference`)."""
+        return self.stage == "iil" and self.cfg.uses_reference
 
 
 def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
@@ -173,6 +180,7 @@ def policy_step(
     reset: jax.Array,
     key: jax.Array,
     mode: str,
+    random_actions: jax.Array | None = None,
 ):
     """One control step of the policy for a batch of envs.
 
@@ -181,6 +189,9 @@ def policy_step(
         obs: (N, obs_dim); reset: (N,) bool, true at episode starts.
         mode: "sample" (training), "random" (warm-up: uniform actions) or "deterministic"
             (evaluation: tanh(mean)).
+        random_actions: () bool, only with mode "sample": where true, the uniform actions of
+            mode "random" (from the same key) instead, so that one compiled program serves
+            warm-up and training.
 
     Returns:
         the RecurrentState after the step (prev_action = this action) and the action (N, act_dim).
@@ -197,12 +208,15 @@ def policy_step(
         critic_carry, _ = nets.critic_encode(
             learner.critic_params, reset_carry(carry.critic, reset), x
         )
-        if ctx.stage == "iil":
+        if ctx.uses_reference:
             reference_carry, _ = nets.actor_step(
                 reference_params, reset_carry(carry.reference, reset), x
             )
     if mode == "sample":
         action, _ = distributions.sample(key, mean, log_std)
+        if random_actions is not None:
+            uniform = jax.random.uniform(key, mean.shape, minval=-1.0, maxval=1.0)
+            action = jnp.where(random_actions, uniform, action)
     elif mode == "random":
         action = jax.random.uniform(key, mean.shape, minval=-1.0, maxval=1.0)
     elif mode == "deterministic":
@@ -220,22 +234,53 @@ def collect(
     key: jax.Array,
     num_steps: int,
     mode: str = "sample",
+    random_actions: jax.Array | None = None,
 ):
     """Run `num_steps` control steps in every env (lax.scan over steps, vmap over envs).
+
+    Args:
+        mode, random_actions: as in `policy_step`.
 
     Returns:
         the collector after the steps, the transitions (leaves (num_steps, N, ...), time-major)
         and the EpisodeStats of the episodes that ended.
     """
+    step_keys = jax.random.split(key, num_steps)
+    col, transitions, (stats, _), _ = _rollout(
+        ctx, learner, reference_params, collector, step_keys, num_steps, mode, random_actions
+    )
+    return col, transitions, stats
+
+
+def _rollout(
+    ctx: Context,
+    learner: LearnerState,
+    reference_params: Any,
+    collector: CollectorState,
+    step_keys: jax.Array,
+    mark: int,
+    mode: str,
+    random_actions: jax.Array | None,
+):
+    """The scan of `collect` over one key a step, marking step `mark` (0 <= mark <= steps).
+
+    Returns:
+        the collector after the steps; the transitions (leaves (steps, N, ...)); the
+        EpisodeStats of the steps before `mark` and of those from it, summed apart (in the
+        order two separate collections sum them); and the recurrent state after the first
+        `mark` steps.
+    """
     env, params = ctx.env, ctx.env_params
     n = collector.obs.shape[0]
 
-    def body(carry, step_key):
-        col, stats = carry
+    def body(carry, inp):
+        col, before, after = carry
+        i, step_key = inp
         k_act, k_env = jax.random.split(step_key)
         new_carry, action = policy_step(
-            ctx, learner, reference_params, col.carry, col.obs, col.reset, k_act, mode
-        )
+            ctx, learner, reference_params, col.carry, col.obs, col.reset, k_act, mode,
+            random_actions,
+        )  # fmt: skip
         env_keys = jax.random.split(k_env, n)
         obs, env_state, _, terminated, truncated, info = jax.vmap(
             env.step, in_axes=(0, 0, 0, None)
@@ -257,7 +302,7 @@ def collect(
         ret = col.episode_return + _stage_reward(ctx, info)
         length = col.episode_length + 1
         d = f(done)
-        stats = stats + EpisodeStats(
+        step_stats = EpisodeStats(
             episodes=d.sum(),
             return_sum=(d * ret).sum(),
             success=(d * f(info["success"])).sum(),
@@ -267,6 +312,10 @@ def collect(
             blowups=f(info["blowup"]).sum(),
             nan_actions=info["nan_action"].astype(jnp.float32).sum(),
         )
+        # selects, not adds of zero: each part's sum is the one its own collection makes
+        pick = lambda c, a, b: jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)  # noqa: E731
+        before = pick(i < mark, before + step_stats, before)
+        after = pick(i >= mark, after + step_stats, after)
         col = col.replace(
             env_state=env_state,
             obs=obs,
@@ -275,37 +324,52 @@ def collect(
             episode_return=jnp.where(done, 0.0, ret),
             episode_length=jnp.where(done, 0.0, length),
         )
-        return (col, stats), transition
+        return (col, before, after), (transition, new_carry)
 
-    (collector, stats), transitions = jax.lax.scan(
-        body, (collector, EpisodeStats.zero()), jax.random.split(key, num_steps)
+    steps = step_keys.shape[0]
+    init = (collector, EpisodeStats.zero(), EpisodeStats.zero())
+    (final, before, after), (transitions, carries) = jax.lax.scan(
+        body, init, (jnp.arange(steps), step_keys)
     )
-    return collector, transitions, stats
+    mid = collector.carry if mark == 0 else jax.tree.map(lambda x: x[mark - 1], carries)
+    return final, transitions, (before, after), mid
 
 
-def collect_sequences(ctx: Context, state: TrainState, key: jax.Array, mode: str):
+def collect_sequences(
+    ctx: Context,
+    state: TrainState,
+    key: jax.Array,
+    mode: str,
+    random_actions: jax.Array | None = None,
+):
     """Collect one iteration and cut it into one stored sequence per env.
 
     A sequence is the previous tail (burn_in steps) followed by the T new steps; its start state
     is the carry that entered the tail. The new tail is the last burn_in new steps, entered by the
     carry after the first T - burn_in new steps.
+
+    The T steps run in one scan (one copy of the env in the compiled program), with the keys
+    and the sums of the two collections (T - burn_in steps, then burn_in) that earlier
+    versions ran: the same run up to rounding (the critics' recurrent states come out of the
+    differently fused loop up to one unit in the last place; the actor, env and learner
+    agreed bit for bit over a short run).
     """
     burn, steps = ctx.cfg.replay.burn_in, ctx.cfg.loop.steps_per_iter
     k1, k2 = jax.random.split(key)
-    old = state.collector
-    col, first, stats = collect(
-        ctx, state.learner, state.reference_params, old, k1, steps - burn, mode
-    )
-    mid_state = col.carry
-    parts = [old.tail, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), first)]
+    step_keys = jax.random.split(k1, steps - burn)
     if burn:
-        col, last, stats2 = collect(ctx, state.learner, state.reference_params, col, k2, burn, mode)
+        step_keys = jnp.concatenate([step_keys, jax.random.split(k2, burn)])
+    old = state.collector
+    col, new, (stats, stats2), mid_state = _rollout(
+        ctx, state.learner, state.reference_params, old, step_keys, steps - burn, mode,
+        random_actions,
+    )  # fmt: skip
+    new = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), new)  # (N, T, ...)
+    if burn:
         stats = stats + stats2
-        last = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), last)
-        parts.append(last)
-        col = col.replace(tail=last)
+        col = col.replace(tail=jax.tree.map(lambda x: x[:, steps - burn :], new))
     col = col.replace(tail_state=mid_state)
-    sequences = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *parts)
+    sequences = jax.tree.map(lambda a, b: jnp.concatenate([a, b], axis=1), old.tail, new)
     buffer = replay.add(state.buffer, sequences, old.tail_state)
     n = old.obs.shape[0]
     return state.replace(collector=col, buffer=buffer, env_steps=state.env_steps + n * steps), stats
@@ -322,7 +386,10 @@ def sgd_step(ctx: Context, learner: LearnerState, reference_params: Any, batch, 
     """
     prepare, critic_loss, actor_loss, alpha_loss = ctx.losses
     k_mask, k_critic, k_actor = jax.random.split(key, 3)
-    share = iil.exploration_share(ctx.cfg.iil, learner.updates)
+    if ctx.stage == "iil":
+        share = iil.exploration_share(ctx.cfg.iil, learner.updates)
+    else:  # no reference yet: no transition goes to Eq. 2, and the iil section plays no part
+        share = jnp.zeros((), jnp.float32)
     masks = iil.assign(k_mask, batch.phase, batch.valid, share, ctx.stage == "iil")
     pre = prepare(
         learner.actor_params,
@@ -408,7 +475,10 @@ def update_many(ctx: Context, state: TrainState, key: jax.Array) -> tuple[Learne
 
 
 def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
-    """One iteration: collect, store, `updates_per_iter` sgd steps (all inside one jit)."""
+    """One iteration: collect, store, `updates_per_iter` sgd steps (all inside one jit).
+
+    The program runs `iterate`, which does the same (bit for bit) and serves warm-up too.
+    """
     key, k_collect, k_update = jax.random.split(state.key, 3)
     state, stats = collect_sequences(ctx, state, k_collect, "sample")
     learner, metrics = update_many(ctx, state, k_update)
@@ -425,6 +495,41 @@ def warmup_step(
     state, stats = collect_sequences(ctx, state, k_collect, mode)
     state = state.replace(key=key, iteration=state.iteration + 1)
     return state, _episode_metrics(stats)
+
+
+def iterate(
+    ctx: Context, state: TrainState, random_actions: jax.Array, learn: jax.Array
+) -> tuple[TrainState, Metrics]:
+    """Any iteration in one program: `train_step` where `learn`, else `warmup_step`.
+
+    Compiling warm-up and training apart put the env (by far the longest part of the compile)
+    into two programs; here it is in one, and the updates sit in a `lax.cond`.
+
+    Args:
+        random_actions: () bool: uniform actions (warm-up) instead of the policy's samples.
+        learn: () bool: run the `updates_per_iter` updates (false in warm-up).
+
+    Returns:
+        what `train_step` (learn) or `warmup_step` (not learn; mode "random" where
+        random_actions, else "sample") return, bit for bit, the update metrics NaN where
+        nothing was learned.
+    """
+    # the keys of train_step (three) or of warmup_step (two), so that either run is unchanged
+    k3, k2 = jax.random.split(state.key, 3), jax.random.split(state.key, 2)
+    impl = jax.random.key_impl(state.key)
+    pick = lambda a, b: jax.random.wrap_key_data(  # noqa: E731
+        jnp.where(learn, jax.random.key_data(a), jax.random.key_data(b)), impl=impl
+    )
+    key, k_collect, k_update = pick(k3[0], k2[0]), pick(k3[1], k2[1]), k3[2]
+    state, stats = collect_sequences(ctx, state, k_collect, "sample", random_actions)
+
+    def no_update(state, _):
+        shapes = jax.eval_shape(partial(update_many, ctx), state, k_update)[1]
+        return state.learner, jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
+
+    learner, metrics = jax.lax.cond(learn, partial(update_many, ctx), no_update, state, k_update)
+    state = state.replace(learner=learner, key=key, iteration=state.iteration + 1)
+    return state, {**metrics, **_episode_metrics(stats)}
 
 
 def _reset_envs(ctx: Context, key: jax.Array, n: int):
@@ -472,9 +577,10 @@ def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> Tr
     """The state at iteration 0 of a stage.
 
     Args:
-        reference_params: the frozen exploration actor (required in the "iil" stage).
+        reference_params: the frozen exploration actor (required in an "iil" stage that uses
+            it, `ctx.uses_reference`; otherwise a copy of the new actor stands in, unused).
     """
-    if ctx.stage == "iil" and reference_params is None:
+    if ctx.uses_reference and reference_params is None:
         raise ValueError("the iil stage needs the exploration policy's parameters")
     k_learn, k_env, k_run = jax.random.split(key, 3)
     init_actor = (
@@ -498,43 +604,86 @@ def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> Tr
     )
 
 
-def evaluate(ctx: Context, actor_params: Any, key: jax.Array) -> Metrics:
-    """Deterministic policy on `eval_envs` fresh envs for `eval_steps` steps.
+def evaluate_returns(ctx: Context, actor_params: Any, key: jax.Array) -> Metrics:
+    """`evaluate`'s episode metrics with the return of either stage's reward, not only the
+    context's: "return_exploration" and "return_grasp" in place of "return".
 
-    Returns:
-        episode metrics over the episodes that ended (success, return, encounter, coverage).
+    Only the network, the env and `eval_envs`, `eval_steps` (and `replay.burn_in`, the shape of
+    an unused tail) enter it, so both stages of a run share one compiled evaluation.
     """
     cfg = ctx.cfg
     k_env, k_run = jax.random.split(key)
     collector = init_collector(ctx, k_env, cfg.loop.eval_envs)
     learner = LearnerState(actor_params, None, None, None, None, None, None, None)
-    _, _, stats = collect(
+    _, transitions, stats = collect(
         ctx, learner, None, collector, k_run, cfg.loop.eval_steps, "deterministic"
     )
-    return _episode_metrics(stats)
+
+    # the return of each reward, summed in the order `collect` sums the stage's reward
+    def body(carry, tr: Transition):
+        ret_e, ret_g, sum_e, sum_g = carry
+        ret_e, ret_g = ret_e + tr.reward_exploration, ret_g + tr.reward_grasp
+        sum_e, sum_g = sum_e + (tr.done * ret_e).sum(), sum_g + (tr.done * ret_g).sum()
+        ended = tr.done > 0
+        return (jnp.where(ended, 0.0, ret_e), jnp.where(ended, 0.0, ret_g), sum_e, sum_g), None
+
+    zero_n = jnp.zeros((cfg.loop.eval_envs,))
+    zero = jnp.zeros((), jnp.float32)
+    (_, _, sum_e, sum_g), _ = jax.lax.scan(body, (zero_n, zero_n, zero, zero), transitions)
+    metrics = _episode_metrics(stats)
+    del metrics["return"]
+    for name, total in (("return_exploration", sum_e), ("return_grasp", sum_g)):
+        metrics[name] = _episode_metrics(stats.replace(return_sum=total))["return"]
+    return metrics
+
+
+def stage_return(metrics: Metrics, stage: str) -> Metrics:
+    """`evaluate_returns`'s metrics with the stage's return as "return" (`evaluate`'s keys)."""
+    out = {k: v for k, v in metrics.items() if not k.startswith("return_")}
+    out["return"] = metrics["return_exploration" if stage == "exploration" else "return_grasp"]
+    return out
+
+
+def evaluate(ctx: Context, actor_params: Any, key: jax.Array) -> Metrics:
+    """Deterministic policy on `eval_envs` fresh envs for `eval_steps` steps.
+
+    Returns:
+        episode metrics over the episodes that ended (success, return of the stage's reward,
+        encounter, coverage).
+    """
+    return stage_return(evaluate_returns(ctx, actor_params, key), ctx.stage)
 
 
 def jitted(ctx: Context) -> dict[str, Any]:
-    """The compiled functions of a stage: train_step, warmup_step (random actions),
-    policy_warmup_step (the policy's sampled actions), evaluate (each compiled on first use)."""
+    """The compiled functions of a stage (each compiled on first use):
+
+    iterate(state, random_actions, learn): any iteration (what the program runs);
+    train_step, warmup_step (random actions), policy_warmup_step (the policy's sampled actions):
+        the same iterations as separate programs (tests and benchmarks);
+    evaluate(actor_params, key): the stage's evaluation, in the program shared by the stages
+        (`compiled_evaluation`).
+    """
+    shared = compiled_evaluation(ctx.cfg, ctx.env)
     return {
         # no buffer donation: init_state shares arrays between fields (zero carries, the
         # reference copy), and XLA refuses to donate one buffer twice
+        "iterate": jax.jit(partial(iterate, ctx)),
         "train_step": jax.jit(partial(train_step, ctx)),
         "warmup_step": jax.jit(partial(warmup_step, ctx)),
         "policy_warmup_step": jax.jit(partial(warmup_step, ctx, mode="sample")),
-        "evaluate": jax.jit(partial(evaluate, ctx)),
+        "evaluate": lambda params, key: stage_return(shared(params, key), ctx.stage),
     }
 
 
 def train(
     cfg: TrainConfig,
     run_dir: Any,
-    stages: tuple[str, ...] = STAGES,
+    stages: tuple[str, ...] | None = None,
     resume: bool = False,
     progress: bool | None = None,
 ) -> dict[str, Any]:
-    """Run the stages into `run_dir` (see `jaxiil.agents.program.train`, which this calls)."""
+    """Run the stages into `run_dir` (see `jaxiil.agents.program.train`, which this calls;
+    default stages: `cfg.stages`)."""
     from jaxiil.agents import program  # program imports this module: import it late
 
     return program.train(cfg, run_dir, stages, resume, progress)
@@ -553,22 +702,63 @@ _LOOP_DEFAULTS = LoopConfig()
 _COMPILED: dict[Any, tuple[Context, dict[str, Any]]] = {}
 
 
+def _cache_key(cfg: TrainConfig, env: Any, *rest: Any) -> Any:
+    """A hashable key of the traced part of `cfg` with `env`, or None (env not hashable).
+
+    The config enters as canonical JSON: env options may be nested mappings (the arm's
+    `arm: {n_elem: 10}`), which a frozen dataclass holds but cannot hash.
+    """
+    loop = dataclasses.replace(
+        cfg.loop, **{k: getattr(_LOOP_DEFAULTS, k) for k in _UNTRACED_LOOP_KEYS}
+    )
+    traced = config_to_dict(dataclasses.replace(cfg, seed=0, loop=loop))
+    key = (json.dumps(traced, sort_keys=True, default=repr), env, *rest)
+    try:
+        hash(key)
+    except TypeError:  # an env that is not hashable: no caching
+        return None
+    return key
+
+
 def compiled(cfg: TrainConfig, env: Any, stage: str) -> tuple[Context, dict[str, Any]]:
     """`make_context` and `jitted`, cached per (traced part of the config, env, stage).
 
     Runs that differ only in seed, length, evaluation or checkpoint cadence reuse the compiled
     functions (a resumed stage, a second seed, the test suite), which saves the compile time.
     """
-    loop = dataclasses.replace(
-        cfg.loop, **{k: getattr(_LOOP_DEFAULTS, k) for k in _UNTRACED_LOOP_KEYS}
-    )
-    try:
-        key = (dataclasses.replace(cfg, seed=0, loop=loop), env, stage)
-        hash(key)
-    except TypeError:  # an env (or env option) that is not hashable: no caching
+    if stage == "exploration":  # the exploration stage reads nothing of the iil section
+        cfg_key = dataclasses.replace(cfg, iil=IILConfig())
+    else:
+        cfg_key = cfg
+    key = _cache_key(cfg_key, env, stage)
+    if key is None:
         ctx = make_context(cfg, env, stage)
         return ctx, jitted(ctx)
     if key not in _COMPILED:
         ctx = make_context(cfg, env, stage)
         _COMPILED[key] = (ctx, jitted(ctx))
     return _COMPILED[key]
+
+
+_EVALUATIONS: dict[Any, Any] = {}
+
+
+def compiled_evaluation(cfg: TrainConfig, env: Any) -> Any:
+    """The jitted `evaluate_returns(actor_params, key)` for `cfg` and `env`, one for both
+    stages: cached per (network, env, eval_envs, eval_steps, burn_in), the config's only parts
+    that it reads."""
+    part = TrainConfig(
+        env=cfg.env,
+        network=cfg.network,
+        replay=dataclasses.replace(TrainConfig().replay, burn_in=cfg.replay.burn_in),
+        loop=dataclasses.replace(
+            _LOOP_DEFAULTS, eval_envs=cfg.loop.eval_envs, eval_steps=cfg.loop.eval_steps
+        ),
+    )
+    key = _cache_key(part, env)
+    if key is not None and key in _EVALUATIONS:
+        return _EVALUATIONS[key]
+    fn = jax.jit(partial(evaluate_returns, make_context(cfg, env, "exploration")))
+    if key is not None:
+        _EVALUATIONS[key] = fn
+    return fn
