@@ -1,18 +1,22 @@
 """Throughput of the compiled training loop: env steps/s, gradient updates/s, and the share of
 an iteration spent in simulation (collection) vs learning (gradient updates).
 
+    python benchmarks/train_throughput.py --config experiments/configs/quick.yaml [--stage iil]
+        [--num-envs N] [--steps N] [--updates N] [--iters 5] [--min-seconds 2] [--json]
     python benchmarks/train_throughput.py [--env memory|point_mass] [--num-envs 64]
         [--steps 16] [--updates 16] [--batch 64] [--gru 64,64] [--mlp 64] [--iters 20] [--json]
-    python benchmarks/train_throughput.py --config experiments/configs/cpu_iil.yaml [--stage iil]
-        [--num-envs N] [--steps N] [--updates N] [--iters 3] [--json]
 
-Without --config a toy task with the given sizes; with it, a training config as it is (the arm
-task), the loop sizes overridden only where given.
+With --config, a training config as it is (the arm task of quick.yaml: the README's main job),
+the loop sizes overridden only where given; without it, a toy task of the given sizes.
 
-The full iteration (`train_step`), collection alone (`collect_sequences`) and learning alone
-(`update_many`) are each jitted and compiled first (compile time reported apart), then timed
-over `--iters` calls with `block_until_ready`, Brax-benchmark style. Collection + learning
-alone may not add up to the full iteration exactly (XLA fuses across the boundary).
+Timed, each compiled first (its compile time reported apart, Brax-benchmark style), then run
+`--iters` times and at least `--min-seconds`, with `block_until_ready`:
+- the full iteration: the program that `jaxiil train` runs (`iterate`, a training iteration);
+- collection alone (`collect_sequences`: the envs and the policy's forward passes) and learning
+  alone (`update_many`: the gradient updates), on the same state; the shares are theirs.
+The env enters only through the env contract (docs/env_contract.md), so a faster env changes
+the numbers, not the benchmark. Collection + learning alone may not add up to the full
+iteration exactly (XLA fuses across the boundary).
 """
 
 from __future__ import annotations
@@ -20,26 +24,35 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from functools import partial
 
 
 def _sizes(text: str) -> list[int]:
     return [int(v) for v in text.split(",") if v.strip()]
 
 
-def _time(fn, state, iters):
+def _compile(fn, *args):
+    """`fn` lowered and compiled for `args`, and the seconds that took."""
     import jax
 
     t = time.perf_counter()
-    compiled = jax.jit(fn).lower(state).compile()
-    compile_s = time.perf_counter() - t
-    out = compiled(state)
-    jax.block_until_ready(out)  # one untimed run (allocations, caches)
-    t = time.perf_counter()
-    for _ in range(iters):
-        out = compiled(state)
+    compiled = jax.jit(fn).lower(*args).compile()
+    return compiled, time.perf_counter() - t
+
+
+def _time(compiled, args, iters: int, min_seconds: float) -> float:
+    """Seconds per call of `compiled(*args)`: one untimed call, then at least `iters` calls and
+    `min_seconds` (a faster env gets more calls, not noisier numbers)."""
+    import jax
+
+    jax.block_until_ready(compiled(*args))  # allocations, caches
+    calls, t = 0, time.perf_counter()
+    while calls < iters or time.perf_counter() - t < min_seconds:
+        out = compiled(*args)
+        calls += 1
+        if calls >= iters:
+            jax.block_until_ready(out)
     jax.block_until_ready(out)
-    return compile_s, (time.perf_counter() - t) / iters
+    return (time.perf_counter() - t) / calls
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -52,9 +65,10 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument(
         "--stage",
-        default="exploration",
+        default=None,
         choices=("exploration", "iil"),
-        help="with --config: the stage (iil also runs the frozen reference)",
+        help="with --config: the stage (default: the config's first; iil also runs the frozen "
+        "reference where the config uses one)",
     )
     parser.add_argument("--env", default="memory", choices=("memory", "point_mass"))
     parser.add_argument("--num-envs", type=int, default=None, help="(toy default: 64)")
@@ -68,21 +82,24 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--batch", type=int, default=64, help="toy only: sequences per update")
     parser.add_argument("--gru", type=_sizes, default=[64, 64], help="toy only: GRU sizes")
     parser.add_argument("--mlp", type=_sizes, default=[64], help="toy only: MLP hidden sizes")
-    parser.add_argument("--iters", type=int, default=20, help="timed iterations")
+    parser.add_argument("--iters", type=int, default=20, help="timed iterations (at least)")
+    parser.add_argument(
+        "--min-seconds", type=float, default=2.0, help="time each program at least this long"
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args(argv)
 
     import jax
+    import numpy as np
 
     from jaxiil.agents.config import config_from_dict, load_config, replace
     from jaxiil.agents.envs import make_env
     from jaxiil.agents.train import (
         collect_sequences,
+        compiled,
+        compiled_evaluation,
         init_state,
-        make_context,
-        train_step,
         update_many,
-        warmup_step,
     )
 
     loop = {
@@ -122,24 +139,34 @@ def main(argv: list[str] | None = None) -> dict:
     )
     net = cfg.network
     env = make_env(cfg.env.name, cfg.env.kwargs)
-    stage = args.stage if args.config else "exploration"
-    ctx = make_context(cfg, env, stage)
+    stage = (args.stage or cfg.stages[0]) if args.config else "exploration"
+    ctx, fns = compiled(cfg, env, stage)
     # the iil stage needs a frozen reference: a fresh actor stands in (same cost)
-    reference = ctx.nets.init_actor(jax.random.key(2)) if stage == "iil" else None
-    state = init_state(ctx, jax.random.key(0), reference)
-    warm = jax.jit(partial(warmup_step, ctx))
-    for _ in range(2):
-        state, _ = warm(state)
+    reference = ctx.nets.init_actor(jax.random.key(2)) if ctx.uses_reference else None
+    state = jax.device_put(init_state(ctx, jax.random.key(0), reference), jax.devices()[0])
+    learn, warm = (np.asarray(False), np.asarray(True)), (np.asarray(True), np.asarray(False))
+    # the program training runs, compiled once and used for the warm-up and the timing
+    t = time.perf_counter()
+    iterate = fns["iterate"].lower(state, *learn).compile()
+    full_c = time.perf_counter() - t
+    for _ in range(2):  # a buffer to sample from
+        state, _ = iterate(state, *warm)
+    t = time.perf_counter()
+    jax.block_until_ready(compiled_evaluation(cfg, env)(state.learner.actor_params, state.key))
+    eval_s = time.perf_counter() - t  # compile and one evaluation
     key = jax.random.key(1)
-    full_c, full_t = _time(partial(train_step, ctx), state, args.iters)
-    col_c, col_t = _time(lambda s: collect_sequences(ctx, s, key, "sample"), state, args.iters)
-    upd_c, upd_t = _time(lambda s: update_many(ctx, s, key), state, args.iters)
+    full_t = _time(iterate, (state, *learn), args.iters, args.min_seconds)
+    collect, col_c = _compile(lambda s: collect_sequences(ctx, s, key, "sample"), state)
+    col_t = _time(collect, (state,), args.iters, args.min_seconds)
+    update, upd_c = _compile(lambda s: update_many(ctx, s, key), state)
+    upd_t = _time(update, (state,), args.iters, args.min_seconds)
     steps = n_envs * n_steps
     result = {
         "device": jax.devices()[0].device_kind,
         "platform": jax.default_backend(),
         "config": args.config,
         "stage": stage,
+        "uses_reference": ctx.uses_reference,
         "env": cfg.env.name,
         "num_envs": n_envs,
         "steps_per_iter": n_steps,
@@ -148,7 +175,12 @@ def main(argv: list[str] | None = None) -> dict:
         "seq_len": cfg.seq_len,
         "gru": list(net.gru_sizes),
         "mlp": list(net.mlp_hidden),
-        "compile_s": {"train_step": full_c, "collect": col_c, "update": upd_c},
+        "compile_s": {
+            "iteration": full_c,
+            "evaluation_with_one_run": eval_s,
+            "collect_only": col_c,
+            "update_only": upd_c,
+        },
         "iteration_s": full_t,
         "env_steps_per_s": steps / full_t,
         "updates_per_s": n_updates / full_t,
@@ -157,16 +189,20 @@ def main(argv: list[str] | None = None) -> dict:
         "collect_share": col_t / (col_t + upd_t),
         "update_share": upd_t / (col_t + upd_t),
         "collect_only_env_steps_per_s": steps / col_t,
-        "update_only_updates_per_s": n_updates / upd_t,
+        "update_only_updates_per_s": n_updates / upd_t if n_updates else 0.0,
     }
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         print(
             f"device: {result['device']} ({result['platform']})   env: {cfg.env.name} "
-            f"({stage})   envs {n_envs} x steps {n_steps}, {n_updates} updates of "
-            f"{cfg.sac.batch_size} x {cfg.seq_len} steps, GRU {result['gru']}, "
-            f"MLP {result['mlp']}"
+            f"({stage}{', with reference' if ctx.uses_reference else ''})   envs {n_envs} x "
+            f"steps {n_steps}, {n_updates} updates of {cfg.sac.batch_size} x {cfg.seq_len} "
+            f"steps, GRU {result['gru']}, MLP {result['mlp']}"
+        )
+        print(
+            f"evaluation (compile + one run of {cfg.loop.eval_envs} x {cfg.loop.eval_steps} "
+            f"steps): {eval_s:.1f} s"
         )
         rows = [
             ("", "compile s", "per iter ms", "env steps/s", "updates/s", "share"),
@@ -191,7 +227,7 @@ def main(argv: list[str] | None = None) -> dict:
                 f"{upd_c:.2f}",
                 f"{1e3 * upd_t:.2f}",
                 "",
-                f"{n_updates / upd_t:.1f}",
+                f"{result['update_only_updates_per_s']:.1f}",
                 f"{result['update_share']:.0%}",
             ),
         ]

@@ -1,6 +1,7 @@
 # Ablation of cpu_iil.yaml: feedforward SAC (MLP actor and critics, no memory) without IIL, under
-# the IIP's whole budget, as cpu_rsac.yaml: a 4-iteration placeholder exploration stage (never
-# used) and 146 iterations of SAC on the grasp reward: 38,400 env steps and 1,152 updates.
+# the IIP's whole budget, as cpu_rsac.yaml: the iil stage alone (no exploration reference is
+# built), 150 iterations of SAC on the grasp reward, 6 of them warm-up: 38,400 env steps and
+# 1,152 updates. (docs/results.md's run used the earlier 4 + 146 split; same totals.)
 # Run: jaxiil train --config experiments/configs/cpu_mlp_sac.yaml
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
@@ -43,9 +44,9 @@ loop:
   num_envs: 32                  # parallel envs (vmapped)
   steps_per_iter: 8             # control steps per env per iteration (one stored sequence)
   updates_per_iter: 8           # gradient updates per iteration
-  warmup_iters: 3               # first iterations act uniformly at random and do not update
-  exploration_iters: 4          # a placeholder stage (the program needs one); unused: no Eq. 2
-  iil_iters: 146                # 4 + 146 = 100 + 50: the IIP's whole env-step and update budget
+  warmup_iters: 6               # first iterations act uniformly at random and do not update (the IIP's 3 + 3)
+  exploration_iters: 0          # no exploration stage: the iil stage uses no reference (iil.start 0)
+  iil_iters: 150                # 150 = 100 + 50, 144 updating: the IIP's whole env-step and update budget
   eval_every: 50                # iterations between deterministic evaluations (0: only at the end)
   eval_envs: 32                 # envs per evaluation
   eval_steps: 55                # control steps per evaluation: one episode (8 s task + 3 s lift test)

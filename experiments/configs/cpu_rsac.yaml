@@ -1,8 +1,10 @@
 # Ablation of cpu_iil.yaml: the same recurrent SAC without IIL (no transition goes to the
 # reference-guided loss, Eq. 2), under the IIP's whole budget: the IIP spends 100 iterations on
-# its exploration reference and 50 on the IIL stage; this run spends a 4-iteration placeholder
-# exploration stage (the program needs one; it is never used) and 146 iterations of SAC on the
-# grasp reward: 38,400 env steps and 1,152 updates, as the IIP.
+# its exploration reference and 50 on the IIL stage (3 warm-up iterations each); this run
+# trains the iil stage alone (no exploration reference is built: TrainConfig.uses_reference
+# is false), 150 iterations of SAC on the grasp reward, 6 of them warm-up: 38,400 env steps
+# and 1,152 updates, as the IIP. (docs/results.md's run used the earlier split: a 4-iteration
+# placeholder exploration stage, then 146 iterations with 3 of warm-up; same totals.)
 # Run: jaxiil train --config experiments/configs/cpu_rsac.yaml
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
@@ -45,9 +47,9 @@ loop:
   num_envs: 32                  # parallel envs (vmapped)
   steps_per_iter: 8             # control steps per env per iteration (one stored sequence)
   updates_per_iter: 8           # gradient updates per iteration
-  warmup_iters: 3               # first iterations act uniformly at random and do not update
-  exploration_iters: 4          # a placeholder stage (the program needs one); unused: no Eq. 2
-  iil_iters: 146                # 4 + 146 = 100 + 50: the IIP's whole env-step and update budget
+  warmup_iters: 6               # first iterations act uniformly at random and do not update (the IIP's 3 + 3)
+  exploration_iters: 0          # no exploration stage: the iil stage uses no reference (iil.start 0)
+  iil_iters: 150                # 150 = 100 + 50, 144 updating: the IIP's whole env-step and update budget
   eval_every: 50                # iterations between deterministic evaluations (0: only at the end)
   eval_envs: 32                 # envs per evaluation
   eval_steps: 55                # control steps per evaluation: one episode (8 s task + 3 s lift test)

@@ -1,5 +1,8 @@
 # Ablation: feedforward SAC (an MLP actor and critics, no memory) without IIL, as rsac.yaml: no transition is assigned to the
 # reference-guided exploration loss (Eq. 2); all go to the SAC grasp loss (Eq. 3).
+# It trains one stage, `iil` (SAC, nothing guided), and neither builds nor trains the
+# exploration reference: TrainConfig.uses_reference is false, so `jaxiil train` runs no
+# exploration stage unless --stage asks for it.
 # Run: jaxiil train --config experiments/configs/mlp_sac.yaml
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
@@ -42,8 +45,8 @@ loop:
   steps_per_iter: 32            # control steps per env per iteration (one stored sequence)
   updates_per_iter: 32          # gradient updates per iteration
   warmup_iters: 10              # first iterations act uniformly at random and do not update
-  exploration_iters: 3000        # iterations of the exploration stage (warm-up included)
-  iil_iters: 10000                # iterations of the iil stage (warm-up included)
+  exploration_iters: 0          # no exploration stage: the iil stage uses no reference (iil.start 0)
+  iil_iters: 10000              # iterations of SAC on the grasp reward (warm-up included)
   eval_every: 100               # iterations between deterministic evaluations (0: only at the end)
   eval_envs: 256                # envs per evaluation
   eval_steps: 215               # control steps per evaluation: one episode (40 s task + 3 s lift test)

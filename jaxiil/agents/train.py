@@ -1,9 +1,11 @@
-"""The compiled training loop: `collect`, `sgd_step`, `train_step`, composed by `train_stage`.
+"""The compiled training loop: `collect`, `sgd_step`, `train_step`, composed by `iterate`.
 
 One iteration (`train_step`, one jitted call) collects `steps_per_iter` control steps from
 `num_envs` vmapped envs with `lax.scan`, writes one sequence per env into the replay buffer and
 runs `updates_per_iter` gradient updates in a second `lax.scan`; no Python runs per env step.
 The first `warmup_iters` iterations (`warmup_step`) act uniformly at random and do not update.
+The program runs both kinds through `iterate`, one compiled program (the env, by far the
+longest part of a compile, appears in it once), and one evaluation shared by the stages.
 
 Stages: "exploration" trains the reference policy with SAC on info["reward_exploration"];
 "iil" trains the IIP on info["reward_grasp"] with the IIL objective, the reference frozen.
