@@ -365,10 +365,11 @@ class BlindGraspEnv:
         pose; the rod kicks; (react) object velocity from the rod's reaction and the ground ->
         object pose -> running sums -> the base's PID for the next substep.
 
-        Returns (couple, react, pose_mid, first): the two hooks of `rod.advance_coupled`, the
-        clamp's midpoint pose from (base, PID output), and the PID output for a chunk's first
-        substep. The carried `_Coupled` holds the base at the substep's start and the PID's
-        output for it.
+        Returns (couple, react, pose_mid, first, servo, object_mid): the two hooks of
+        `rod.advance_coupled`, the clamp's midpoint pose from (base, PID output), the PID output
+        for a chunk's first substep, and couple's per-env parts (`_chunk_hooks` runs them
+        vmapped and the arm's loads batch-minor). The carried `_Coupled` holds the base at the
+        substep's start and the PID's output for it.
         """
         dt = self.dt
         half = 0.5 * dt
@@ -383,39 +384,27 @@ class BlindGraspEnv:
         def pose_mid(b_old, b_new):
             return pose_at(b_old.position + half * b_new.velocity, b_new.velocity)
 
-        def couple(mid: RodState, c: _Coupled):
+        def servo(c: _Coupled):
+            """The clamp's midpoint pose, the spools and the friction state of a substep."""
             pose = pose_mid(c.base, c.base_next)
             spool = tendons.servo_step(c.spool, state.spool_target, params.spool_speed, dt)
             sigma = tendons.friction_direction(
                 c.tendon_sigma, spool - c.spool, params.tendon_friction_length
             )
-            with jax.named_scope("tendons"):
-                tension, f, tq = tendons.drive(
-                    mid,
-                    params.tendon_offsets,
-                    params.tendon_anchors,
-                    pose.position,
-                    params.base_directors,
-                    params.tendon_rest_length,
-                    spool,
-                    state.drawn.tendon_stiffness,
-                    params.tendon_friction * sigma,
-                )
-            with jax.named_scope("ground"):
-                # the ground's push on the arm, passed as a load: the rod's contact_forces then
-                # hold the object's forces alone, every substep (brief knocks are not missed)
-                ground = rod_contact.plane_contact(rod_params, mid, _ground(), params.contact, dt)
+            return pose, spool, sigma
+
+        def object_mid(c: _Coupled):
+            """The object at its midpoint pose, and its parts as the rod's cylinders."""
             obj_mid = objects.half_kinematic(c.obj, half)
-            scene = rod.Scene(
-                params=rod_params,
-                dt=jnp.asarray(dt),
-                base=pose,
-                loads=rod.Loads(
-                    node_forces=ground.node_forces, element_forces=f, element_torques=tq
-                ),
-                cylinders=_cylinders(state.body, obj_mid),
-                contact=params.contact,
+            return obj_mid, _cylinders(state.body, obj_mid)
+
+        def couple(mid: RodState, c: _Coupled):
+            pose, spool, sigma = servo(c)
+            tension, f, tq, ground = _arm_loads(
+                params, rod_params, state.drawn.tendon_stiffness, mid, pose, spool, sigma, dt
             )
+            obj_mid, cylinders = object_mid(c)
+            scene = _scene(rod_params, dt, pose, ground, f, tq, cylinders, params.contact)
             return scene, c.replace(spool=spool, tension=tension, tendon_sigma=sigma, obj=obj_mid)
 
         def react(c: _Coupled, kicked: RodState, info):
@@ -448,7 +437,7 @@ class BlindGraspEnv:
             """The PID's output for a chunk's first substep."""
             return base_mod.pid_step(base, gains, dt)
 
-        return couple, react, pose_mid, first
+        return couple, react, pose_mid, first, servo, object_mid
 
     def _sample(self, params, rod_params, state: EnvState, in_hold, visited):
         """Privileged measures at the end of a chunk."""
@@ -459,9 +448,12 @@ class BlindGraspEnv:
         hold_min = jnp.where(in_hold, jnp.minimum(state.hold_min_rise, rise), state.hold_min_rise)
         return state.replace(hold_min_rise=hold_min), visited
 
-    def _control_step(self, params: EnvParams, state: EnvState, action: jax.Array):
-        cfg = self.config
-        task = cfg.task
+    def _prepare(self, params: EnvParams, state: EnvState, action: jax.Array):
+        """The control step's targets set from the action (per env).
+
+        Returns (state with the base and spool targets set, the episode's RodParams, whether
+        the lift test's hold has begun)."""
+        task = self.config.task
         rod_params = _rod_params(params, state.drawn)
         lifting = state.step >= task.task_steps
         rise_steps = max(int(round(task.lift_time * task.control_hz)), 1)
@@ -480,10 +472,105 @@ class BlindGraspEnv:
             base=state.base.replace(target=target),
             spool_target=tendons.spool_target(action[:2], params.max_pull),
         )
-        in_hold = k_lift >= rise_steps
-        chunk = task.substeps // task.samples_per_step
+        return state, rod_params, k_lift >= rise_steps
 
-        couple, react, pose_mid, first = self._coupling(params, rod_params, state)
+    def _chunk_hooks(self, params, rod_params, state, batch: bool, params_axis):
+        """`rod.advance_coupled`'s hooks and the chunk's first PID output and midpoint pose.
+
+        Per env (batch False) these are `_coupling`'s closures. For a batch (leading env axis
+        on state, rod_params and, when params_axis is 0, params) the rod runs batch-minor (env
+        axis last, the layout the rod's kernels are written for: several times faster on CPU
+        than the same kernels under vmap) and the env's side is vmapped per env, reading the
+        rod's arrays along their last axis. Only the scene's loads, obstacles and pose cross
+        the layout boundary each substep; the rod's parameters are moved once a chunk.
+
+        Returns (couple, react, start) with start(base) -> (PID output, midpoint pose).
+        """
+        if not batch:
+            couple, react, pose_mid, first, _, _ = self._coupling(params, rod_params, state)
+
+            def start(base):
+                base_next = first(base)
+                return base_next, pose_mid(base, base_next)
+
+            return couple, react, start
+
+        pa = params_axis
+        rod_minor = _to_minor(rod_params)
+        # the params the arm's loads read, env axis last (shared params: a trailing axis of
+        # one that broadcasts over the batch)
+        trailing_one = lambda a: a[..., None]  # noqa: E731
+        params_minor = _to_minor(params) if pa == 0 else jax.tree.map(trailing_one, params)
+        stiffness = _to_minor(state.drawn.tendon_stiffness)
+
+        def hooks(p, rp, s):
+            return self._coupling(p, rp, s)
+
+        def servo_one(p, rp, s, c):
+            return hooks(p, rp, s)[4](c)
+
+        def object_one(p, rp, s, c):
+            return hooks(p, rp, s)[5](c)
+
+        def react_one(p, rp, s, c, kicked, info):
+            return hooks(p, rp, s)[1](c, kicked, info)
+
+        def start_one(p, rp, s, base):
+            _, _, pose_mid, first, _, _ = hooks(p, rp, s)
+            base_next = first(base)
+            return base_next, pose_mid(base, base_next)
+
+        def couple(mid, c):
+            pose, spool, sigma = jax.vmap(servo_one, in_axes=(pa, 0, 0, 0), out_axes=(-1, 0, 0))(
+                params, rod_params, state, c
+            )
+            tension, f, tq, ground = _arm_loads(
+                params_minor, rod_minor, stiffness, mid, pose, _to_minor(spool),
+                _to_minor(sigma), self.dt,
+            )  # fmt: skip
+            obj_mid, cylinders = jax.vmap(object_one, in_axes=(pa, 0, 0, 0), out_axes=(0, -1))(
+                params, rod_params, state, c
+            )
+            scene = _scene(rod_minor, self.dt, pose, ground, f, tq, cylinders, params_minor.contact)
+            c = c.replace(spool=spool, tension=_to_major(tension), tendon_sigma=sigma, obj=obj_mid)
+            return scene, c
+
+        def react(c, kicked, info):
+            return jax.vmap(react_one, in_axes=(pa, 0, 0, 0, -1, -1), out_axes=(0, -1, -1))(
+                params, rod_params, state, c, kicked, info
+            )
+
+        def start(base):
+            return jax.vmap(start_one, in_axes=(pa, 0, 0, 0), out_axes=(0, -1))(
+                params, rod_params, state, base
+            )
+
+        return couple, react, start
+
+    def _control_step(
+        self,
+        params: EnvParams,
+        state: EnvState,
+        action: jax.Array,
+        batch: bool = False,
+        params_axis: int | None = None,
+    ):
+        """The physics of one control step: `samples_per_step` chunks of coupled substeps.
+
+        Per env, or (batch True) for a batch with a leading env axis on state and action, and
+        on params when params_axis is 0 (None: one EnvParams shared by all envs).
+        """
+        cfg = self.config
+        task = cfg.task
+        chunk = task.substeps // task.samples_per_step
+        pa = params_axis
+
+        def each(fn, in_axes, out_axes=0):
+            """fn per env: itself, or vmapped over the batch's env axis."""
+            return jax.vmap(fn, in_axes=in_axes, out_axes=out_axes) if batch else fn
+
+        state, rod_params, in_hold = each(self._prepare, (pa, 0, 0))(params, state, action)
+        couple, react, start = self._chunk_hooks(params, rod_params, state, batch, pa)
 
         # only the fields a substep changes are carried through the scans; the rest (the
         # object's geometry, the drawn physics, the targets) are loop constants, which keeps
@@ -500,10 +587,21 @@ class BlindGraspEnv:
                 **extra,
             )
 
+        def sample(p, rp, st, hold_flag, visited):
+            return self._sample(p, rp, st, hold_flag, visited)
+
+        def chips(p, rod_start, rod_end):
+            # what the chips read over this sample period: the mean acceleration over it (as
+            # an accelerometer's output filter averages) and the rate at its end
+            return (
+                imu.measurements(rod_start, rod_end, chunk * task.dt, p.gravity, self.imu_elements),
+                imu.orientations(rod_end, self.imu_elements),
+            )
+
         def run_chunk(carry, _):
             dyn, acc, visited, hold = carry
             rod_start, base_s, spool, tension, sigma, obj = dyn
-            base_next = first(base_s)
+            base_next, pose_start = start(base_s)
             c0 = _Coupled(
                 base=base_s,
                 base_next=base_next,
@@ -514,39 +612,32 @@ class BlindGraspEnv:
                 acc=acc,
             )
             with jax.named_scope("rod"):
+                rod_in = _to_minor(rod_start) if batch else rod_start
                 rod_end, c = rod.advance_coupled(
-                    rod_start, c0, pose_mid(base_s, base_next), chunk, self.dt, couple, react
+                    rod_in, c0, pose_start, chunk, self.dt, couple, react
                 )
+                rod_end = _to_major(rod_end) if batch else rod_end
             dyn = (rod_end, c.base, c.spool, c.tension, c.tendon_sigma, c.obj)
-            st, visited = self._sample(
+            st, visited = each(sample, (pa, 0, 0, 0, 0))(
                 params, rod_params, with_dyn(dyn, hold_min_rise=hold), in_hold, visited
             )
-            raw = None
-            if cfg.sensors.raw:
-                # what the chips read over this sample period: the mean acceleration over it
-                # (as an accelerometer's output filter averages) and the rate at its end
-                raw = (
-                    imu.measurements(
-                        rod_start, st.rod, chunk * task.dt, params.gravity, self.imu_elements
-                    ),
-                    imu.orientations(st.rod, self.imu_elements),
-                )
+            raw = each(chips, (pa, 0, 0))(params, rod_start, st.rod) if cfg.sensors.raw else None
             return (dyn, c.acc, visited, st.hold_min_rise), raw
 
-        zeros = jnp.zeros(self.n_elem)
-        acc0 = _Acc(v_sum=jnp.zeros(3), v_sq=jnp.zeros(()), f_sum=zeros, f_max=zeros)
+        zeros = jnp.zeros(state.visited.shape[:-1] + (self.n_elem,))
+        lead = state.visited.shape[:-1]
+        acc0 = _Acc(v_sum=jnp.zeros(lead + (3,)), v_sq=jnp.zeros(lead), f_sum=zeros, f_max=zeros)
         dyn0 = (state.rod, state.base, state.spool, state.tension, state.tendon_sigma, state.obj)
         carry0 = (dyn0, acc0, state.visited, state.hold_min_rise)
         (dyn, acc, visited, hold), raw = jax.lax.scan(
             run_chunk, carry0, None, length=task.samples_per_step
         )
+        if batch and raw is not None:
+            raw = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), raw)  # env axis first
         # (each chunk ends with a Newton step back to orthonormal directors, so the
         # observation stays a rotation; see rod.advance_coupled)
         state = with_dyn(dyn, hold_min_rise=hold)
-        mean_v = acc.v_sum / task.substeps
-        var = acc.v_sq / task.substeps - jnp.dot(mean_v, mean_v)
-        positive = var > 0.0
-        tip_osc = jnp.where(positive, jnp.sqrt(jnp.where(positive, var, 1.0)), 0.0)
+        tip_osc = each(_tip_oscillation, (0, None))(acc, task.substeps)
         return state, visited, acc.f_sum / task.substeps, acc.f_max, tip_osc, raw
 
     # ---- step ----------------------------------------------------------------------------
@@ -561,14 +652,49 @@ class BlindGraspEnv:
           (obs (36,) float32, state, reward () float32, terminated () bool,
            truncated () bool, info: the contract's keys plus the privileged measures).
         """
-        cfg = self.config
-        task = cfg.task
         if not isinstance(action, jax.core.Tracer):
             checked_action(action)  # outside jit a bad action is an error, not a silent zero
-        action = jnp.asarray(action, jnp.float32)
-        action, n_bad = clean_action(action)
-        prev = state
-        new, visited, force, force_max, tip_osc, raw = self._control_step(params, state, action)
+        action, n_bad = clean_action(jnp.asarray(action, jnp.float32))
+        physics = self._control_step(params, state, action)
+        return self._finish(key, state, n_bad, physics, params)
+
+    def step_batch(
+        self,
+        keys: jax.Array,
+        states: EnvState,
+        actions: jax.Array,
+        params: EnvParams,
+        params_axis: int | None = None,
+    ):
+        """`step` for a batch of envs, with the rod in its fast batch-minor layout.
+
+        The same results as `jax.vmap(step, in_axes=(0, 0, 0, params_axis))` (to float
+        round-off), several times faster on CPU: under vmap the rod's kernels see the env
+        axis first, here last (see `_chunk_hooks`). Everything outside the substeps (rewards,
+        privileged measures, auto-reset) is the per-env code under vmap.
+
+        Args:
+          keys: (B, 2) PRNG keys; states: EnvState with a leading env axis; actions: (B, 4).
+          params: EnvParams, shared by all envs (params_axis None) or with a leading env
+            axis (params_axis 0, e.g. drawn per env).
+        Returns:
+          `step`'s outputs, each with a leading env axis.
+        """
+        if params_axis not in (None, 0):
+            raise ValueError(f"params_axis must be None or 0, got {params_axis!r}")
+        if not isinstance(actions, jax.core.Tracer):
+            checked_action(actions)
+        actions, n_bad = jax.vmap(clean_action)(jnp.asarray(actions, jnp.float32))
+        physics = self._control_step(params, states, actions, batch=True, params_axis=params_axis)
+        return jax.vmap(self._finish, in_axes=(0, 0, 0, 0, params_axis))(
+            keys, states, n_bad, physics, params
+        )
+
+    def _finish(self, key, prev: EnvState, n_bad, physics, params: EnvParams):
+        """Measures, rewards, termination and auto-reset after the physics of a step."""
+        cfg = self.config
+        task = cfg.task
+        new, visited, force, force_max, tip_osc, raw = physics
         new_cells = jnp.sum(visited) - jnp.sum(prev.visited)
         t_end = (prev.step + 1).astype(jnp.float32) * task.control_dt
         # in contact: touched at any substep of the step; forces are the step's means
@@ -663,6 +789,69 @@ class BlindGraspEnv:
         return obs, out_state, reward.astype(jnp.float32), terminated, truncated, info
 
 
+def _arm_loads(params: EnvParams, rod_params: RodParams, stiffness, mid, pose, spool, sigma, dt):
+    """The tendons' tensions and loads and the ground's push on the rod at `mid`.
+
+    Written on the rod's layout, so one env (arrays as in EnvParams) and a batch (every array
+    with a trailing env axis, or one of size 1 that broadcasts) run the same code.
+
+    Returns (tensions (2, *B) N, element forces (3, n, *B), element torques (3, n, *B), the
+    ground's ContactResult).
+    """
+    with jax.named_scope("tendons"):
+        tension, f, tq = tendons.drive(
+            mid,
+            params.tendon_offsets,
+            params.tendon_anchors,
+            pose.position,
+            params.base_directors,
+            params.tendon_rest_length,
+            spool,
+            stiffness,
+            params.tendon_friction * sigma,
+        )
+    with jax.named_scope("ground"):
+        # the ground's push on the arm, passed as a load: the rod's contact_forces then hold
+        # the object's forces alone, every substep (brief knocks are not missed)
+        trailing = (1,) * (mid.x.ndim - 2)
+        ground = _ground()
+        ground = jax.tree.map(lambda a: a.reshape(a.shape + trailing), ground)
+        ground = rod_contact.plane_contact(rod_params, mid, ground, params.contact, dt)
+    return tension, f, tq, ground
+
+
+def _scene(rod_params, dt, pose, ground, forces, torques, cylinders, contact) -> rod.Scene:
+    """A substep's rod scene: the clamp's pose, the loads and the object's parts."""
+    return rod.Scene(
+        params=rod_params,
+        dt=jnp.asarray(dt),
+        base=pose,
+        loads=rod.Loads(
+            node_forces=ground.node_forces, element_forces=forces, element_torques=torques
+        ),
+        cylinders=cylinders,
+        contact=contact,
+    )
+
+
+def _tip_oscillation(acc: _Acc, substeps: int) -> jax.Array:
+    """RMS of the tip's velocity about its mean over the step, () m/s."""
+    mean_v = acc.v_sum / substeps
+    var = acc.v_sq / substeps - jnp.dot(mean_v, mean_v)
+    positive = var > 0.0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, var, 1.0)), 0.0)
+
+
+def _to_minor(tree):
+    """Leading env axis moved last on every leaf (the rod's batch-minor layout)."""
+    return jax.tree.map(lambda a: jnp.moveaxis(a, 0, -1), tree)
+
+
+def _to_major(tree):
+    """The inverse of `_to_minor`: the env axis back in front."""
+    return jax.tree.map(lambda a: jnp.moveaxis(a, -1, 0), tree)
+
+
 def reset_key(step_key: jax.Array) -> jax.Array:
     """The key an auto-reset in `step(step_key, ...)` resets with."""
     return jax.random.split(step_key)[0]
@@ -689,8 +878,10 @@ _PARAMS_CACHE: dict = {}
 
 def _default_params(cfg: ArmEnvConfig) -> EnvParams:
     """EnvParams of a config (the rest state is simulated once per config and cached)."""
-    if cfg in _PARAMS_CACHE:
-        return _PARAMS_CACHE[cfg]
+    # keyed on the precision too: params built under jax.enable_x64 are float64 leaves
+    key = (cfg, bool(jax.config.jax_enable_x64))
+    if key in _PARAMS_CACHE:
+        return _PARAMS_CACHE[key]
     arm, td, bc, task = cfg.arm, cfg.tendons, cfg.base, cfg.task
     start = (bc.start[0], bc.start[1], arm.base_height)
     e_lo, e_hi = _as_range(arm.youngs_modulus)
@@ -762,7 +953,7 @@ def _default_params(cfg: ArmEnvConfig) -> EnvParams:
     )
     # strong dtypes throughout, so params built elsewhere with jnp.asarray(...) match
     params = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), params)
-    _PARAMS_CACHE[cfg] = params
+    _PARAMS_CACHE[key] = params
     return params
 
 

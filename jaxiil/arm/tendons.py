@@ -125,16 +125,22 @@ def tension(
 _TURN_EPS2 = 1e-12
 
 
-def turning_angles(u: jax.Array) -> jax.Array:
-    """Accumulated turning of a polyline before each segment, (*r, n) radians (0 for the first).
+def turning_angles(u: jax.Array, axis: int = -1) -> jax.Array:
+    """Accumulated turning of a polyline before each segment, radians (0 for the first).
 
     Args:
-      u: unit directions of the n segments, (3, *r, n) (r: e.g. a tendon axis).
+      u: unit directions of the n segments, (3, ...) with the segments along `axis` of u
+        (e.g. (3, 2, n) for two tendons, or (3, 2, n, *B) with axis 2 for a batch).
+    Returns:
+      u's shape without the component axis.
     """
-    du = u[..., 1:] - u[..., :-1]
+    n = u.shape[axis]
+    take = lambda a, lo, hi: jax.lax.slice_in_dim(a, lo, hi, axis=axis % u.ndim)  # noqa: E731
+    du = take(u, 1, n) - take(u, 0, n - 1)
     turn = jnp.sqrt(jnp.sum(du * du, axis=0) + _TURN_EPS2) - jnp.sqrt(_TURN_EPS2)
-    first = jnp.zeros_like(turn[..., :1])
-    return jnp.concatenate([first, jnp.cumsum(turn, axis=-1)], axis=-1)
+    along = axis % u.ndim - 1  # the segment axis once the component axis is summed out
+    first = jnp.zeros_like(jax.lax.slice_in_dim(turn, 0, 1, axis=along))
+    return jnp.concatenate([first, jnp.cumsum(turn, axis=along)], axis=along)
 
 
 def friction_direction(
@@ -223,33 +229,40 @@ def drive(
     segments for both tendons (a tendon axis beside the element axis), which is what the env
     runs every substep: the separate functions recompute the points and segment norms.
 
+    Written on the rod's layout: every argument may carry trailing batch axes *B (the rod's
+    batch-minor layout), or trailing axes of size 1 that broadcast over them.
+
     Args:
-      state: the rod (single), at the configuration the loads are evaluated on.
-      offsets: (2, 3, n) material offsets; anchors: (2, 3) anchor offsets in the base frame.
-      base_position: (3,); base_directors: (3, 3).
-      rest_length: (2,) natural lengths ell_0, m; spool: (2,) reeled-in lengths delta, m.
-      stiffness: tendon stiffness k, () or (2,), N/m.
-      capstan: (2,) mu * sigma per tendon (channel friction), or None for frictionless.
+      state: the rod, at the configuration the loads are evaluated on (x (3, n+1, *B),
+        Q (3, 3, n, *B)).
+      offsets: (2, 3, n, *B) material offsets; anchors: (2, 3, *B) anchor offsets in the
+        base frame.
+      base_position: (3, *B); base_directors: (3, 3, *B).
+      rest_length: (2, *B) natural lengths ell_0, m; spool: (2, *B) reeled-in lengths delta.
+      stiffness: tendon stiffness k, (*B) or (2, *B), N/m.
+      capstan: (2, *B) mu * sigma per tendon (channel friction), or None for frictionless.
     Returns:
-      (tensions at the servo end (2,) N, element forces (3, n), element torques (3, n)).
+      (tensions at the servo end (2, *B) N, element forces (3, n, *B), element torques
+      (3, n, *B)).
     """
-    q = state.Q[:, :, None, :]  # (3, 3, 1, n): broadcast over the tendon axis
-    r = jnp.transpose(offsets, (1, 0, 2))  # (3, 2, n)
-    arm = rm.matTvec(q, r)  # p_j - c_j, world, (3, 2, n)
+    # element axis 2 (after the component and tendon axes), any batch axes after it
+    q = state.Q[:, :, None]  # (3, 3, 1, n, *B): broadcast over the tendon axis
+    r = jnp.swapaxes(offsets, 0, 1)  # (3, 2, n, *B)
+    arm = rm.matTvec(q, r)  # p_j - c_j, world, (3, 2, n, *B)
     centres = 0.5 * (state.x[:, 1:] + state.x[:, :-1])
-    points = centres[:, None, :] + arm
-    # spool exits: base + Q_base^T r_anchor, (3, 2)
+    points = centres[:, None] + arm
+    # spool exits: base + Q_base^T r_anchor, (3, 2, *B)
     exits = base_position[:, None] + sum(
-        base_directors[i][:, None] * anchors[:, i][None, :] for i in range(3)
+        base_directors[i][:, None] * anchors[:, i][None] for i in range(3)
     )
-    chain = jnp.concatenate([exits[:, :, None], points], axis=2)  # (3, 2, n + 1)
+    chain = jnp.concatenate([exits[:, :, None], points], axis=2)  # (3, 2, n + 1, *B)
     seg = chain[:, :, 1:] - chain[:, :, :-1]
-    seg_len = rm.norm(seg)  # (2, n); never zero (distinct elements)
-    tension_value = tension(jnp.sum(seg_len, axis=-1), rest_length, spool, stiffness)
+    seg_len = rm.norm(seg)  # (2, n, *B); never zero (distinct elements)
+    tension_value = tension(jnp.sum(seg_len, axis=1), rest_length, spool, stiffness)
     u = seg / seg_len
     t_seg = tension_value[:, None]
     if capstan is not None:
-        t_seg = t_seg * jnp.exp(-capstan[:, None] * turning_angles(u))
+        t_seg = t_seg * jnp.exp(-capstan[:, None] * turning_angles(u, axis=2))
     pull = t_seg * u
     leaving = jnp.concatenate([pull[:, :, 1:], jnp.zeros_like(pull[:, :, :1])], axis=2)
     forces = leaving - pull
