@@ -3,9 +3,9 @@
 Modules (one concept a file): `config` (typed frozen YAML config), `envs` (env registry,
 `register_env`), `toy_tasks`, `networks` (GRU actor, twin recurrent critics), `distributions`
 (tanh-Gaussian), `replay` (device ring buffer of sequences), `losses` (SAC + Eq. 1-3), `iil`
-(assignment masks and schedule), `train` (collect, sgd_step, train_step, iterate), `program` (stages,
-checkpoints, logs), `checkpoint` (orbax), `metrics` (CSV, plot), `export` (policy.npz),
-`command` / `export_command` (`jaxiil train` / `jaxiil export`).
+(assignment masks and schedule), `train` (collect, sgd_step, train_step, iterate), `program`
+(stages, checkpoints, logs), `checkpoint` (orbax), `metrics` (CSV, plot), `export`
+(policy.npz), `command` / `export_command` (`jaxiil train` / `jaxiil export`).
 
 Design choices:
 

@@ -41,8 +41,9 @@ class Checkpointer:
 
     def __init__(self, directory: str | Path, keep: int):
         self.directory = Path(directory).absolute()
-        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
-                                               enable_async_checkpointing=False)
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep, create=True, enable_async_checkpointing=False
+        )
         self._manager = ocp.CheckpointManager(self.directory, options=options)
 
     def latest_step(self) -> int | None:
@@ -54,18 +55,24 @@ class Checkpointer:
 
     def save(self, step: int, state: Any, actor_params: Any) -> None:
         """Save the train state and the actor parameters under `step` (blocks until written)."""
-        self._manager.save(step, args=ocp.args.Composite(
-            state=ocp.args.StandardSave(_flat(state)),
-            actor=ocp.args.StandardSave(actor_params)), force=True)
+        self._manager.save(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_flat(state)), actor=ocp.args.StandardSave(actor_params)
+            ),
+            force=True,
+        )
         self._manager.wait_until_finished()
 
     def restore(self, step: int, like: Any) -> Any:
         """The state saved under `step`, with the structure (and shardings) of `like`."""
         leaves, treedef = jax.tree.flatten(like)
-        abstract = {f"leaf{i:05d}": ocp.utils.to_shape_dtype_struct(x)
-                    for i, x in enumerate(leaves)}
-        restored = self._manager.restore(step, args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(abstract)))["state"]
+        abstract = {
+            f"leaf{i:05d}": ocp.utils.to_shape_dtype_struct(x) for i, x in enumerate(leaves)
+        }
+        restored = self._manager.restore(
+            step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
+        )["state"]
         return jax.tree.unflatten(treedef, [restored[f"leaf{i:05d}"] for i in range(len(leaves))])
 
     def close(self) -> None:
@@ -81,14 +88,15 @@ def restore_actor(directory: str | Path, step: int | None = None) -> tuple[Any, 
     directory = Path(directory).absolute()
     if not directory.is_dir():
         raise FileNotFoundError(f"no checkpoint directory {directory}")
-    manager = ocp.CheckpointManager(directory, options=ocp.CheckpointManagerOptions(
-        create=False, enable_async_checkpointing=False))
+    manager = ocp.CheckpointManager(
+        directory,
+        options=ocp.CheckpointManagerOptions(create=False, enable_async_checkpointing=False),
+    )
     try:
         step = manager.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no complete checkpoint in {directory}")
-        restored = manager.restore(step, args=ocp.args.Composite(
-            actor=ocp.args.StandardRestore()))
+        restored = manager.restore(step, args=ocp.args.Composite(actor=ocp.args.StandardRestore()))
         return restored["actor"], int(step)
     finally:
         manager.close()

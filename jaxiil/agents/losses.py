@@ -107,11 +107,13 @@ def unroll_window(step: Callable, params: Any, carry: Any, batch: Batch, burn_in
     """
     if burn_in:
         frozen = jax.lax.stop_gradient(params)
-        carry, _, _ = unroll(partial(step, frozen), carry, batch.xs[:burn_in],
-                             batch.resets[:burn_in])
+        carry, _, _ = unroll(
+            partial(step, frozen), carry, batch.xs[:burn_in], batch.resets[:burn_in]
+        )
         carry = jax.lax.stop_gradient(carry)
-    _, carries, ys = unroll(partial(step, params), carry, batch.xs[burn_in:],
-                            batch.resets[burn_in:])
+    _, carries, ys = unroll(
+        partial(step, params), carry, batch.xs[burn_in:], batch.resets[burn_in:]
+    )
     return carries, ys
 
 
@@ -164,7 +166,8 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         # one scan runs every network that needs no gradient (the burn-in of the trained ones
         # included): far fewer scans to compile and run than one unroll per network and loss
         actor_params, critic_params, target_params, reference_params = jax.lax.stop_gradient(
-            (actor_params, critic_params, target_params, reference_params))
+            (actor_params, critic_params, target_params, reference_params)
+        )
         start = batch.start
 
         def step(carry, inp):
@@ -180,7 +183,8 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
 
         init = (start.actor, start.critic, start.critic, start.reference)
         _, (a_seq, c_seq, t_seq, feature, ref_mean) = jax.lax.scan(
-            step, init, (batch.xs, batch.resets))
+            step, init, (batch.xs, batch.resets)
+        )
         if burn:
             entering = jax.tree.map(lambda x: x[burn - 1], (a_seq, c_seq))
         else:
@@ -190,23 +194,30 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         # the state after step t on the next observation of the same episode: one more step
         _, (next_mean, next_log_std) = nets.actor_step(actor_params, a_seq, batch.next_xs)
         _, next_feature = nets.critic_encode(target_params, t_seq, batch.next_xs)
-        return jax.lax.stop_gradient(Precomputed(
-            actor_in=entering[0], critic_in=entering[1], next_mean=next_mean,
-            next_log_std=next_log_std, next_target_feature=next_feature,
-            critic_feature=trained(feature), reference_mean=trained(ref_mean)))
+        return jax.lax.stop_gradient(
+            Precomputed(
+                actor_in=entering[0],
+                critic_in=entering[1],
+                next_mean=next_mean,
+                next_log_std=next_log_std,
+                next_target_feature=next_feature,
+                critic_feature=trained(feature),
+                reference_mean=trained(ref_mean),
+            )
+        )
 
     def trained_unroll(step, params, carry, batch: Batch):
         _, _, ys = unroll(partial(step, params), carry, batch.xs[burn:], batch.resets[burn:])
         return ys
 
-    def critic_loss(critic_params, target_params, pre: Precomputed, log_alpha, batch: Batch,
-                    key):
+    def critic_loss(critic_params, target_params, pre: Precomputed, log_alpha, batch: Batch, key):
         alpha = jnp.exp(log_alpha)
         feature = trained_unroll(nets.critic_encode, critic_params, pre.critic_in, batch)
         q = nets.critic_q(critic_params, feature, batch.actions)  # (T, B, 2)
         next_action, next_logp = distributions.sample(key, pre.next_mean, pre.next_log_std)
-        next_q = jnp.min(nets.critic_q(target_params, pre.next_target_feature, next_action),
-                         axis=-1)
+        next_q = jnp.min(
+            nets.critic_q(target_params, pre.next_target_feature, next_action), axis=-1
+        )
         target = batch.rewards + gamma * (1.0 - batch.terminated) * (next_q - alpha * next_logp)
         target = jax.lax.stop_gradient(target)
         err = jnp.square(q - target[..., None]).sum(-1)  # sum over the twins
@@ -217,15 +228,23 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             "target_q": masked_mean(target, batch.valid),
         }
 
-    def actor_loss(actor_params, critic_params, pre: Precomputed, log_alpha, batch: Batch,
-                   masks: tuple[jax.Array, jax.Array], key):
+    def actor_loss(
+        actor_params,
+        critic_params,
+        pre: Precomputed,
+        log_alpha,
+        batch: Batch,
+        masks: tuple[jax.Array, jax.Array],
+        key,
+    ):
         m_exp, m_grasp = masks
         alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
         mean, log_std = trained_unroll(nets.actor_step, actor_params, pre.actor_in, batch)
         action, logp = distributions.sample(key, mean, log_std)
         # the critics as they were before this update (their encodings come from `prepare`)
-        q = jnp.min(nets.critic_q(jax.lax.stop_gradient(critic_params), pre.critic_feature,
-                                  action), axis=-1)
+        q = jnp.min(
+            nets.critic_q(jax.lax.stop_gradient(critic_params), pre.critic_feature, action), axis=-1
+        )
         l_grasp = alpha * logp - q  # Eq. 3
         grasp = masked_mean(l_grasp, m_grasp)
         metrics = {"actor_grasp_loss": grasp, "entropy": -masked_mean(logp, m_grasp)}

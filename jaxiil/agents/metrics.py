@@ -15,11 +15,29 @@ from typing import Any
 from jaxiil.atomic import atomic_open, atomic_path
 
 BASE_COLUMNS = ("iteration", "env_steps", "updates", "wall_s", "env_steps_per_s", "updates_per_s")
-EPISODE_COLUMNS = ("episodes", "return", "success", "encounter", "coverage", "episode_length",
-                   "blowups", "nan_actions")
-UPDATE_COLUMNS = ("critic_loss", "q", "target_q", "actor_loss", "actor_grasp_loss",
-                  "actor_exploration_loss", "entropy", "alpha", "alpha_loss",
-                  "exploration_share", "exploration_assigned")
+EPISODE_COLUMNS = (
+    "episodes",
+    "return",
+    "success",
+    "encounter",
+    "coverage",
+    "episode_length",
+    "blowups",
+    "nan_actions",
+)
+UPDATE_COLUMNS = (
+    "critic_loss",
+    "q",
+    "target_q",
+    "actor_loss",
+    "actor_grasp_loss",
+    "actor_exploration_loss",
+    "entropy",
+    "alpha",
+    "alpha_loss",
+    "exploration_share",
+    "exploration_assigned",
+)
 EVAL_COLUMNS = tuple(f"eval_{k}" for k in EPISODE_COLUMNS)
 COLUMNS = BASE_COLUMNS + EPISODE_COLUMNS + UPDATE_COLUMNS + EVAL_COLUMNS
 
@@ -60,17 +78,23 @@ def read_csv(path: str | Path) -> dict[str, list[float]]:
     """Columns of a metrics CSV as float lists (NaN where empty)."""
     with Path(path).open(newline="") as f:
         rows = list(csv.DictReader(f))
-    return {k: [float(r[k]) if r.get(k) not in (None, "") else math.nan for r in rows]
-            for k in COLUMNS}
+    return {
+        k: [float(r[k]) if r.get(k) not in (None, "") else math.nan for r in rows] for k in COLUMNS
+    }
 
 
 def postfix(row: dict[str, Any]) -> dict[str, str]:
     """The progress bar's summary of an iteration."""
     out = {}
-    for key, name, fmt in (("env_steps_per_s", "sps", ".0f"), ("updates_per_s", "ups", ".0f"),
-                           ("return", "ret", ".3g"), ("coverage", "cov", ".2f"),
-                           ("encounter", "enc", ".2f"), ("success", "succ", ".2f"),
-                           ("eval_success", "eval", ".2f")):
+    for key, name, fmt in (
+        ("env_steps_per_s", "sps", ".0f"),
+        ("updates_per_s", "ups", ".0f"),
+        ("return", "ret", ".3g"),
+        ("coverage", "cov", ".2f"),
+        ("encounter", "enc", ".2f"),
+        ("success", "succ", ".2f"),
+        ("eval_success", "eval", ".2f"),
+    ):
         v = row.get(key)
         if isinstance(v, float) and not math.isnan(v):
             out[name] = format(v, fmt)
@@ -86,11 +110,14 @@ def plot_curves(csv_path: str | Path, out_path: str | Path, title: str = "") -> 
 
     data = read_csv(csv_path)
     x = data["env_steps"]
-    panels = (("return", ("return", "eval_return")),
-              ("rates", ("success", "encounter", "coverage", "eval_success", "eval_coverage")),
-              ("critic", ("critic_loss",)),
-              ("actor", ("actor_grasp_loss", "actor_exploration_loss")),
-              ("temperature", ("alpha",)), ("entropy", ("entropy",)))
+    panels = (
+        ("return", ("return", "eval_return")),
+        ("rates", ("success", "encounter", "coverage", "eval_success", "eval_coverage")),
+        ("critic", ("critic_loss",)),
+        ("actor", ("actor_grasp_loss", "actor_exploration_loss")),
+        ("temperature", ("alpha",)),
+        ("entropy", ("entropy",)),
+    )
     fig, axes = plt.subplots(2, 3, figsize=(13, 7))
     for ax, (name, keys) in zip(axes.flat, panels, strict=True):
         for key in keys:

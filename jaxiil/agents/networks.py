@@ -69,8 +69,8 @@ class GRUCell(nn.Module):
         gx = x @ w_x + b_x
         gh = h @ w_h
         r = jax.nn.sigmoid(gx[..., :size] + gh[..., :size])
-        z = jax.nn.sigmoid(gx[..., size:2 * size] + gh[..., size:2 * size])
-        n = jnp.tanh(gx[..., 2 * size:] + r * (gh[..., 2 * size:] + b_hn))
+        z = jax.nn.sigmoid(gx[..., size : 2 * size] + gh[..., size : 2 * size])
+        n = jnp.tanh(gx[..., 2 * size :] + r * (gh[..., 2 * size :] + b_hn))
         h = (1.0 - z) * n + z * h
         return h, h
 
@@ -162,8 +162,9 @@ class Networks:
     @property
     def actor(self) -> Actor:
         c = self.cfg
-        return Actor(c.gru_sizes, c.mlp_hidden, self.act_dim, c.activation, c.log_std_min,
-                     c.log_std_max)
+        return Actor(
+            c.gru_sizes, c.mlp_hidden, self.act_dim, c.activation, c.log_std_min, c.log_std_max
+        )
 
     @property
     def critic(self) -> Critic:
@@ -207,6 +208,7 @@ class Networks:
 
     def critic_encode(self, params: Any, carry: Carry, x: jax.Array) -> tuple[Carry, jax.Array]:
         """Both critic encoders: carry (..., 2, H), x (..., input_dim) -> carry', (..., 2, F)."""
+
         def one(p, c):
             return self.critic.apply(p, c, x, method=Critic.encode)
 
@@ -218,6 +220,7 @@ class Networks:
 
     def critic_q(self, params: Any, feature: jax.Array, action: jax.Array) -> jax.Array:
         """Both Q heads: feature (..., 2, F), action (..., act_dim) -> q (..., 2)."""
+
         def one(p, f):
             return self.critic.apply(p, f, action, method=Critic.q)
 
@@ -227,6 +230,7 @@ class Networks:
 
 def reset_carry(carry: Carry, reset: jax.Array) -> Carry:
     """`where(reset, 0, h)` for every layer; reset (...,) broadcasts over trailing axes."""
+
     def one(h):
         r = reset.reshape(reset.shape + (1,) * (h.ndim - reset.ndim))
         return jnp.where(r, jnp.zeros_like(h), h)
@@ -246,6 +250,7 @@ def unroll(step: Callable, carry: Carry, xs: jax.Array, resets: jax.Array):
     Returns:
         final carry, per-step post-step carries (leaves (T, B, ...)), per-step outputs (T, ...).
     """
+
     def body(c, inp):
         x, r = inp
         c = reset_carry(c, r)

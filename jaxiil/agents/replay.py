@@ -51,9 +51,16 @@ def empty_transitions(shape: tuple[int, ...], obs_dim: int, act_dim: int) -> Tra
     """Padding transitions of a given leading shape: invalid, each an episode start."""
     f = lambda *s: jnp.zeros(shape + s, jnp.float32)  # noqa: E731
     return Transition(
-        obs=f(obs_dim), next_obs=f(obs_dim), action=f(act_dim),
-        reward_exploration=f(), reward_grasp=f(), terminated=f(), done=f(),
-        reset=jnp.ones(shape, bool), phase=jnp.zeros(shape, jnp.int32), valid=f(),
+        obs=f(obs_dim),
+        next_obs=f(obs_dim),
+        action=f(act_dim),
+        reward_exploration=f(),
+        reward_grasp=f(),
+        terminated=f(),
+        done=f(),
+        reset=jnp.ones(shape, bool),
+        phase=jnp.zeros(shape, jnp.int32),
+        valid=f(),
     )
 
 

@@ -154,8 +154,14 @@ class PointMass:
         goal = jax.random.uniform(k2, (2,), minval=-1.0, maxval=1.0)
         visited = jnp.zeros(16, bool).at[self._cell(pos, params)].set(True)
         dist = jnp.linalg.norm(goal - pos)
-        state = PointMassState(pos=pos, vel=jnp.zeros(2), goal=goal, t=jnp.zeros((), jnp.int32),
-                               touched=dist < self.goal_radius, visited=visited)
+        state = PointMassState(
+            pos=pos,
+            vel=jnp.zeros(2),
+            goal=goal,
+            t=jnp.zeros((), jnp.int32),
+            touched=dist < self.goal_radius,
+            visited=visited,
+        )
         return self._obs(state), state
 
     def step(self, key, state: PointMassState, action, params: PointMassParams):
@@ -167,8 +173,9 @@ class PointMass:
         new_cell = ~state.visited[cell]
         visited = state.visited.at[cell].set(True)
         phase = (state.touched | (dist < self.goal_radius)).astype(jnp.int32)
-        nxt = PointMassState(pos=pos, vel=vel, goal=state.goal, t=state.t + 1,
-                             touched=phase == 1, visited=visited)
+        nxt = PointMassState(
+            pos=pos, vel=vel, goal=state.goal, t=state.t + 1, touched=phase == 1, visited=visited
+        )
         truncated = nxt.t >= self.max_steps
         terminal_obs = self._obs(nxt)
         obs, new_state = _auto_reset(self.reset, key, params, truncated, terminal_obs, nxt)

@@ -63,8 +63,9 @@ def test_restored_checkpoint_continues_bit_for_bit(tmp_path, monkeypatch):
         program.train(cfg, tmp_path / "cut", ("exploration",))
     resumed = program.train(cfg, tmp_path / "cut", ("exploration",), resume=True)
     _assert_same_state(full, resumed["exploration"]["state"])
-    assert _csv(tmp_path / "full/exploration/metrics.csv") == \
-        _csv(tmp_path / "cut/exploration/metrics.csv")
+    assert _csv(tmp_path / "full/exploration/metrics.csv") == _csv(
+        tmp_path / "cut/exploration/metrics.csv"
+    )
     # only the newest keep_checkpoints are kept, and the network config sits beside them
     assert checkpoint.Checkpointer(ckpt_dir, 2).all_steps() == [6, 8]
     assert (tmp_path / "cut/exploration/network.json").exists()
@@ -74,8 +75,12 @@ def test_resume_refuses_a_changed_config(tmp_path):
     cfg = make_cfg(loop={"exploration_iters": 3})
     program.train(cfg, tmp_path, ("exploration",))
     with pytest.raises(InputError, match="sac.gamma changed"):
-        program.train(make_cfg(loop={"exploration_iters": 3}, sac={"gamma": 0.5}), tmp_path,
-                      ("exploration",), resume=True)
+        program.train(
+            make_cfg(loop={"exploration_iters": 3}, sac={"gamma": 0.5}),
+            tmp_path,
+            ("exploration",),
+            resume=True,
+        )
 
 
 @pytest.mark.slow
@@ -85,18 +90,24 @@ def test_resume_after_kill_9(tmp_path):
     path = tmp_path / "cfg.yaml"
     path.write_text(yaml.safe_dump(config_to_dict(cfg)))
     run = tmp_path / "run"
-    code = ("import sys, argparse; from jaxiil.agents import command; "
-            "p = argparse.ArgumentParser(); command.add_arguments(p); "
-            "sys.exit(command.run(p.parse_args(sys.argv[1:])))")
-    proc = subprocess.Popen([sys.executable, "-c", code, "--config", str(path), "--out", str(run),
-                             "--no-progress"], cwd=REPO, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    code = (
+        "import sys, argparse; from jaxiil.agents import command; "
+        "p = argparse.ArgumentParser(); command.add_arguments(p); "
+        "sys.exit(command.run(p.parse_args(sys.argv[1:])))"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, "--config", str(path), "--out", str(run), "--no-progress"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     ckpts = run / "exploration/checkpoints"
     try:
         deadline = time.time() + 240
         while time.time() < deadline:
-            steps = [int(p.name) for p in ckpts.glob("*") if p.name.isdigit()] \
-                if ckpts.exists() else []
+            steps = (
+                [int(p.name) for p in ckpts.glob("*") if p.name.isdigit()] if ckpts.exists() else []
+            )
             if max(steps, default=0) >= 6:
                 break
             time.sleep(0.05)

@@ -35,10 +35,13 @@ def _write(tmp_path, cfg, name="cfg.yaml"):
 
 
 def test_command_modules_import_no_jax():
-    code = ("import sys; import jaxiil.agents.command, jaxiil.agents.export_command; "
-            "print('jax' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
-                         check=True)
+    code = (
+        "import sys; import jaxiil.agents.command, jaxiil.agents.export_command; "
+        "print('jax' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True
+    )
     assert out.stdout.strip() == "False"
 
 
@@ -49,8 +52,9 @@ def test_wrong_key_is_named_before_training(tmp_path):
         command.run(_args(command, ["--config", str(bad), "--out", str(tmp_path / "r")]))
     good = _write(tmp_path, make_cfg())
     with pytest.raises(InputError, match="does not exist"):
-        command.run(_args(command, ["--config", str(good), "--out", str(tmp_path / "nope"),
-                                    "--resume"]))
+        command.run(
+            _args(command, ["--config", str(good), "--out", str(tmp_path / "nope"), "--resume"])
+        )
 
 
 def test_train_both_stages_then_export(tmp_path, capsys):
@@ -68,8 +72,9 @@ def test_train_both_stages_then_export(tmp_path, capsys):
     assert json.loads((run / "config.json").read_text())["seed"] == 3
     rows = read_csv(run / "iil/metrics.csv")
     # 4 updates per iteration after 2 warm-up iterations: updates 0..3 at iteration 3, ...
-    for it, share, assigned in zip(rows["iteration"], rows["exploration_share"],
-                                   rows["exploration_assigned"], strict=True):
+    for it, share, assigned in zip(
+        rows["iteration"], rows["exploration_share"], rows["exploration_assigned"], strict=True
+    ):
         if it <= 2:
             assert math.isnan(share)
             continue
@@ -94,5 +99,17 @@ def test_train_both_stages_then_export(tmp_path, capsys):
 def test_iil_stage_needs_a_completed_exploration_stage(tmp_path):
     path = _write(tmp_path, make_cfg())
     with pytest.raises(InputError, match="no completed exploration stage"):
-        command.run(_args(command, ["--config", str(path), "--out", str(tmp_path / "r"),
-                                    "--stage", "iil", "--no-progress"]))
+        command.run(
+            _args(
+                command,
+                [
+                    "--config",
+                    str(path),
+                    "--out",
+                    str(tmp_path / "r"),
+                    "--stage",
+                    "iil",
+                    "--no-progress",
+                ],
+            )
+        )

@@ -18,20 +18,23 @@ def test_defaults_follow_the_paper():
     assert cfg.seq_len == cfg.replay.burn_in + cfg.loop.steps_per_iter
 
 
-@pytest.mark.parametrize("data, named", [
-    ({"sac": {"gama": 0.9}}, "sac.gama"),
-    ({"netwrk": {}}, "netwrk"),
-    ({"loop": {"num_envs": 4, "warmup": 1}}, "loop.warmup"),
-    ({"iil": {"schedule": "exponential"}}, "iil.schedule"),
-    ({"sac": {"batch_size": 3.5}}, "sac.batch_size"),
-    ({"sac": {"batch_size": True}}, "sac.batch_size"),
-    ({"network": {"gru_sizes": 32}}, "network.gru_sizes"),
-    ({"network": {"gru_sizes": [32, "x"]}}, "network.gru_sizes[1]"),
-    ({"network": {"prev_action": "yes"}}, "network.prev_action"),
-    ({"sac": {"gamma": 1.5}}, "sac.gamma"),
-    ({"env": {"length": 3}}, "env.name"),
-    ({"loop": {"steps_per_iter": 2}, "replay": {"burn_in": 4}}, "loop.steps_per_iter"),
-])
+@pytest.mark.parametrize(
+    "data, named",
+    [
+        ({"sac": {"gama": 0.9}}, "sac.gama"),
+        ({"netwrk": {}}, "netwrk"),
+        ({"loop": {"num_envs": 4, "warmup": 1}}, "loop.warmup"),
+        ({"iil": {"schedule": "exponential"}}, "iil.schedule"),
+        ({"sac": {"batch_size": 3.5}}, "sac.batch_size"),
+        ({"sac": {"batch_size": True}}, "sac.batch_size"),
+        ({"network": {"gru_sizes": 32}}, "network.gru_sizes"),
+        ({"network": {"gru_sizes": [32, "x"]}}, "network.gru_sizes[1]"),
+        ({"network": {"prev_action": "yes"}}, "network.prev_action"),
+        ({"sac": {"gamma": 1.5}}, "sac.gamma"),
+        ({"env": {"length": 3}}, "env.name"),
+        ({"loop": {"steps_per_iter": 2}, "replay": {"burn_in": 4}}, "loop.steps_per_iter"),
+    ],
+)
 def test_bad_key_or_value_is_named(data, named):
     with pytest.raises(InputError) as err:
         config_from_dict(data)
@@ -53,8 +56,9 @@ def test_register_env_makes_a_name_constructible():
 
 
 def test_round_trip_and_replace():
-    cfg = config_from_dict({"env": {"name": "point_mass", "max_steps": 10},
-                            "network": {"gru_sizes": [8]}})
+    cfg = config_from_dict(
+        {"env": {"name": "point_mass", "max_steps": 10}, "network": {"gru_sizes": [8]}}
+    )
     assert config_from_dict(config_to_dict(cfg)) == cfg
     cfg2 = replace(cfg, seed=3, loop={"num_envs": 2})
     assert (cfg2.seed, cfg2.loop.num_envs, cfg2.network.gru_sizes) == (3, 2, (8,))

@@ -9,16 +9,25 @@ from jaxiil.agents import iil
 from jaxiil.agents.config import IILConfig
 
 
-@pytest.mark.parametrize("schedule, progress, expected", [
-    ("linear", 0.0, 1.0), ("linear", 0.5, 0.6), ("linear", 1.0, 0.2), ("linear", 3.0, 0.2),
-    ("cosine", 0.0, 1.0), ("cosine", 0.5, 0.6), ("cosine", 1.0, 0.2),
-    ("cosine", 0.25, 0.2 + 0.8 * (1 + np.cos(np.pi / 4)) / 2),
-    ("constant", 0.7, 1.0),
-])
+@pytest.mark.parametrize(
+    "schedule, progress, expected",
+    [
+        ("linear", 0.0, 1.0),
+        ("linear", 0.5, 0.6),
+        ("linear", 1.0, 0.2),
+        ("linear", 3.0, 0.2),
+        ("cosine", 0.0, 1.0),
+        ("cosine", 0.5, 0.6),
+        ("cosine", 1.0, 0.2),
+        ("cosine", 0.25, 0.2 + 0.8 * (1 + np.cos(np.pi / 4)) / 2),
+        ("constant", 0.7, 1.0),
+    ],
+)
 def test_schedule_from_start_to_floor(schedule, progress, expected):
     cfg = IILConfig(schedule=schedule, start=1.0, floor=0.2, decay_updates=1000)
-    assert float(iil.exploration_share(cfg, jnp.asarray(int(progress * 1000)))) == \
-        pytest.approx(expected, abs=1e-6)
+    assert float(iil.exploration_share(cfg, jnp.asarray(int(progress * 1000)))) == pytest.approx(
+        expected, abs=1e-6
+    )
 
 
 def test_linear_share_decreases_monotonically():

@@ -40,8 +40,9 @@ def test_recurrent_sac_solves_the_memory_task(tmp_path):
 
 def test_feedforward_sac_stays_at_chance_on_the_memory_task(tmp_path):
     # no previous-action input either: a feedforward policy could pass the cue on through it
-    cfg = make_cfg(network={"gru_sizes": [], "critic_gru_sizes": [], "prev_action": False},
-                   loop=MEMORY_LOOP)
+    cfg = make_cfg(
+        network={"gru_sizes": [], "critic_gru_sizes": [], "prev_action": False}, loop=MEMORY_LOOP
+    )
     ev = program.train(cfg, tmp_path, ("exploration",))["exploration"]["final_eval"]
     print("memory, feedforward:", ev)
     # chance is 0.5: 256 episodes give a standard deviation of about 0.03
@@ -53,10 +54,19 @@ def test_feedforward_sac_stays_at_chance_on_the_memory_task(tmp_path):
 def point_mass_run(tmp_path_factory):
     """SAC on the point mass's grasp reward: the iil stage with an exploration share of 0 (every
     transition to the SAC objective), a random actor standing in for the unused reference."""
-    cfg = make_cfg(env={"name": "point_mass", "max_steps": 20}, iil={"start": 0.0, "floor": 0.0},
-                   sac={"gamma": 0.95, "init_alpha": 1.0, "batch_size": 32},
-                   loop={"iil_iters": 150, "num_envs": 16, "updates_per_iter": 8,
-                         "eval_envs": 128, "eval_steps": 20, "eval_every": 75})
+    cfg = make_cfg(
+        env={"name": "point_mass", "max_steps": 20},
+        iil={"start": 0.0, "floor": 0.0},
+        sac={"gamma": 0.95, "init_alpha": 1.0, "batch_size": 32},
+        loop={
+            "iil_iters": 150,
+            "num_envs": 16,
+            "updates_per_iter": 8,
+            "eval_envs": 128,
+            "eval_steps": 20,
+            "eval_every": 75,
+        },
+    )
     env = make_env(cfg.env.name, cfg.env.kwargs)
     ctx, _ = compiled(cfg, env, "iil")
     reference = ctx.nets.init_actor(jax.random.key(5))
@@ -86,8 +96,10 @@ def test_temperature_decreases_while_entropy_is_above_target(point_mass_run):
 
 def test_temperature_rises_when_target_entropy_is_unreachable(tmp_path):
     # target +1 nat per action dimension: above the squashed Gaussian's maximum (log 2)
-    cfg = make_cfg(sac={"target_entropy_scale": -1.0, "init_alpha": 0.05, "alpha_lr": 0.01},
-                   loop={"exploration_iters": 30})
+    cfg = make_cfg(
+        sac={"target_entropy_scale": -1.0, "init_alpha": 0.05, "alpha_lr": 0.01},
+        loop={"exploration_iters": 30},
+    )
     program.train(cfg, tmp_path, ("exploration",))
     rows = [r for r in _rows(tmp_path / "exploration/metrics.csv") if not math.isnan(r["alpha"])]
     alpha = np.array([r["alpha"] for r in rows])

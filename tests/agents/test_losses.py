@@ -23,7 +23,9 @@ def _random_batch(nets, cfg, key, b=6, reset_first=False):
         action=jax.random.uniform(ks[2], (b, length, nets.act_dim), minval=-1, maxval=1),
         reward_grasp=jax.random.normal(ks[3], (b, length)),
         phase=jax.random.bernoulli(ks[4], 0.5, (b, length)).astype(jnp.int32),
-        reset=reset, valid=jnp.ones((b, length)))
+        reset=reset,
+        valid=jnp.ones((b, length)),
+    )
     start = nets.zero_state((b,))
     start = jax.tree.map(lambda x: jax.random.normal(ks[5], x.shape), start)
     return make_batch(nets, cfg, "iil", seq, start)
@@ -55,10 +57,12 @@ def test_losses_are_finite_with_finite_gradients(tiny_cfg):
     def all_grads(actor, critic, log_alpha, batch):
         pre = prepare(actor, critic, critic, actor, batch)
         (lc, _), gc = jax.value_and_grad(critic_loss, has_aux=True)(
-            critic, critic, pre, log_alpha, batch, jax.random.key(3))
+            critic, critic, pre, log_alpha, batch, jax.random.key(3)
+        )
         masks = (batch.valid * (batch.phase == 0), batch.valid * (batch.phase == 1))
         (la, (metrics, logp)), ga = jax.value_and_grad(actor_loss, has_aux=True)(
-            actor, critic, pre, log_alpha, batch, masks, jax.random.key(4))
+            actor, critic, pre, log_alpha, batch, masks, jax.random.key(4)
+        )
         (lt, _), gt = jax.value_and_grad(alpha_loss, has_aux=True)(log_alpha, logp, masks[1])
         return (lc, la, lt, gt), (gc, ga), metrics
 
@@ -93,13 +97,22 @@ def test_burn_in_carries_no_gradient(tiny_cfg):
     assert float(jnp.abs(g[burn:]).max()) > 0.0
     # but the burn-in does change the trained steps' values (the state is warmed up)
     _, (m1, _) = unroll_window(nets.actor_step, actor, batch.start.actor, batch, burn)
-    _, (m2, _) = unroll_window(nets.actor_step, actor, batch.start.actor,
-                               batch.replace(xs=batch.xs.at[:burn].add(1.0)), burn)
+    _, (m2, _) = unroll_window(
+        nets.actor_step,
+        actor,
+        batch.start.actor,
+        batch.replace(xs=batch.xs.at[:burn].add(1.0)),
+        burn,
+    )
     assert not np.allclose(m1, m2)
     # and the fused no-gradient pass enters the trained steps with the same state
     pre = prepare(actor, critic, critic, actor, batch)
-    _, _, (m3, _) = unroll(lambda c, x: nets.actor_step(actor, c, x), pre.actor_in,
-                           batch.xs[burn:], batch.resets[burn:])
+    _, _, (m3, _) = unroll(
+        lambda c, x: nets.actor_step(actor, c, x),
+        pre.actor_in,
+        batch.xs[burn:],
+        batch.resets[burn:],
+    )
     np.testing.assert_allclose(m1, m3, atol=1e-5)
 
 
@@ -127,7 +140,8 @@ def test_exploration_loss_alone_makes_the_iip_reproduce_the_reference(tiny_cfg):
     reference = nets.init_actor(jax.random.key(10))
     # a reference with large, history-dependent actions, so that matching it is not trivial
     reference = jax.tree_util.tree_map_with_path(
-        lambda p, x: 4.0 * x if "mean" in jax.tree_util.keystr(p) else x, reference)
+        lambda p, x: 4.0 * x if "mean" in jax.tree_util.keystr(p) else x, reference
+    )
     iip = nets.init_actor(jax.random.key(11))
     prepare, _, actor_loss, _ = make_losses(nets, cfg, "iil")
     tx = optax.adam(1e-2)
@@ -147,7 +161,8 @@ def test_exploration_loss_alone_makes_the_iip_reproduce_the_reference(tiny_cfg):
             ones = batch.valid
             pre = prepare(params, critic, critic, reference, batch)
             grads, _ = jax.grad(actor_loss, has_aux=True)(
-                params, critic, pre, jnp.log(0.1), batch, (ones, 0 * ones), k_loss)
+                params, critic, pre, jnp.log(0.1), batch, (ones, 0 * ones), k_loss
+            )
             upd, opt = tx.update(grads, opt, params)
             return (optax.apply_updates(params, upd), opt), None
 

@@ -12,8 +12,13 @@ from jaxiil.agents.networks import GRUCell, Networks, unroll
 
 
 def _nets(gru=(8, 6), critic_gru=(5,), prev_action=False):
-    cfg = NetworkConfig(gru_sizes=gru, mlp_hidden=(7,), critic_gru_sizes=critic_gru,
-                        critic_mlp_hidden=(4,), prev_action=prev_action)
+    cfg = NetworkConfig(
+        gru_sizes=gru,
+        mlp_hidden=(7,),
+        critic_gru_sizes=critic_gru,
+        critic_mlp_hidden=(4,),
+        prev_action=prev_action,
+    )
     return Networks(obs_dim=3, act_dim=2, cfg=cfg)
 
 
@@ -34,15 +39,20 @@ def test_gru_cell_is_flax_grucell_and_the_documented_equations():
 
     gx, gh = x @ w_x + b_x, h @ w_h
     r = _sigmoid(gx[:, :size] + gh[:, :size])
-    z = _sigmoid(gx[:, size:2 * size] + gh[:, size:2 * size])
-    n = np.tanh(gx[:, 2 * size:] + r * (gh[:, 2 * size:] + b_hn))
+    z = _sigmoid(gx[:, size : 2 * size] + gh[:, size : 2 * size])
+    n = np.tanh(gx[:, 2 * size :] + r * (gh[:, 2 * size :] + b_hn))
     np.testing.assert_allclose(np.asarray(ours), (1 - z) * n + z * h, atol=1e-5)
 
     split = lambda w: np.split(w, 3, axis=-1)  # noqa: E731
     (ir, iz, in_), (hr, hz, hn), (bir, biz, bin_) = split(w_x), split(w_h), split(b_x)
-    flax_params = {"ir": {"kernel": ir, "bias": bir}, "iz": {"kernel": iz, "bias": biz},
-                   "in": {"kernel": in_, "bias": bin_}, "hr": {"kernel": hr},
-                   "hz": {"kernel": hz}, "hn": {"kernel": hn, "bias": b_hn}}
+    flax_params = {
+        "ir": {"kernel": ir, "bias": bir},
+        "iz": {"kernel": iz, "bias": biz},
+        "in": {"kernel": in_, "bias": bin_},
+        "hr": {"kernel": hr},
+        "hz": {"kernel": hz},
+        "hn": {"kernel": hn, "bias": b_hn},
+    }
     theirs, _ = nn.GRUCell(size).apply({"params": flax_params}, jnp.asarray(h), jnp.asarray(x))
     np.testing.assert_allclose(np.asarray(ours), np.asarray(theirs), atol=1e-5)
     # the recurrent blocks are initialised orthogonal per gate, as flax does
@@ -98,8 +108,9 @@ def test_tanh_gaussian_log_prob_matches_sample_and_stays_finite():
     log_std = jnp.array([[-0.5, 0.2], [-1.0, -2.0]])
     a, logp = distributions.sample(jax.random.key(6), mean, log_std)
     assert np.all(np.isfinite(logp))
-    np.testing.assert_allclose(distributions.log_prob(a[:1], mean[:1], log_std[:1]), logp[:1],
-                               rtol=1e-4)
+    np.testing.assert_allclose(
+        distributions.log_prob(a[:1], mean[:1], log_std[:1]), logp[:1], rtol=1e-4
+    )
     g = jax.grad(lambda m: distributions.sample(jax.random.key(7), m, log_std)[1].sum())(mean)
     assert np.all(np.isfinite(g))  # saturated tanh must not give NaN gradients
     # the density integrates to one over (-1, 1) (1-D check on a grid)

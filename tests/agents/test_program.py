@@ -43,8 +43,9 @@ def test_resume_may_change_the_iil_section_until_the_iil_stage_starts(tmp_path):
     # ... and once the iil stage holds a checkpoint, may not
     with pytest.raises(InputError, match=r"iil\.decay_updates, iil\.grasp_weight changed"):
         program.train(cfg, run, resume=True)
-    longer = make_cfg(loop={**loop, "exploration_iters": 4},
-                      iil={"decay_updates": 1000, "grasp_weight": 0.5})
+    longer = make_cfg(
+        loop={**loop, "exploration_iters": 4}, iil={"decay_updates": 1000, "grasp_weight": 0.5}
+    )
     with pytest.raises(InputError, match=r"loop\.exploration_iters changed"):
         program.train(longer, run, resume=True)
     assert program.resume_changes("loop.iil_iters", {"exploration", "iil"})
@@ -111,8 +112,10 @@ def test_resuming_a_completed_stage_runs_nothing_of_it_again(tmp_path, monkeypat
 def test_a_config_without_reference_trains_the_iil_stage_alone(tmp_path):
     """The SAC ablations (no transition to Eq. 2): no exploration stage by default, and the iil
     stage does not run the reference at all (a NaN one would poison a masked-out term)."""
-    cfg = make_cfg(iil={"schedule": "constant", "start": 0.0, "floor": 0.0},
-                   loop={"exploration_iters": 3, "iil_iters": 3})
+    cfg = make_cfg(
+        iil={"schedule": "constant", "start": 0.0, "floor": 0.0},
+        loop={"exploration_iters": 3, "iil_iters": 3},
+    )
     assert not cfg.uses_reference and cfg.stages == ("iil",)
     assert make_cfg().stages == ("exploration", "iil")
     assert make_cfg(iil={"start": 0.0, "floor": 0.0, "init_from_reference": True}).uses_reference

@@ -15,8 +15,9 @@ def _seq(values):
     """Sequences whose obs carry an id, leaves (N, 3, ...)."""
     n = len(values)
     t = replay.empty_transitions((n, 3), obs_dim=1, act_dim=1)
-    return t.replace(obs=jnp.broadcast_to(jnp.asarray(values, jnp.float32)[:, None, None],
-                                          (n, 3, 1)))
+    return t.replace(
+        obs=jnp.broadcast_to(jnp.asarray(values, jnp.float32)[:, None, None], (n, 3, 1))
+    )
 
 
 def test_ring_buffer_wraps_and_samples_only_filled_slots():
@@ -50,17 +51,19 @@ def test_stored_state_and_burn_in_overlap_reproduce_collection(tiny_cfg):
     data, start = state.buffer.data, state.buffer.start_state
     last = slice(3 * n, 4 * n)  # the newest sequence of each env
     # overlap: the newest sequence starts with the previous one's last burn_in steps
-    np.testing.assert_array_equal(data.obs[last][:, :burn], data.obs[2 * n:3 * n][:, -burn:])
-    np.testing.assert_array_equal(data.action[last][:, :burn],
-                                  data.action[2 * n:3 * n][:, -burn:])
+    np.testing.assert_array_equal(data.obs[last][:, :burn], data.obs[2 * n : 3 * n][:, -burn:])
+    np.testing.assert_array_equal(
+        data.action[last][:, :burn], data.action[2 * n : 3 * n][:, -burn:]
+    )
     seq = jax.tree.map(lambda x: jnp.swapaxes(x[last], 0, 1), data)
     st = jax.tree.map(lambda x: x[last], start)
     prev = jnp.concatenate([st.prev_action[None], seq.action[:-1]])
     prev = jnp.where(seq.reset[..., None], 0.0, prev)
     xs = nets.policy_input(seq.obs, prev)
     p = before.learner  # the collection ran with the params from before the updates
-    actor, _, _ = unroll(lambda c, x: nets.actor_step(p.actor_params, c, x), st.actor, xs,
-                         seq.reset)
+    actor, _, _ = unroll(
+        lambda c, x: nets.actor_step(p.actor_params, c, x), st.actor, xs, seq.reset
+    )
     for a, b in zip(actor, state.collector.carry.actor, strict=True):
         np.testing.assert_allclose(a, b, atol=1e-5)
     assert seq.reset.any() and not seq.reset.all()  # the windows do cross episode boundaries

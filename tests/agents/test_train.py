@@ -51,8 +51,10 @@ def test_iterations_and_resumes_do_not_recompile(tmp_path):
     restored, _ = it(ckpt.restore(1, state), *train)
     assert it._cache_size() == size
     assert int(state.learner.updates) == 3 * cfg.loop.updates_per_iter
-    assert int(state.env_steps) == (cfg.loop.warmup_iters + 3) * cfg.loop.num_envs * \
-        cfg.loop.steps_per_iter
+    assert (
+        int(state.env_steps)
+        == (cfg.loop.warmup_iters + 3) * cfg.loop.num_envs * cfg.loop.steps_per_iter
+    )
     assert int(restored.iteration) == cfg.loop.warmup_iters + 2
     # a second run of the same (traced) config reuses the compiled functions
     assert compiled(make_cfg(seed=5, loop={"exploration_iters": 99}), env, "exploration")[1] is fns
@@ -77,8 +79,11 @@ def test_one_program_runs_warm_up_and_training_as_the_separate_ones(tiny_cfg):
     state = init_state(ctx, jax.random.key(0), ctx.nets.init_actor(jax.random.key(1)))
     for _ in range(2):  # a buffer to learn from
         state, _ = fns["warmup_step"](state)
-    cases = ((True, False, "warmup_step"), (False, False, "policy_warmup_step"),
-             (False, True, "train_step"))
+    cases = (
+        (True, False, "warmup_step"),
+        (False, False, "policy_warmup_step"),
+        (False, True, "train_step"),
+    )
     sizes = []
     for random_actions, learn, separate in cases:
         got, got_m = fns["iterate"](state, np.asarray(random_actions), np.asarray(learn))
@@ -125,8 +130,9 @@ def test_one_scan_collects_what_two_collections_did(tiny_cfg):
         _same(stats, stats2)
         n, pos = cfg.loop.num_envs, int(one.buffer.insert_pos)
         newest = jax.tree.map(lambda x, n=n, pos=pos: x[pos - n : pos], one.buffer.data)
-        expected = jax.tree.map(lambda *x: jnp.concatenate(x, axis=1), state.collector.tail,
-                                swap(first), swap(last))
+        expected = jax.tree.map(
+            lambda *x: jnp.concatenate(x, axis=1), state.collector.tail, swap(first), swap(last)
+        )
         _same(newest, expected)
         state, key = one, jax.random.fold_in(key, 1)
 
@@ -147,8 +153,7 @@ def test_both_stages_share_one_evaluation_and_report_their_own_return():
             k_env, k_run = jax.random.split(key)
             col = init_collector(ctx, k_env, cfg.loop.eval_envs)
             learner = LearnerState(params, None, None, None, None, None, None, None)
-            return collect(ctx, learner, None, col, k_run, cfg.loop.eval_steps,
-                           "deterministic")[2]
+            return collect(ctx, learner, None, col, k_run, cfg.loop.eval_steps, "deterministic")[2]
 
         stats = jax.device_get(jax.jit(own)(params, key))
         assert got["episodes"] == stats.episodes > 0
@@ -186,10 +191,19 @@ print(json.dumps(out))
 
 @pytest.mark.slow
 def test_envs_sharded_over_two_devices_give_the_same_run(tmp_path):
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
-           "JAX_PLATFORMS": "cpu"}
-    proc = subprocess.run([sys.executable, "-c", _SHARDED, str(Path(__file__).parent)],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    env = {
+        **os.environ,
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+        "JAX_PLATFORMS": "cpu",
+    }
+    proc = subprocess.run(
+        [sys.executable, "-c", _SHARDED, str(Path(__file__).parent)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["False"]["devices"] == 1 and out["True"]["devices"] == 2
