@@ -14,9 +14,10 @@ Timed, each compiled first (its compile time reported apart, Brax-benchmark styl
 - the full iteration: the program that `jaxiil train` runs (`iterate`, a training iteration);
 - collection alone (`collect_sequences`: the envs and the policy's forward passes) and learning
   alone (`update_many`: the gradient updates), on the same state; the shares are theirs.
-The env enters only through the env contract (docs/env_contract.md), so a faster env changes
-the numbers, not the benchmark. Collection + learning alone may not add up to the full
-iteration exactly (XLA fuses across the boundary).
+The env enters only through the env contract (docs/env_contract.md) and, where it has one, its
+batched `step_batch` (what training uses; `--vmap-step` forces `jax.vmap(env.step)` to compare),
+so a faster env changes the numbers, not the benchmark. Collection + learning alone may not
+add up to the full iteration exactly (XLA fuses across the boundary).
 """
 
 from __future__ import annotations
@@ -86,12 +87,18 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--min-seconds", type=float, default=2.0, help="time each program at least this long"
     )
+    parser.add_argument(
+        "--vmap-step",
+        action="store_true",
+        help="step the envs with jax.vmap(env.step) even where the env has a batched step_batch",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args(argv)
 
     import jax
     import numpy as np
 
+    from jaxiil.agents import train
     from jaxiil.agents.config import config_from_dict, load_config, replace
     from jaxiil.agents.envs import make_env
     from jaxiil.agents.train import (
@@ -139,6 +146,8 @@ def main(argv: list[str] | None = None) -> dict:
     )
     net = cfg.network
     env = make_env(cfg.env.name, cfg.env.kwargs)
+    train.USE_STEP_BATCH = not args.vmap_step
+    env_step = "step_batch" if train.step_envs(env) == getattr(env, "step_batch", None) else "vmap"
     stage = (args.stage or cfg.stages[0]) if args.config else "exploration"
     ctx, fns = compiled(cfg, env, stage)
     # the iil stage needs a frozen reference: a fresh actor stands in (same cost)
@@ -168,6 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
         "stage": stage,
         "uses_reference": ctx.uses_reference,
         "env": cfg.env.name,
+        "env_step": env_step,
         "num_envs": n_envs,
         "steps_per_iter": n_steps,
         "updates_per_iter": n_updates,
@@ -196,7 +206,8 @@ def main(argv: list[str] | None = None) -> dict:
     else:
         print(
             f"device: {result['device']} ({result['platform']})   env: {cfg.env.name} "
-            f"({stage}{', with reference' if ctx.uses_reference else ''})   envs {n_envs} x "
+            f"({stage}{', with reference' if ctx.uses_reference else ''}; {env_step})   "
+            f"envs {n_envs} x "
             f"steps {n_steps}, {n_updates} updates of {cfg.sac.batch_size} x {cfg.seq_len} "
             f"steps, GRU {result['gru']}, MLP {result['mlp']}"
         )

@@ -228,6 +228,30 @@ def policy_step(
     return RecurrentState(actor_carry, critic_carry, reference_carry, action), action
 
 
+# False: always jax.vmap(env.step), even for an env with a batched step (benchmarks compare)
+USE_STEP_BATCH = True
+
+
+def _defined_by(cls: type, name: str) -> type | None:
+    return next((c for c in cls.__mro__ if name in vars(c)), None)
+
+
+def step_envs(env: Any):
+    """`step` over a batch of envs with shared params: the env's own `step_batch` where it has
+    one (the arm's: the rod in its fast batch-minor layout, the same physics to round-off),
+    else `jax.vmap(env.step)`. Both take and return a leading env axis.
+
+    `step_batch` counts only where the class that defines `step` defines it too: a wrapper
+    that forwards unknown attributes to an inner env (an observation mapper, the reality
+    model) must not have its own `step` bypassed by the inner env's batched one.
+    """
+    cls = type(env)
+    owner = _defined_by(cls, "step_batch")
+    if USE_STEP_BATCH and owner is not None and owner is _defined_by(cls, "step"):
+        return env.step_batch
+    return jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+
 def collect(
     ctx: Context,
     learner: LearnerState,
@@ -284,9 +308,9 @@ def _rollout(
             random_actions,
         )  # fmt: skip
         env_keys = jax.random.split(k_env, n)
-        obs, env_state, _, terminated, truncated, info = jax.vmap(
-            env.step, in_axes=(0, 0, 0, None)
-        )(env_keys, col.env_state, action, params)
+        obs, env_state, _, terminated, truncated, info = step_envs(env)(
+            env_keys, col.env_state, action, params
+        )
         done = terminated | truncated
         f = lambda b: b.astype(jnp.float32)  # noqa: E731
         transition = Transition(

@@ -25,6 +25,7 @@ from jaxiil.agents.train import (
     compiled_evaluation,
     init_collector,
     init_state,
+    make_context,
 )
 
 from .conftest import make_cfg
@@ -209,3 +210,52 @@ def test_envs_sharded_over_two_devices_give_the_same_run(tmp_path):
     assert out["False"]["devices"] == 1 and out["True"]["devices"] == 2
     np.testing.assert_allclose(out["True"]["critic_loss"], out["False"]["critic_loss"], rtol=1e-4)
     np.testing.assert_allclose(out["True"]["actor"], out["False"]["actor"], rtol=1e-4, atol=1e-5)
+
+
+class _WithBatchedStep:
+    """A toy env with a batched `step_batch` (as the arm has), counting its traces."""
+
+    def __init__(self, env):
+        self.env, self.traces = env, 0
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def step(self, key, state, action, params):
+        return self.env.step(key, state, action, params)
+
+    def step_batch(self, keys, states, actions, params):
+        self.traces += 1
+        return jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(keys, states, actions, params)
+
+
+class _Forwarding:
+    """A wrapper with its own step that forwards other attributes (step_batch too) inward."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def step(self, key, state, action, params):
+        obs, state, reward, terminated, truncated, info = self.env.step(key, state, action, params)
+        info = {**info, "reward_exploration": info["reward_exploration"] + 1.0}
+        return obs, state, reward, terminated, truncated, info
+
+
+def test_collection_steps_an_env_through_its_own_batched_step(tiny_cfg):
+    cfg = tiny_cfg()
+    plain = make_env(cfg.env.name, cfg.env.kwargs)
+    batched = _WithBatchedStep(plain)
+    runs = []
+    for env in (plain, batched, _Forwarding(batched)):
+        ctx = make_context(cfg, env, "exploration")
+        state = init_state(ctx, jax.random.key(0))
+        collect_fn = jax.jit(partial(collect_sequences, ctx), static_argnums=2)
+        runs.append(collect_fn(state, jax.random.key(1), "random")[0])
+    assert batched.traces == 1  # one trace of the scan body: the batched step, not vmap
+    _same(runs[0], runs[1])
+    # the wrapper's own step ran (not the inner batched one): its rewards are shifted by one
+    rewards = [r.buffer.data.reward_exploration[: cfg.loop.num_envs, -4:] for r in runs]
+    np.testing.assert_allclose(rewards[2], rewards[0] + 1.0)
