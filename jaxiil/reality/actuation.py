@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxiil.reality.effect_params import EffectParams
+from jaxiil.reality.effect_params import EffectParams, at_magnitude
 from jaxiil.reality.effects import SPECS
 
 RELEASED = -1.0  # the tendon command of a fully released spool (the env's rest)
@@ -44,6 +44,24 @@ class ActuationState:
 def delay_length(control_dt: float) -> int:
     """Commands kept for the largest allowed actuator latency (plus one to interpolate)."""
     return int(math.ceil(1e-3 * SPECS["actuator_latency"].allowed[1] / control_dt)) + 2
+
+
+def delay_position(steps: jax.Array, length: int) -> jax.Array:
+    """A delay in samples, non-negative, kept inside a delay line of `length` entries.
+
+    Not `jnp.clip`: at a zero delay its lower bound ties with the value and `max` splits the
+    derivative in half there; a delay is never negative, so only the upper end is bounded.
+    """
+    return jnp.minimum(jnp.where(steps >= 0.0, steps, 0.0), length - 1.0 - 1e-6)
+
+
+def band(x: jax.Array, lo: jax.Array, hi: jax.Array) -> jax.Array:
+    """x moved into [lo, hi] (lo <= hi), by selection rather than `jnp.clip`.
+
+    At a zero band width lo == hi, and clip's `min(max(x, lo), hi)` ties and averages the
+    derivatives of both edges to zero; selecting the edge x lies beyond keeps its derivative.
+    """
+    return jnp.where(x < lo, lo, jnp.where(x > hi, hi, x))
 
 
 def init_actuation(length: int) -> ActuationState:
@@ -70,13 +88,13 @@ def actuate(
       ((4,) executed action, ActuationState).
     """
     sent = jnp.concatenate([action[None, :2], state.sent[:-1]], axis=0)
-    pos = jnp.clip(effects.actuator_latency / control_dt, 0.0, sent.shape[0] - 1.0 - 1e-6)
+    pos = delay_position(effects.actuator_latency / control_dt, sent.shape[0])
     i = jnp.floor(pos).astype(jnp.int32)
     f = pos - i
     delayed = (1.0 - f) * jnp.take(sent, i, axis=0) + f * jnp.take(sent, i + 1, axis=0)
-    delayed = jnp.where(effects.actuator_latency > 0, delayed, action[:2])
+    delayed = at_magnitude(effects.actuator_latency > 0, delayed, action[:2])
     half = effects.backlash / max_pull  # w / 2 in command units (2 w / max_pull) / 2
-    effective = jnp.clip(state.effective, delayed - half, delayed + half)
-    effective = jnp.where(effects.backlash > 0, effective, delayed)
+    effective = band(state.effective, delayed - half, delayed + half)
+    effective = at_magnitude(effects.backlash > 0, effective, delayed)
     out = jnp.concatenate([effective, action[2:]])
     return out, ActuationState(sent=sent, effective=effective)

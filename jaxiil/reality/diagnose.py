@@ -18,8 +18,9 @@ Given trial logs (a real arm's or the reality model's):
    - the simulated effects (tendon_friction, tendon_slack, actuator_latency, base_lag,
      stiffness, damping, precurvature, imu_mass): a batched coarse sweep of the magnitude
      (vmapped over magnitudes x trials, every replay cached), a parabola through the best
-     three, then gradient steps through the differentiable simulator (`grad_steps`, Newton
-     steps with the sweep's curvature, kept only when they lower the train loss). The
+     three, a finer local sweep on the best-ranked, then (`grad_steps` > 0) a gradient fit
+     through the differentiable simulator (`gradfit`: Adam on the magnitude in a bounded
+     trust interval, kept only when it lowers the replayed train loss). The
      pre-curvature's direction comes from the trials' rest offsets, its signed magnitude
      from the sweep.
    The fit minimises the mean squared geodesic angle (smooth); the score is the mean angle.
@@ -39,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxiil.errors import InputError
-from jaxiil.reality import model, rotations, sensing
+from jaxiil.reality import gradfit, model, rotations, sensing
 from jaxiil.reality.effect_params import EffectParams, nominal_effects, scalar_of, with_scalar
 from jaxiil.reality.effects import NAMES, SPECS
 from jaxiil.reality.replay import Simulator, TrialSet
@@ -222,7 +223,7 @@ class Diagnosis:
         self._sense = jax.jit(
             jax.vmap(lambda fx, r0, raw, ori: sensing.sense_sequence(fx, r0, raw, ori, sdt, h))
         )
-        self._grad_fn = None
+        self.grad_traces: dict = {}  # effect -> the gradient fit's iterates (the report's)
 
     # -- replays ----------------------------------------------------------------------------
     def replay(self, fx: EffectParams, idx: list[int]) -> list[dict]:
@@ -480,96 +481,66 @@ class Diagnosis:
         return out
 
     def refine_by_gradient(self, fit: Fit) -> Fit:
-        """Gradient steps through the simulator on a simulated, differentiable effect's fit.
+        """A gradient fit through the simulator of a simulated, differentiable effect.
 
-        Each step is a Newton step with the sweep's curvature (a gradient step if the sweep
-        was not convex), capped at a quarter of the sweep's span, kept only if the replayed
-        train loss falls.
+        Adam on the magnitude in a bounded parametrisation (`gradfit.fit_magnitude`), from the
+        sweep's value, inside a trust interval of a sixth of the coarse grid's span either side
+        (twice the local sweep's spacing); the best iterate is replayed and kept only if its
+        replayed train loss is below the sweep's.
         """
         name = fit.effect
         if not (SPECS[name].simulated and SPECS[name].differentiable) or self.grad_steps < 1:
             return fit
-        lo, hi = SPECS[name].allowed
-        if name == "precurvature":
-            lo = -hi
-        # the parabola's loss was a prediction: replay the train trials at the value first
-        current = self._finish(
+        if fit.base_dir is None:
+            return fit
+        bounds = trust_interval(name, fit.signed, fit.span)
+        t, idx = self.trials, self.train
+        batch = gradfit.make_batch(
+            t.actions[idx], t.object_xy[idx], t.object_yaw[idx], t.obs[idx], t.mask[idx]
+        )
+        self.progress(f"gradient fit of {name} ({self.grad_steps} steps)")
+        found = gradfit.fit_magnitude(
+            self.sim.env,
+            fit.base_dir,
             name,
-            fit.fitted,
-            fit.params,
-            fit.method,
+            fit.signed,
+            bounds,
+            batch,
+            self.grad_steps,
+            progress=self.progress,
+        )
+        self.grad_traces[name] = {
+            "values": found.values,
+            "train_loss_rad2": found.losses,
+            "gradients": found.grads,
+            "bounds": list(bounds),
+        }
+        if found.value == fit.signed:
+            return fit
+        params = with_scalar(fit.base_dir, name, found.value)
+        self.sim.run([(i, physics_only(params)) for i in self.train + self.test])
+        cand = self._finish(
+            name,
+            abs(found.value) if name == "precurvature" else found.value,
+            params,
+            fit.method + " + gradient",
             fit.samples,
             None,
-            signed=fit.signed,
+            signed=found.value,
             base_dir=fit.base_dir,
             curvature=fit.curvature,
             span=fit.span,
         )
-        value = current.signed
-        for _ in range(self.grad_steps):
-            self.progress(f"gradient step on {name}")
-            g = self._gradient(name, current.base_dir, value)
-            if not np.isfinite(g) or g == 0.0:
-                break
-            curv, span = current.curvature, current.span
-            step = -g / curv if curv > 0 else -np.sign(g) * 0.1 * span
-            new = float(np.clip(value + np.clip(step, -0.25 * span, 0.25 * span), lo, hi))
-            params = with_scalar(current.base_dir, name, new)
-            self.sim.run([(i, physics_only(params)) for i in self.train + self.test])
-            cand = self._finish(
-                name,
-                abs(new) if name == "precurvature" else new,
-                params,
-                "sweep + parabola + gradient",
-                current.samples,
-                None,
-                signed=new,
-                base_dir=current.base_dir,
-                curvature=curv,
-                span=span,
-            )
-            if cand.train_loss >= current.train_loss:
-                break
-            current, value = cand, new
-        return current
+        return cand if cand.train_loss < fit.train_loss else fit
 
-    def _gradient(self, name: str, base: EffectParams, value: float) -> float:
-        """d(train loss)/d(value) through the simulator (one batched reverse pass)."""
-        t = self.trials
-        idx = self.train
-        if self._grad_fn is None:
-            env = self.sim.env
 
-            def loss(fx, acts, xy, yaw, real, mask):
-                def one(a, x, y, r, m):
-                    params = env.make_params(fx)
-                    place = model.Placement(xy=x, yaw=y)
-                    out = model.rollout(env, params, a, place, jax.random.PRNGKey(0))
-                    sim = out["obs"].reshape(-1, 4, 3, 3)
-                    c = rotations.chordal2(sim, r)  # 8 sin^2(theta / 2), ~ theta^2
-                    return jnp.sum(c * m[:, None]) / (4.0 * jnp.sum(m))
-
-                return jnp.mean(jax.vmap(one)(acts, xy, yaw, real, mask))
-
-            self._grad_fn = jax.jit(jax.grad(loss, allow_int=True))
-        v = jnp.asarray(value, jnp.float32)
-        fx, dfx = jax.jvp(lambda s: with_scalar(base, name, s), (v,), (jnp.ones_like(v),))
-        g = self._grad_fn(
-            fx,
-            jnp.asarray(t.actions[idx]),
-            jnp.asarray(t.object_xy[idx]),
-            jnp.asarray(t.object_yaw[idx]),
-            jnp.asarray(t.obs[idx], jnp.float32),
-            jnp.asarray(t.mask[idx], jnp.float32),
-        )
-        total = 0.0
-        for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(dfx), strict=True):
-            if jnp.issubdtype(a.dtype, jnp.floating) and jnp.issubdtype(b.dtype, jnp.floating):
-                # only the leaves the scalar moves: the gradient with respect to another
-                # effect's parameters may be NaN at its nominal value (e.g. a rotation by a zero
-                # angle), and NaN times a zero tangent would still poison the sum
-                total += float(jnp.sum(jnp.where(b != 0, a * b, 0.0)))
-        return total
+def trust_interval(name: str, value: float, span: float) -> tuple[float, float]:
+    """The gradient fit's bounds: value +- span / 6, inside the effect's allowed range."""
+    lo, hi = SPECS[name].allowed
+    if name == "precurvature":
+        lo = -hi
+    half = span / 6.0
+    return max(lo, value - half), min(hi, value + half)
 
 
 def _parabola_value(grid: np.ndarray, loss: np.ndarray, x: float) -> float:
@@ -740,6 +711,7 @@ def diagnose(
         "sources": sorted(set(trials.sources)),
         "notes": trials.notes,
         "grad_steps": grad_steps,
+        "gradient_fits": diag.grad_traces,
         "simulated_trials": sim.runs,
         "seconds": time.time() - t0,
     }

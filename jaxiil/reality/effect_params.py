@@ -84,6 +84,28 @@ def nominal_effects() -> EffectParams:
     )
 
 
+def at_magnitude(on: jax.Array, effected, nominal):
+    """`where(on, effected, nominal)` that keeps the effect's derivative at zero magnitude.
+
+    With `on` false (the magnitude is zero) the value is `nominal` bit for bit (the nominal
+    simulator exactly: effected - stop_gradient(effected) is an exact zero), but its derivative
+    is the effected formula's alone, so a gradient fit that starts at the nominal value still
+    sees which way the effect moves the loss (a plain where would give a zero derivative in
+    the magnitude there).
+    Trees of arrays are selected leaf by leaf.
+    """
+
+    def pick(e, n):
+        if not jnp.issubdtype(jnp.result_type(e), jnp.inexact):
+            return jnp.where(on, e, n)  # flags and counters carry no derivative
+        # value n + 0 exactly; derivative de only (the effected formula at zero magnitude
+        # depends on everything the nominal value does, so dn is in de already)
+        sg = jax.lax.stop_gradient
+        return jnp.where(on, e, sg(n) + (e - sg(e)))
+
+    return jax.tree.map(pick, effected, nominal)
+
+
 def _unit_rows(rng: np.random.Generator, n: int) -> np.ndarray:
     v = rng.normal(size=(n, 3))
     return v / np.linalg.norm(v, axis=1, keepdims=True)
@@ -152,18 +174,19 @@ def with_scalar(p: EffectParams, name: str, value) -> EffectParams:
     if name == "imu_misalignment":
         w = rotations.log_so3(p.mount)
         n = jnp.linalg.norm(w, axis=-1, keepdims=True)
-        u = jnp.where(n > 1e-9, w / jnp.where(n > 1e-9, n, 1.0), jnp.array([0.0, 0.0, 1.0]))
-        return p.replace(mount=rotations.exp_so3(u * jnp.deg2rad(v)))
+        z = jnp.array([0.0, 0.0, 1.0], p.mount.dtype)
+        u = jnp.where(n > 1e-9, w / jnp.where(n > 1e-9, n, 1.0), z)
+        return p.replace(mount=rotations.exp_so3(u * jnp.deg2rad(v)).astype(p.mount.dtype))
     if name == "imu_filter":
         n = jnp.linalg.norm(p.gyro_bias, axis=-1, keepdims=True)
         u = jnp.where(n > 1e-12, p.gyro_bias / jnp.where(n > 1e-12, n, 1.0), 0.0)
-        return p.replace(filter_on=jnp.ones_like(v), gyro_bias=u * jnp.deg2rad(v))
+        bias = (u * jnp.deg2rad(v)).astype(p.gyro_bias.dtype)
+        return p.replace(filter_on=jnp.ones_like(v), gyro_bias=bias)
     if name == "precurvature":
         n = jnp.linalg.norm(p.precurvature)
-        u = jnp.where(
-            n > 1e-12, p.precurvature / jnp.where(n > 1e-12, n, 1.0), jnp.array([1.0, 0.0])
-        )
-        return p.replace(precurvature=u * v)
+        x = jnp.array([1.0, 0.0], p.precurvature.dtype)
+        u = jnp.where(n > 1e-12, p.precurvature / jnp.where(n > 1e-12, n, 1.0), x)
+        return p.replace(precurvature=(u * v).astype(p.precurvature.dtype))
     if name == "tendon_slack":
         return p.replace(backlash=1e-3 * v, tendon_slack=1e-3 * v)
     scale = {"sensor_latency": 1e-3, "actuator_latency": 1e-3, "imu_mass": 1e-3}.get(name, 1.0)

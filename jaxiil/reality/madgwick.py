@@ -4,8 +4,10 @@ The same equations as `jaxiil.deploy.madgwick` (Madgwick, Harrison & Vaidyanatha
 "Estimation of IMU and MARG orientation using a gradient descent algorithm"): an exact
 exponential gyro step, then one normalised gradient step of size beta dt towards the measured
 "up". Written for jit and vmap (one sensor per call; vmap over sensors and trials) because the
-reality model runs it inside the env's step. It is not meant to be differentiated: the
-diagnosis fits the filter by search.
+reality model runs it inside the env's step. Its gradient is finite everywhere (double-where
+on the norms), because every gradient through the reality model passes through it even when
+the filter is off (the selected-away branch still gets a zero cotangent); the diagnosis fits
+the filter's biases by Gauss-Newton with a finite-difference Jacobian.
 """
 
 from __future__ import annotations
@@ -40,8 +42,12 @@ def quat_exp(rotvec: jnp.ndarray) -> jnp.ndarray:
 def update(q: jnp.ndarray, gyro: jnp.ndarray, accel: jnp.ndarray, dt, beta) -> jnp.ndarray:
     """One sample: (4,) quaternion (sensor -> world), gyro (3,) rad/s, accel (3,) m/s^2."""
     q = quat_mul(q, quat_exp(gyro * dt))
-    a_norm = jnp.sqrt(jnp.sum(accel * accel))
-    a = accel / jnp.where(a_norm > 1e-9, a_norm, 1.0)
+    # double-where on both norms: the square root's derivative is infinite at zero, and an
+    # exactly zero gradient is what an arm at rest gives (the filter starts at the truth), so
+    # a guard on the quotient alone would still send NaN into every gradient through the model
+    a2 = jnp.sum(accel * accel)
+    a_ok = a2 > 1e-18
+    a = accel / jnp.sqrt(jnp.where(a_ok, a2, 1.0))
     w, x, y, z = q[0], q[1], q[2], q[3]
     # f(q) = R(q)^T e_z - a: the predicted minus the measured "up" in the sensor frame
     f = jnp.stack(
@@ -55,8 +61,9 @@ def update(q: jnp.ndarray, gyro: jnp.ndarray, accel: jnp.ndarray, dt, beta) -> j
         ]
     )
     grad = jac.T @ f
-    g_norm = jnp.sqrt(jnp.sum(grad * grad))
+    g2 = jnp.sum(grad * grad)
     # at the optimum the gradient's direction is undefined: skip the step (as the deploy filter)
-    take = (g_norm > 1e-12) & (a_norm > 1e-9)
-    q = q - jnp.where(take, beta * dt / jnp.where(take, g_norm, 1.0), 0.0) * grad
+    take = (g2 > 1e-24) & a_ok
+    g_norm = jnp.sqrt(jnp.where(take, g2, 1.0))
+    q = q - jnp.where(take, beta * dt / g_norm, 0.0) * grad
     return q / jnp.sqrt(jnp.sum(q * q))

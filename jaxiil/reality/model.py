@@ -38,6 +38,8 @@ from jaxiil.reality.effects import EffectSet, parse_effects
 
 FAR_AWAY = 10.0  # m: an object placed here is out of the arm's reach (a log without object)
 
+_PARAMS_CACHE: dict = {}  # RealityEnv.default_params per (config, effect set, float dtype)
+
 
 @struct.dataclass
 class RealityParams:
@@ -162,8 +164,16 @@ class RealityEnv:
 
     @property
     def default_params(self) -> RealityParams:
-        """The params of this env's effect set (physics effects applied, rest re-settled)."""
-        return self.make_params(resolve(self.effects))
+        """The params of this env's effect set (physics effects applied, rest re-settled).
+
+        Cached per (config, effect set): a body effect re-settles the arm, seconds of
+        simulation that every access would otherwise repeat.
+        """
+        key = (self.config, repr(self.effects), jnp.asarray(0.0).dtype.name)
+        if key not in _PARAMS_CACHE:
+            with jax.ensure_compile_time_eval():  # concrete arrays even when first asked in a trace
+                _PARAMS_CACHE[key] = self.make_params(resolve(self.effects))
+        return _PARAMS_CACHE[key]
 
     # ---- env API -------------------------------------------------------------------------------
     def _init_effects(self, env_state: EnvState, effects: EffectParams):

@@ -14,7 +14,8 @@
 A body effect changes the arm's rest: the rest state is re-settled as the env does it
 (`jaxiil.arm.env._settle`, hanging under gravity with heavy damping) and the tendons' natural
 lengths re-measured on it (the tendons were installed on the arm as built). Every change is an
-exact identity at zero magnitude (the nominal values are selected, not recomputed).
+exact identity at zero magnitude (the nominal values are selected, not recomputed), with the
+effected formula's derivative kept there (`effect_params.at_magnitude`).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from jaxiil import rod
 from jaxiil.arm import env as arm_env
 from jaxiil.arm import tendons
 from jaxiil.arm.config import ArmEnvConfig, _as_range
-from jaxiil.reality.effect_params import EffectParams
+from jaxiil.reality.effect_params import EffectParams, at_magnitude
 
 IMU_BOARD = 0.015  # m, side of an IMU board (its rotational inertia)
 
@@ -115,7 +116,7 @@ def apply_effects(
         n_settle = int(round(cfg.task.settle_time / cfg.task.dt))
         settled = arm_env._settle(settle_params, straight, cfg.task.dt, n_settle)
         changed = body_changed(effects)
-        rest = jax.tree.map(lambda a, b: jnp.where(changed, a, b), settled, rest)
+        rest = at_magnitude(changed, settled, rest)
         base = params.base_start
         remeasured = (
             tendons.path_lengths(
@@ -123,14 +124,14 @@ def apply_effects(
             )
             + cfg.tendons.slack
         )
-        rest_length = jnp.where(changed, remeasured, rest_length)
+        rest_length = at_magnitude(changed, remeasured, rest_length)
     return params.replace(
         ranges=ranges,
         rod_unit=new_unit,
         rest_rod=rest,
         tendon_rest_length=rest_length + effects.tendon_slack,
         tendon_friction=params.tendon_friction + effects.tendon_friction,
-        kp=jnp.where(lagged, kp, params.kp),
-        ki=jnp.where(lagged, ki, params.ki),
-        kd=jnp.where(lagged, kd, params.kd),
+        kp=at_magnitude(lagged, kp, params.kp),
+        ki=at_magnitude(lagged, ki, params.ki),
+        kd=at_magnitude(lagged, kd, params.kd),
     )

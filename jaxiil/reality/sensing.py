@@ -29,7 +29,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxiil.reality import madgwick, rotations
-from jaxiil.reality.effect_params import ACCEL_NOISE, GYRO_NOISE, EffectParams
+from jaxiil.reality.actuation import delay_position
+from jaxiil.reality.effect_params import ACCEL_NOISE, GYRO_NOISE, EffectParams, at_magnitude
 from jaxiil.reality.effects import SPECS
 
 
@@ -80,13 +81,13 @@ def init_sense(effects: EffectParams, r0: jax.Array, h: int) -> tuple[jax.Array,
 def _delayed(history: jax.Array, latency: jax.Array, sample_dt: float) -> jax.Array:
     """The orientation `latency` seconds before the newest sample, (4, 3, 3)."""
     h = history.shape[0]
-    pos = jnp.clip(latency / sample_dt, 0.0, h - 1.0 - 1e-6)
+    pos = delay_position(latency / sample_dt, h)
     i = jnp.floor(pos).astype(jnp.int32)
     f = pos - i
     r_a = jnp.take(history, i, axis=0)
     r_b = jnp.take(history, i + 1, axis=0)
     r = rotations.slerp(r_a, r_b, jnp.broadcast_to(f, r_a.shape[:-2]))
-    return jnp.where(latency > 0, r, history[0])
+    return at_magnitude(latency > 0, r, history[0])
 
 
 def sense_step(
@@ -117,8 +118,8 @@ def sense_step(
     gyro = jnp.einsum("kji,skj->ski", mount, rate)
     key, k_g, k_a = jax.random.split(state.key, 3)
     on = effects.filter_on > 0
-    noise_g = effects.noise * GYRO_NOISE * jax.random.normal(k_g, gyro.shape)
-    noise_a = effects.noise * ACCEL_NOISE * jax.random.normal(k_a, acc.shape)
+    noise_g = effects.noise * GYRO_NOISE * jax.random.normal(k_g, gyro.shape, gyro.dtype)
+    noise_a = effects.noise * ACCEL_NOISE * jax.random.normal(k_a, acc.shape, acc.dtype)
     gyro_read = jnp.where(on, gyro + effects.gyro_bias + noise_g, gyro)
     acc_read = jnp.where(on, acc + noise_a, acc)
 
@@ -160,7 +161,9 @@ def sense_sequence(
     Returns:
       (K, 4, 3, 3): the sensed orientation before each of the K actions (the first at rest).
     """
-    first, state = init_sense(effects, r0, h)
+    # the env's streams are float32 by contract; the rest orientation comes from the rod
+    # state (float64 under jax_enable_x64): one dtype for the scan's carry
+    first, state = init_sense(effects, r0.astype(orientations.dtype), h)
 
     def step(st, x):
         obs, _, st = sense_step(effects, st, x[0], x[1], sample_dt)

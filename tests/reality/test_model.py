@@ -12,6 +12,7 @@ from jaxiil.reality import effect_params as ep
 from jaxiil.reality import model, physics, trials
 from jaxiil.reality.effects import parse_effects
 from jaxiil.reality.rotations import np_geodesic_deg
+from jaxiil.rod.strains import curvature
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +114,12 @@ def test_reality_env_runs_closed_loop_with_the_env_api(setup):
     _, env = setup
     renv = model.RealityEnv(env, "imu_misalignment=3,actuator_latency=100,sensor_latency=50", 1)
     params = renv.default_params
+    # cached per (config, effects): a second access and an equal env do not re-settle
+    assert renv.default_params is params
+    same = model.RealityEnv(env, "imu_misalignment=3,actuator_latency=100,sensor_latency=50", 1)
+    assert same.default_params is params
+    other = model.RealityEnv(env, "imu_misalignment=3", 1)
+    assert other.default_params is not params
     obs, state = renv.reset(jax.random.PRNGKey(1), params)
     assert obs.shape == (36,) and obs.dtype == jnp.float32
     step = jax.jit(renv.step)
@@ -123,3 +130,57 @@ def test_reality_env_runs_closed_loop_with_the_env_api(setup):
     for key in ("terminal_obs", "phase", "success", "imu_raw", "obs_true", "executed_action"):
         assert key in info
     assert info["imu_raw"].shape == (env.config.task.samples_per_step, 4, 6)
+
+
+def test_doubling_the_stiffness_halves_a_soft_tendons_bend():
+    """A tendon of tension T at offset rho bends the arm to kappa = T rho / (E I) (a constant
+    moment, Euler-Bernoulli); the reality model's `stiffness = 1` doubles E, so the bend halves.
+
+    Designed where E sets the bend: a soft tendon (100 N/m, so T is set by the spool's pull,
+    not by the arm's shape, as with the default 1e4 N/m tendon), routed straight, and no gravity
+    (the hanging arm's own weight resists a bend ~8 times more than E I does at this size).
+    """
+    cfg = trials.trial_config(
+        {
+            "arm": {"damping": 10.0},  # at rest within the hold
+            "tendons": {"stiffness": 100.0, "routing": "straight"},
+            "task": {"settle_time": 0.2},
+        },
+        seconds=3.4,
+    )
+    renv = model.nominal_env(BlindGraspEnv(cfg))
+    e, rho = cfg.arm.youngs_modulus, cfg.tendons.offset
+    inertia = np.pi * cfg.arm.radius**4 / 4.0
+    # hold tendon 1 at a 10 mm pull, base still, until the arm is at rest (3 s, damped)
+    acts = jnp.tile(jnp.array([-0.6, -1.0, 0.0, 0.0], jnp.float32), (15, 1))
+
+    def hold(stiffness):
+        fx = ep.with_scalar(ep.nominal_effects(), "stiffness", stiffness)
+        p = renv.make_params(fx)
+        unit = p.env.rod_unit.replace(gravity=jnp.zeros_like(p.env.rod_unit.gravity))
+        p = p.replace(env=p.env.replace(rod_unit=unit, gravity=jnp.zeros(3)))
+        _, st = renv.reset(jax.random.PRNGKey(0), p)
+        st = model.place_object(st, model.no_object())
+
+        def step(s, a):
+            _, s, _, _, _, info = renv.step(jax.random.PRNGKey(0), s, a, p)
+            return s, info["tension"][0]
+
+        st, tension = jax.lax.scan(step, st, acts)
+        kappa = curvature(p.env.rod_unit, st.env.rod.Q)  # (3, n - 1)
+        return jnp.linalg.norm(kappa[:2], axis=0), tension
+
+    kappas, tensions = jax.jit(jax.vmap(hold))(jnp.array([0.0, 1.0]))
+    (k1, k2), (t1, t2) = np.asarray(kappas), np.asarray(tensions)
+    for t in (t1, t2):  # held, at rest, taut
+        assert t[-1] == pytest.approx(t[-4], rel=1e-4) and t[-1] > 0.5
+    # measured: 0.3608 vs 0.3589 1/m at E, 0.1991 vs 0.1986 at 2 E, uniform along the arm to
+    # 1e-4 (the discrete rod's constant-moment bend is exact; the rest is the tendon's small
+    # axial load and the arm's own shortening)
+    for kappa, tension, modulus in ((k1, t1, e), (k2, t2, 2.0 * e)):
+        predicted = tension[-1] * rho / (modulus * inertia)
+        np.testing.assert_allclose(kappa[:-1], predicted, rtol=0.02)
+    # the ratio, with the tensions' own change (the stiffer arm shortens the tendon less:
+    # 0.731 N vs 0.808 N)
+    ratio = (k1[:-1].mean() / k2[:-1].mean()) / (t1[-1] / t2[-1])
+    assert ratio == pytest.approx(2.0, rel=0.01)
