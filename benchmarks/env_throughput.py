@@ -4,10 +4,13 @@
     python benchmarks/env_throughput.py --quick         # B in 1, 8, 32 (a minute on 2 cores)
     python benchmarks/env_throughput.py --json out.json
 
-Brax-style: each measured function is `jit(vmap(...))`, the first (compiling) call is timed
-apart from the measured ones, every result is `block_until_ready`-ed, and the device kind is
-printed. Besides the whole control step, the parts of its substeps are timed on their own, at
-the same batch size and the same number of calls a control step makes:
+Brax-style: the first (compiling) call of each measured function is timed apart from the
+measured ones, every result is `block_until_ready`-ed, and the device kind is printed. The
+env is measured the way the trainer runs it, `jit(env.step_batch)` (the substeps batch-minor:
+env axis last), and, unless `--no-vmap`, as `jit(vmap(env.step))` (the gymnax path, the
+same numbers in the env-first layout), for the speed-up between the two. Besides the whole
+control step, the parts of its substeps are timed on their own, batch-minor as the step runs
+them, at the same batch size and the same number of substeps a control step makes:
 
 - rod: the bare rod: `rod.advance` without obstacles or tendons (internal forces, gravity,
   damping, integration), timed alternately with the whole step `--rounds` times; its
@@ -15,12 +18,14 @@ the same batch size and the same number of calls a control step makes:
   issue's floor (at least 50 % at B = 1024);
 - contact: the rod's substep with the object and the ground, minus `rod` (the env passes the
   ground's push as a load, at the same cost);
-- tendons: midpoint configuration, path lengths, tensions and loads of both tendons;
+- tendons: both tendons' path lengths, tensions and loads, as the env computes them;
 - object: the object's ground contact and rigid-body update;
-- sensors: observation and the privileged samples (coverage, wrap);
+- sensors: observation and the privileged samples (coverage, wrap), per env (vmapped: they
+  run once a sample, not every substep);
 
 and their share of the whole step is reported (the rest is the glue: base, servo, rewards,
-auto-reset, the scans).
+auto-reset, the scans, the layout changes). Parts timed alone miss what they cost in situ
+(fusion with their neighbours, memory traffic), so the shares are a guide, not a budget.
 """
 
 from __future__ import annotations
@@ -54,21 +59,27 @@ def _batch(tree, n):
 
 
 def _parts(env, params, substeps, samples):
-    """Per-env functions each doing one control step's worth of one part."""
+    """Functions each doing one control step's worth of one part of the substeps.
+
+    The substep parts take batch-minor states and params (env axis last: the layout
+    `step_batch` runs them in); `sensors` takes one env's state (it is vmapped).
+    """
+
+    def rod_scene(state, **obstacles):
+        rp = arm_env._rod_params(params, state.drawn)
+        return rod.Scene(
+            params=rp, dt=jnp.asarray(env.dt), base=rod.base_at_rest(state.rod), **obstacles
+        )
 
     def rod_only(state):
-        rp = arm_env._rod_params(params, state.drawn)
-        scene = rod.Scene(params=rp, dt=jnp.asarray(env.dt), base=rod.base_at_rest(state.rod))
-        return rod.advance(scene, state.rod, substeps)[0].x
+        return rod.advance(rod_scene(state), state.rod, substeps)[0].x
 
     def rod_contact(state):
-        rp = arm_env._rod_params(params, state.drawn)
-        scene = rod.Scene(
-            params=rp,
-            dt=jnp.asarray(env.dt),
-            base=rod.base_at_rest(state.rod),
+        ground = jax.tree.map(lambda a: a[..., None], arm_env._ground())
+        scene = rod_scene(
+            state,
             cylinders=arm_env._cylinders(state.body, state.obj),
-            planes=arm_env._ground(),
+            planes=ground,
             contact=params.contact,
         )
         return rod.advance(scene, state.rod, substeps)[0].x
@@ -80,16 +91,16 @@ def _parts(env, params, substeps, samples):
                 state.rod,
                 params.tendon_offsets,
                 params.tendon_anchors,
-                params.base_start,
+                state.base.position,
                 params.base_directors,
                 params.tendon_rest_length,
-                acc[:2],
-                1e4,
-                params.tendon_friction * acc[:2],
+                acc,
+                state.drawn.tendon_stiffness,
+                params.tendon_friction * acc,
             )
-            return acc + 1e-9 * (jnp.sum(f) + jnp.sum(t)), None
+            return acc + 1e-9 * (jnp.sum(f, axis=(0, 1)) + jnp.sum(t, axis=(0, 1))), None
 
-        return jax.lax.scan(body, jnp.zeros(2), None, length=substeps)[0]
+        return jax.lax.scan(body, jnp.zeros_like(state.spool), None, length=substeps)[0]
 
     def object_part(state):
         def body(obj, _):
@@ -101,8 +112,10 @@ def _parts(env, params, substeps, samples):
         return jax.lax.scan(body, state.obj, None, length=substeps)[0].position
 
     def sensor_part(state):
+        p = jax.tree.map(lambda a: a[..., 0], params)  # one env's params
+
         def body(acc, _):
-            origin, size = env._grid(params)
+            origin, size = env._grid(p)
             visited, new = coverage.visit(
                 jnp.zeros(env.config.coverage.cells**2, bool),
                 state.rod.x[:2],
@@ -132,39 +145,55 @@ def _median(xs):
     return xs[len(xs) // 2] if len(xs) % 2 else 0.5 * (xs[len(xs) // 2 - 1] + xs[len(xs) // 2])
 
 
-def run(batches, repeats, cfg, parts=True, rounds=3):
+def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
     env = arm_env.make_env(cfg)
     params = env.default_params
+    # shared params with a trailing axis of one, as step_batch broadcasts them
+    params_minor = jax.tree.map(lambda a: a[..., None], params)
     task = cfg.task
+    part_fns = _parts(env, params_minor, task.substeps, task.samples_per_step)
+    bare = jax.jit(part_fns.pop("rod"))
+    sensors = part_fns.pop("sensors")
     rows = []
     for b in batches:
         keys = jax.random.split(jax.random.PRNGKey(0), b)
-        pb = _batch(params, b)
-        _, states = jax.jit(jax.vmap(env.reset))(keys, pb)
+        _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+        states_minor = arm_env._to_minor(states)
         actions = jax.random.uniform(jax.random.PRNGKey(1), (b, 4), minval=-1.0, maxval=1.0)
-        step = jax.jit(jax.vmap(env.step))
-        part_fns = _parts(env, params, task.substeps, task.samples_per_step)
-        bare = jax.jit(jax.vmap(part_fns.pop("rod")))
+        batch_step = jax.jit(env.step_batch)
+        vmap_step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
 
-        def whole(s, step=step, keys=keys, actions=actions, pb=pb):
-            return step(keys, s, actions, pb)[0]
+        def whole(s, keys=keys, actions=actions, batch_step=batch_step):
+            return batch_step(keys, s, actions, params)[0]
+
+        def whole_vmap(s, keys=keys, actions=actions, vmap_step=vmap_step):
+            return vmap_step(keys, s, actions, params)[0]
 
         # the whole step and the bare rod alternately, `rounds` times: the floor is their ratio
         # measured side by side, and the medians resist the shared machine's noise
         compile_s, _ = _timed(whole, states, repeats=1)
-        bare_compile_s, _ = _timed(bare, states, repeats=1)
-        step_times, bare_times = [], []
+        bare_compile_s, _ = _timed(bare, states_minor, repeats=1)
+        vmap_compile_s = _timed(whole_vmap, states, repeats=1)[0] if vmap_too else float("nan")
+        step_times, bare_times, vmap_times = [], [], []
         for _ in range(rounds):
             step_times.append(_timed(whole, states, repeats=repeats)[1])
-            bare_times.append(_timed(bare, states, repeats=repeats)[1])
+            bare_times.append(_timed(bare, states_minor, repeats=repeats)[1])
+            if vmap_too:
+                vmap_times.append(_timed(whole_vmap, states, repeats=repeats)[1])
         step_s, bare_s = _median(step_times), _median(bare_times)
         ratio = _median([r / s for r, s in zip(bare_times, step_times, strict=True)])
+        speedup = (
+            _median([v / s for v, s in zip(vmap_times, step_times, strict=True)])
+            if vmap_too
+            else float("nan")
+        )
         shares = dict.fromkeys(("rod", "contact", "tendons", "object", "sensors"), float("nan"))
         shares["rod"] = bare_s / step_s
         if parts:
             times = {"rod": bare_s}
             for name, fn in part_fns.items():
-                _, times[name] = _timed(jax.jit(jax.vmap(fn)), states, repeats=repeats)
+                _, times[name] = _timed(jax.jit(fn), states_minor, repeats=repeats)
+            _, times["sensors"] = _timed(jax.jit(jax.vmap(sensors)), states, repeats=repeats)
             contact = max(times["rod+contact"] - times["rod"], 0.0)
             shares = {
                 "rod": times["rod"] / step_s,
@@ -183,6 +212,11 @@ def run(batches, repeats, cfg, parts=True, rounds=3):
                 "bare_rod_compile_s": bare_compile_s,
                 "bare_rod_substeps_per_s": b * task.substeps / bare_s,
                 "env_over_bare_rod": ratio,
+                "vmap_compile_s": vmap_compile_s,
+                "vmap_substeps_per_s": (
+                    b * task.substeps / _median(vmap_times) if vmap_too else float("nan")
+                ),
+                "batch_over_vmap": speedup,
                 "rounds": rounds,
                 "share": shares,
             }
@@ -203,18 +237,28 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--no-parts", action="store_true", help="time the whole step only (no part shares)"
     )
+    parser.add_argument(
+        "--no-vmap", action="store_true", help="do not time jit(vmap(env.step)) beside it"
+    )
     args = parser.parse_args(argv)
     batches = args.batches or ([1, 8, 32] if args.quick else [1, 256, 1024, 4096])
     cfg = arm_config.load(args.config) if args.config else arm_config.ArmEnvConfig()
     device = jax.devices()[0]
-    rows = run(batches, args.repeats, cfg, parts=not args.no_parts, rounds=args.rounds)
+    rows = run(
+        batches,
+        args.repeats,
+        cfg,
+        parts=not args.no_parts,
+        rounds=args.rounds,
+        vmap_too=not args.no_vmap,
+    )
     print(
         f"device: {device.platform} {device.device_kind}  control {cfg.task.control_hz} Hz, "
         f"{cfg.task.substeps} substeps of {cfg.task.dt} s, n_elem {cfg.arm.n_elem}"
     )
     print(
         f"{'B':>6} {'compile s':>10} {'step s':>9} {'ctrl steps/s':>13} {'substeps/s':>12} "
-        f"{'bare rod/s':>11} {'env/bare':>9} "
+        f"{'bare rod/s':>11} {'env/bare':>9} {'vmap/s':>9} {'x vmap':>7} "
         f"{'rod':>5} {'contact':>8} {'tendons':>8} {'object':>7} {'sensors':>8}"
     )
     for r in rows:
@@ -223,6 +267,7 @@ def main(argv=None) -> int:
             f"{r['batch']:>6} {r['compile_s']:>10.1f} {r['step_s']:>9.3f} "
             f"{r['control_steps_per_s']:>13.1f} {r['substeps_per_s']:>12.3g} "
             f"{r['bare_rod_substeps_per_s']:>11.3g} {r['env_over_bare_rod']:>9.0%} "
+            f"{r['vmap_substeps_per_s']:>9.3g} {r['batch_over_vmap']:>7.2f} "
             f"{s['rod']:>5.0%} {s['contact']:>8.0%} {s['tendons']:>8.0%} {s['object']:>7.0%} "
             f"{s['sensors']:>8.0%}"
         )

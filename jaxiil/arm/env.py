@@ -234,14 +234,14 @@ def _ground() -> rod.Planes:
 
 
 def _cylinders(body: objects.ObjectBody, obj: objects.ObjectState) -> rod.Cylinders:
+    """The object's parts as the rod's cylinders ((3, k, *B) arrays, k parts)."""
     centre, axis, velocity, omega = objects.world_cylinders(body, obj)
-    k = body.parts.radius.shape[0]
     return rod.Cylinders(
         center=centre,
         axis=axis,
         radius=body.parts.radius,
         half_length=body.parts.half_length,
-        friction=jnp.broadcast_to(body.friction, (k,)),
+        friction=jnp.broadcast_to(body.friction[None], body.parts.radius.shape),
         velocity=velocity,
         omega=omega,
     )
@@ -365,20 +365,21 @@ class BlindGraspEnv:
         pose; the rod kicks; (react) object velocity from the rod's reaction and the ground ->
         object pose -> running sums -> the base's PID for the next substep.
 
-        Returns (couple, react, pose_mid, first, servo, object_mid): the two hooks of
-        `rod.advance_coupled`, the clamp's midpoint pose from (base, PID output), the PID output
-        for a chunk's first substep, and couple's per-env parts (`_chunk_hooks` runs them
-        vmapped and the arm's loads batch-minor). The carried `_Coupled` holds the base at the
-        substep's start and the PID's output for it.
+        Returns (couple, react, pose_mid, first): the two hooks of `rod.advance_coupled`, the
+        clamp's midpoint pose from (base, PID output), and the PID output for a chunk's first
+        substep. The carried `_Coupled` holds the base at the substep's start and the PID's
+        output for it. Every array may carry trailing batch axes (see `_chunk_hooks`).
         """
         dt = self.dt
         half = 0.5 * dt
         gains = base_mod.PIDGains(params.kp, params.ki, params.kd)
-        zeros3 = jnp.zeros(3)
 
         def pose_at(position, velocity):
             return rod.BasePose(
-                position=position, directors=params.base_directors, velocity=velocity, omega=zeros3
+                position=position,
+                directors=params.base_directors,
+                velocity=velocity,
+                omega=jnp.zeros_like(velocity),
             )
 
         def pose_mid(b_old, b_new):
@@ -424,7 +425,7 @@ class BlindGraspEnv:
             f_obj = rm.safe_norm(info.contact_forces)
             acc = _Acc(
                 v_sum=c.acc.v_sum + v_rel,
-                v_sq=c.acc.v_sq + jnp.dot(v_rel, v_rel),
+                v_sq=c.acc.v_sq + rm.dot(v_rel, v_rel),
                 f_sum=c.acc.f_sum + f_obj,
                 f_max=jnp.maximum(c.acc.f_max, f_obj),
             )
@@ -437,7 +438,7 @@ class BlindGraspEnv:
             """The PID's output for a chunk's first substep."""
             return base_mod.pid_step(base, gains, dt)
 
-        return couple, react, pose_mid, first, servo, object_mid
+        return couple, react, pose_mid, first
 
     def _sample(self, params, rod_params, state: EnvState, in_hold, visited):
         """Privileged measures at the end of a chunk."""
@@ -475,75 +476,28 @@ class BlindGraspEnv:
         return state, rod_params, k_lift >= rise_steps
 
     def _chunk_hooks(self, params, rod_params, state, batch: bool, params_axis):
-        """`rod.advance_coupled`'s hooks and the chunk's first PID output and midpoint pose.
+        """`rod.advance_coupled`'s hooks, and start(base) -> (PID output, midpoint pose).
 
-        Per env (batch False) these are `_coupling`'s closures. For a batch (leading env axis
-        on state, rod_params and, when params_axis is 0, params) the rod runs batch-minor (env
-        axis last, the layout the rod's kernels are written for: several times faster on CPU
-        than the same kernels under vmap) and the env's side is vmapped per env, reading the
-        rod's arrays along their last axis. Only the scene's loads, obstacles and pose cross
-        the layout boundary each substep; the rod's parameters are moved once a chunk.
-
-        Returns (couple, react, start) with start(base) -> (PID output, midpoint pose).
+        Per env (batch False) these are `_coupling`'s closures on one env's arrays. For a batch
+        (a leading env axis on state and rod_params, and on params when params_axis is 0)
+        they are the same closures on batch-minor arrays (env axis last), the layout the rod's
+        kernels are written for and several times faster on CPU than the same code under
+        vmap: every function a substep calls (rod, tendons, ground, object, PID) is written
+        for trailing batch axes, so nothing is vmapped inside the substeps. Shared params get
+        a trailing axis of one that broadcasts over the batch.
         """
-        if not batch:
-            couple, react, pose_mid, first, _, _ = self._coupling(params, rod_params, state)
-
-            def start(base):
-                base_next = first(base)
-                return base_next, pose_mid(base, base_next)
-
-            return couple, react, start
-
-        pa = params_axis
-        rod_minor = _to_minor(rod_params)
-        # the params the arm's loads read, env axis last (shared params: a trailing axis of
-        # one that broadcasts over the batch)
-        trailing_one = lambda a: a[..., None]  # noqa: E731
-        params_minor = _to_minor(params) if pa == 0 else jax.tree.map(trailing_one, params)
-        stiffness = _to_minor(state.drawn.tendon_stiffness)
-
-        def hooks(p, rp, s):
-            return self._coupling(p, rp, s)
-
-        def servo_one(p, rp, s, c):
-            return hooks(p, rp, s)[4](c)
-
-        def object_one(p, rp, s, c):
-            return hooks(p, rp, s)[5](c)
-
-        def react_one(p, rp, s, c, kicked, info):
-            return hooks(p, rp, s)[1](c, kicked, info)
-
-        def start_one(p, rp, s, base):
-            _, _, pose_mid, first, _, _ = hooks(p, rp, s)
-            base_next = first(base)
-            return base_next, pose_mid(base, base_next)
-
-        def couple(mid, c):
-            pose, spool, sigma = jax.vmap(servo_one, in_axes=(pa, 0, 0, 0), out_axes=(-1, 0, 0))(
-                params, rod_params, state, c
+        if batch:
+            params = (
+                _to_minor(params)
+                if params_axis == 0
+                else jax.tree.map(lambda a: a[..., None], params)
             )
-            tension, f, tq, ground = _arm_loads(
-                params_minor, rod_minor, stiffness, mid, pose, _to_minor(spool),
-                _to_minor(sigma), self.dt,
-            )  # fmt: skip
-            obj_mid, cylinders = jax.vmap(object_one, in_axes=(pa, 0, 0, 0), out_axes=(0, -1))(
-                params, rod_params, state, c
-            )
-            scene = _scene(rod_minor, self.dt, pose, ground, f, tq, cylinders, params_minor.contact)
-            c = c.replace(spool=spool, tension=_to_major(tension), tendon_sigma=sigma, obj=obj_mid)
-            return scene, c
-
-        def react(c, kicked, info):
-            return jax.vmap(react_one, in_axes=(pa, 0, 0, 0, -1, -1), out_axes=(0, -1, -1))(
-                params, rod_params, state, c, kicked, info
-            )
+            rod_params, state = _to_minor(rod_params), _to_minor(state)
+        couple, react, pose_mid, first = self._coupling(params, rod_params, state)
 
         def start(base):
-            return jax.vmap(start_one, in_axes=(pa, 0, 0, 0), out_axes=(0, -1))(
-                params, rod_params, state, base
-            )
+            base_next = first(base)
+            return base_next, pose_mid(base, base_next)
 
         return couple, react, start
 
@@ -601,22 +555,32 @@ class BlindGraspEnv:
         def run_chunk(carry, _):
             dyn, acc, visited, hold = carry
             rod_start, base_s, spool, tension, sigma, obj = dyn
-            base_next, pose_start = start(base_s)
             c0 = _Coupled(
                 base=base_s,
-                base_next=base_next,
+                base_next=base_s,  # set below, from the PID
                 spool=spool,
                 tension=tension,
                 tendon_sigma=sigma,
                 obj=obj,
                 acc=acc,
             )
+            if batch:  # the chunk runs batch-minor (see `_chunk_hooks`)
+                rod_start_in, c0 = _to_minor(rod_start), _to_minor(c0)
+            else:
+                rod_start_in = rod_start
+            base_next, pose_start = start(c0.base)
             with jax.named_scope("rod"):
-                rod_in = _to_minor(rod_start) if batch else rod_start
                 rod_end, c = rod.advance_coupled(
-                    rod_in, c0, pose_start, chunk, self.dt, couple, react
+                    rod_start_in,
+                    c0.replace(base_next=base_next),
+                    pose_start,
+                    chunk,
+                    self.dt,
+                    couple,
+                    react,
                 )
-                rod_end = _to_major(rod_end) if batch else rod_end
+            if batch:
+                rod_end, c = _to_major(rod_end), _to_major(c)
             dyn = (rod_end, c.base, c.spool, c.tension, c.tendon_sigma, c.obj)
             st, visited = each(sample, (pa, 0, 0, 0, 0))(
                 params, rod_params, with_dyn(dyn, hold_min_rise=hold), in_hold, visited

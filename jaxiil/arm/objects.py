@@ -16,6 +16,11 @@ Shapes (radius r and height h are the config's `object.radius` and `object.heigh
   approximated by a cylinder as tall as it is wide;
 - capsule: a cylinder of radius r/2 and length h lying on the ground (axis horizontal).
 
+The functions a substep calls (`world_cylinders`, `half_kinematic`, `ground_wrench`,
+`arm_wrench`, `dynamic`) are written on the rod's layout: every array may carry trailing batch
+axes *B after the shapes documented (none for one env), which is how
+`BlindGraspEnv.step_batch` runs a batch of objects without vmap.
+
 Ground constants scale with the mass, so any sampled mass integrates stably at dt = 1e-4:
 the bottom points together give a vertical frequency of GROUND_OMEGA (omega dt = 0.06).
 """
@@ -101,20 +106,23 @@ class ObjectState:
 
 
 def _mv(m: jax.Array, v: jax.Array) -> jax.Array:
-    """m @ v for a (3, 3) matrix and v (3,) or (3, k), as broadcast products: under vmap, tiny
-    dot products are slow on CPU (see `jaxiil.rod.math`), elementwise ones fuse."""
-    if v.ndim == 1:
-        return m[:, 0] * v[0] + m[:, 1] * v[1] + m[:, 2] * v[2]
-    return m[:, 0:1] * v[0] + m[:, 1:2] * v[1] + m[:, 2:3] * v[2]
+    """m @ v for a matrix m (3, 3, *B) and a vector v (3, *B) or k of them (3, k, *B).
+
+    Written as broadcast products (under vmap tiny dot products are slow on CPU, see
+    `jaxiil.rod.math`), on the rod's layout: *B are trailing batch axes (none for one env).
+    """
+    if v.ndim == m.ndim:  # v holds k vectors: broadcast m over that axis
+        m = m[:, :, None]
+    return m[:, 0] * v[0] + m[:, 1] * v[1] + m[:, 2] * v[2]
 
 
 def _mtv(m: jax.Array, v: jax.Array) -> jax.Array:
-    """m^T @ v for a (3, 3) matrix and v (3,)."""
+    """m^T @ v for a matrix (3, 3, *B) and a vector (3, *B)."""
     return m[0] * v[0] + m[1] * v[1] + m[2] * v[2]
 
 
 def _cross(a: jax.Array, b: jax.Array) -> jax.Array:
-    """a x b for (3,) vectors, elementwise."""
+    """a x b for vectors (3, *B), elementwise."""
     return jnp.stack(
         [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
     )
@@ -279,7 +287,7 @@ def ground_wrench(body: ObjectBody, state: ObjectState, dt, ground_z=0.0):
     v = state.velocity[:, None] + rm.cross(
         jnp.broadcast_to(state.omega[:, None], lever.shape), lever
     )
-    n_bottom = jnp.sum(jnp.abs(body.rim[2] - jnp.min(body.rim[2])) < 1e-6)
+    n_bottom = jnp.sum(jnp.abs(body.rim[2] - jnp.min(body.rim[2], axis=0)) < 1e-6, axis=0)
     k = body.mass * GROUND_OMEGA**2 / n_bottom
     c = 2.0 * GROUND_ZETA * body.mass * GROUND_OMEGA / n_bottom
     gamma = GROUND_FRICTION_DAMPING * body.mass / (dt * n_bottom)
