@@ -2,8 +2,9 @@
 
 The one module of `jaxiil.analysis` that imports JAX (and only when called: the commands import
 it after their options are checked). A policy is rolled out deterministically (`tanh(mean)`,
-as deployed) in every episode of a `Placements` set at once: `jit(vmap(scan(step)))` over a
-chunk of episodes, the chunks padded to one size so a run compiles once per env and policy.
+as deployed) in every episode of a `Placements` set at once: `jit(scan(step_batch))` over a
+chunk of episodes (`jit(vmap(scan(step)))` for an env without `step_batch`), the chunks
+padded to one size so a run compiles once per env and policy.
 
 What a record's step k holds (docs/analysis.md, the record schema):
 - `obs`, `positions`, `tip_xy`, `base_xy`: the arm at the start of step k, i.e. the
@@ -159,9 +160,9 @@ def raster_scan(env) -> ScriptedPolicy:
 # ---- the rollout -------------------------------------------------------------------------------
 
 
-def _episode(env, base_params, policy, n_steps: int, policy_params, p: Placements):
-    """One episode of `policy` from a reset at placement `p` (unbatched leaves). Returns a dict
-    of per-step arrays (K, ...) and per-episode values."""
+def _setup(env, base_params, p: Placements, n_steps: int):
+    """One episode's params, its reset, whether its object was placed clear of the arm and
+    its step keys (n_steps, 2)."""
     from jaxiil.arm import objects
 
     ranges = base_params.ranges.replace(object_radius=p.radius, object_mass=p.mass)
@@ -170,53 +171,97 @@ def _episode(env, base_params, policy, n_steps: int, policy_params, p: Placement
     obs, state = env.reset(k_reset, params)
     gap = jnp.linalg.norm(state.obj.position[:2] - params.base_start[:2])
     need = objects.footprint_radius(state.body) + env.config.arm.radius + params.clearance
-    placed = gap >= need
+    return params, obs, state, gap >= need, jax.random.split(k_run, n_steps)
+
+
+def _record(obs, state, action, latent, info, alive):
+    """What a record keeps of one step (see the module docstring), for one env."""
+    return {
+        "obs": obs,
+        "actions": action,
+        "latents": latent,
+        "positions": state.rod.x.T,  # (n+1, 3) at the start of the step
+        "base_xy": state.base.position[:2],
+        "phase": info["phase"],
+        "contact_force": info["contact_force"],
+        "wrap_angle": info["wrap_angle"],
+        "coverage": info["coverage"],
+        "encounter_location": info["encounter_location"],
+        "success": info["success"],
+        "blowup": info["blowup"],
+        "valid": alive,
+    }
+
+
+def _per_episode(state, placed):
+    return {
+        "object_xy": state.obj.position[:2],
+        "object_radius": jnp.max(state.body.parts.radius),
+        "object_mass": state.body.mass,
+        "placed": placed,
+    }
+
+
+def _episode(env, base_params, policy, n_steps: int, policy_params, p: Placements):
+    """One episode of `policy` from a reset at placement `p` (unbatched leaves). Returns a dict
+    of per-step arrays (K, ...) and per-episode values."""
+    params, obs, state, placed, keys = _setup(env, base_params, p, n_steps)
 
     def body(carry, inputs):
         state, obs, pc, alive = carry
         k, key = inputs
         pc, action, latent = policy.step(policy_params, pc, obs, k)
-        x = state.rod.x  # (3, n+1) at the start of the step
         nxt_obs, nxt, _, term, trunc, info = env.step(key, state, action, params)
-        out = {
-            "obs": obs,
-            "actions": action,
-            "latents": latent,
-            "positions": x.T,
-            "base_xy": state.base.position[:2],
-            "phase": info["phase"],
-            "contact_force": info["contact_force"],
-            "wrap_angle": info["wrap_angle"],
-            "coverage": info["coverage"],
-            "encounter_location": info["encounter_location"],
-            "success": info["success"],
-            "blowup": info["blowup"],
-            "valid": alive,
-        }
+        out = _record(obs, state, action, latent, info, alive)
         return (nxt, nxt_obs, pc, alive & ~(term | trunc)), out
 
     carry0 = (state, obs, policy.init_carry(), jnp.ones((), bool))
-    _, steps = jax.lax.scan(body, carry0, (jnp.arange(n_steps), jax.random.split(k_run, n_steps)))
-    steps["object_xy"] = state.obj.position[:2]
-    steps["object_radius"] = jnp.max(state.body.parts.radius)
-    steps["object_mass"] = state.body.mass
-    steps["placed"] = placed
-    return steps
+    _, steps = jax.lax.scan(body, carry0, (jnp.arange(n_steps), keys))
+    return steps | _per_episode(state, placed)
+
+
+def _episodes(env, base_params, policy, n_steps: int, policy_params, placements: Placements):
+    """The episodes of `placements` (leading axis E) stepped together through the env's
+    `step_batch` (the rod batch-minor, several times faster on CPU than `vmap(_episode)`, the
+    fallback for envs without it). The same records as `vmap(_episode)`, to float round-off:
+    the same resets, keys and per-step outputs, with the episode axis first."""
+    step_batch = getattr(env, "step_batch", None)
+    if step_batch is None:
+        one = lambda p: _episode(env, base_params, policy, n_steps, policy_params, p)  # noqa: E731
+        return jax.vmap(one)(placements)
+    setup = lambda p: _setup(env, base_params, p, n_steps)  # noqa: E731
+    params, obs, state, placed, keys = jax.vmap(setup)(placements)
+    e = obs.shape[0]
+
+    def body(carry, inputs):
+        state, obs, pc, alive = carry
+        k, key = inputs
+        pc, action, latent = jax.vmap(policy.step, in_axes=(None, 0, 0, None))(
+            policy_params, pc, obs, k
+        )
+        nxt_obs, nxt, _, term, trunc, info = step_batch(key, state, action, params, params_axis=0)
+        out = jax.vmap(_record)(obs, state, action, latent, info, alive)
+        return (nxt, nxt_obs, pc, alive & ~(term | trunc)), out
+
+    carry0 = (state, obs, jax.vmap(lambda _: policy.init_carry())(jnp.arange(e)), jnp.ones(e, bool))
+    step_keys = jnp.swapaxes(keys, 0, 1)  # (K, E, 2)
+    _, steps = jax.lax.scan(body, carry0, (jnp.arange(n_steps), step_keys))
+    steps = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), steps)  # (E, K, ...)
+    return steps | jax.vmap(_per_episode)(state, placed)
 
 
 _COMPILED: dict[Any, Callable] = {}
 
 
 def _compiled(env, policy, n_steps: int) -> Callable:
-    """jit(vmap(episode)) for one env, policy and length (cached: a checkpoint's parameters
+    """jit(_episodes) for one env, policy and length (cached: a checkpoint's parameters
     are an argument, so every checkpoint of a run reuses one compiled program)."""
     key = (env, policy, n_steps)  # policies hash by identity: one compile per policy object
     if key not in _COMPILED:
         params = env.default_params
 
         def batch(policy_params, placements):
-            one = lambda p: _episode(env, params, policy, n_steps, policy_params, p)  # noqa: E731
-            return jax.vmap(one)(placements)
+            return _episodes(env, params, policy, n_steps, policy_params, placements)
 
         _COMPILED[key] = jax.jit(batch)
     return _COMPILED[key]
