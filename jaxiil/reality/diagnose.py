@@ -464,7 +464,10 @@ class Diagnosis:
         mean = per.mean(axis=1)
         vertex = float(np.clip(_refine(points, mean), lo, hi)) if len(points) == 3 else v
         best = float(points[int(np.argmin(mean))])
-        extra = dict(base_dir=fit.base_dir, curvature=fit.curvature, span=fit.span)
+        # the gradient fit's first (Newton) step uses the curvature near the minimum: the
+        # coarse grid's parabola spans most of the range, where the loss is not quadratic
+        curvature = _curvature(points, mean) if len(points) == 3 else fit.curvature
+        extra = dict(base_dir=fit.base_dir, curvature=curvature, span=fit.span)
 
         def finish(value):
             p = with_scalar(fit.base_dir, name, value)
@@ -483,10 +486,10 @@ class Diagnosis:
     def refine_by_gradient(self, fit: Fit) -> Fit:
         """A gradient fit through the simulator of a simulated, differentiable effect.
 
-        Adam on the magnitude in a bounded parametrisation (`gradfit.fit_magnitude`), from the
-        sweep's value, inside a trust interval of a sixth of the coarse grid's span either side
-        (twice the local sweep's spacing); the best iterate is replayed and kept only if its
-        replayed train loss is below the sweep's.
+        Sign-adaptive steps on the magnitude (`gradfit.fit_magnitude`) from the sweep's value,
+        the first a Newton step with the sweep's curvature, inside a trust interval of a sixth
+        of the coarse grid's span either side (twice the local sweep's spacing); the best
+        iterate is replayed and kept only if its replayed train loss is below the sweep's.
         """
         name = fit.effect
         if not (SPECS[name].simulated and SPECS[name].differentiable) or self.grad_steps < 1:
@@ -507,6 +510,7 @@ class Diagnosis:
             bounds,
             batch,
             self.grad_steps,
+            curvature=fit.curvature,
             progress=self.progress,
         )
         self.grad_traces[name] = {

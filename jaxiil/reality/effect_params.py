@@ -167,8 +167,9 @@ def with_scalar(p: EffectParams, name: str, value) -> EffectParams:
 
     For the effects whose scalar fixes a direction through the seed, the direction is kept from
     `p`: imu_misalignment scales the angle of each `mount` rotation, precurvature the length of
-    the curvature vector, imu_filter the length of each bias vector (a unit direction is used
-    where `p` has none).
+    the curvature vector, imu_filter the length of each bias vector (where `p` has none, a
+    fixed axis for the first two, e_3 and kappa_1, and no bias for the filter: its value then
+    only switches the filter on).
     """
     v = jnp.asarray(value, jnp.float32)
     if name == "imu_misalignment":

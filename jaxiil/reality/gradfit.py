@@ -1,17 +1,17 @@
 """The diagnosis's train loss as a differentiable function, and a gradient fit of one magnitude.
 
 The loss is the one the diagnosis's sweeps minimise (`diagnose.Diagnosis.train_losses`): the
-mean over trials of the squared geodesic angle between the simulated and the logged orientation
-of each IMU, averaged over the logged steps and the four sensors (rad^2). The simulated
-orientations are the reality model's physics replayed under the effects (`model.rollout`), then
-its sensing applied to the exact streams (`sensing.sense_sequence`), as `Diagnosis.obs_of`
-does, so the sweep and the gradient mean the same thing and both keep the working dtype (the
-env's observation is float32 by contract).
+squared geodesic angle between the simulated and the logged orientation of each IMU, summed
+over the four sensors, averaged over the logged steps and then over the trials (rad^2). The
+simulated orientations are the reality model's physics replayed under the effects
+(`model.rollout`), then its sensing applied to the exact streams (`sensing.sense_sequence`), as
+`Diagnosis.obs_of` does, so the sweep and the gradient mean the same thing and both keep the
+working dtype (the env's observation is float32 by contract).
 
-`fit_magnitude` is the gradient fit of one effect's scalar magnitude: sign-adaptive steps
-(Rprop) on an unbounded z, the magnitude v = lo + (hi - lo) sigmoid(z) inside a trust interval
-[lo, hi] around the start (the sweep's best), one `value_and_grad` per step (the loss of each
-iterate comes with its gradient, so keeping the best iterate costs no extra replay).
+`fit_magnitude` is the gradient fit of one effect's scalar magnitude: a Newton step with the
+sweep's curvature, then sign-adaptive steps (Rprop), each iterate projected into a trust
+interval [lo, hi] around the start (the sweep's best), one `value_and_grad` per step (the loss
+of each iterate comes with its gradient, so keeping the best iterate costs no extra replay).
 """
 
 from __future__ import annotations
@@ -79,14 +79,14 @@ def simulated(env: model.RealityEnv, fx: EffectParams, actions, xy, yaw) -> jax.
 def batch_loss(env: model.RealityEnv, fx: EffectParams, batch: Batch):
     """The diagnosis's train loss and the simulated logs: (() rad^2, (N, K, 4, 3, 3)).
 
-    Per trial the mean of the squared angle over its logged steps and the four sensors, then
-    the mean over trials.
+    Per trial the squared angle summed over the four sensors and averaged over the logged
+    steps (as `diagnose._loss`), then the mean over trials.
     """
 
     def one(a, x, y, r, m):
         sim = simulated(env, fx, a, x, y)
         a2 = squared_angles(sim, r.astype(sim.dtype))  # (K, 4)
-        return jnp.sum(a2 * m[:, None]) / (4.0 * jnp.sum(m)), sim
+        return jnp.sum(a2 * m[:, None]) / jnp.sum(m), sim
 
     per, sims = jax.vmap(one)(batch.actions, batch.xy, batch.yaw, batch.real, batch.mask)
     return jnp.mean(per), sims
@@ -157,34 +157,34 @@ def fit_magnitude(
     bounds: tuple[float, float],
     batch: Batch,
     steps: int,
-    first_step: float = 0.5,
+    curvature: float = 0.0,
     progress=None,
 ) -> GradFit:
     """Sign-adaptive gradient descent (Rprop) on one magnitude, bounded (module docstring).
 
-    Each step moves z against the gradient's sign by a step that grows by 1.2 while the sign
-    holds and halves when it flips (the minimum was passed): a bisection that needs no
-    learning rate tuned to the loss's scale, which differs by orders of magnitude between
-    effects and trial sets. (Adam's momentum carries it past the minimum for several steps,
-    too many when each step is a reverse pass through the whole simulation.)
+    The first step is the Newton step -g / curvature with the sweep's curvature; after it each
+    step moves against the gradient's sign by a step that grows by 1.2 while the sign holds and
+    halves when it flips (the minimum was passed): a bisection that needs no learning rate
+    tuned to the loss's scale, which differs by orders of magnitude between effects and trial
+    sets. (Adam's momentum carries it past the minimum for several steps, too many when each
+    step is a reverse pass through the whole simulation.) Every iterate is projected into the
+    trust interval (a sigmoid parametrisation was tried first: near an end, where a sweep that
+    finds an effect absent starts it, a step in v becomes an unbounded step in z).
 
     Args:
-      start: the first iterate (the sweep's best), inside bounds = (lo, hi), lo < hi.
+      start: the first iterate (the sweep's best), in bounds = (lo, hi), lo < hi.
       steps: gradient steps (each one value_and_grad of the batch loss).
-      first_step: the first step in z; dv/dz = (hi - lo) / 4 at the interval's middle, so
-        0.5 moves v by an eighth of the interval.
+      curvature: d2 loss / dv2 from the sweep (its parabola), rad^2 per unit^2; when positive
+        the first step is the Newton step (at most a quarter of the interval), else an eighth
+        of the interval.
     Returns:
       GradFit: the iterate with the lowest train loss (the start included).
     """
     lo, hi = float(bounds[0]), float(bounds[1])
-    margin = 1e-3 * (hi - lo)
-    start = min(max(start, lo + margin), hi - margin)
-    u = (start - lo) / (hi - lo)
-    z = math.log(u / (1.0 - u))
-    step, last_sign = float(first_step), 0.0
+    v = min(max(float(start), lo), hi)
+    step, last_sign = 0.0, 0.0
     values, losses, grads = [], [], []
     for k in range(steps + 1):
-        v = lo + (hi - lo) / (1.0 + math.exp(-z))
         loss, g = scalar_gradient(env, base, name, v, batch)
         values.append(v)
         losses.append(loss)
@@ -193,10 +193,13 @@ def fit_magnitude(
             progress(f"gradient step {k} on {name}: {v:.5g}, train loss {loss:.4g} rad^2")
         if k == steps or not (np.isfinite(g) and np.isfinite(loss)) or g == 0.0:
             break
-        sign = math.copysign(1.0, g)  # dv/dz > 0: the sign of d loss / dz is g's
-        if last_sign != 0.0:
+        sign = math.copysign(1.0, g)
+        if last_sign == 0.0:
+            newton = abs(g) / curvature if curvature > 0 else (hi - lo) / 8.0
+            step = min(newton, (hi - lo) / 4.0)
+        else:
             step *= 1.2 if sign == last_sign else 0.5
-        z -= sign * step
+        v = min(max(v - sign * step, lo), hi)
         last_sign = sign
     finite = [i for i, lv in enumerate(losses) if np.isfinite(lv)]
     best = min(finite, key=lambda i: losses[i]) if finite else 0

@@ -145,7 +145,10 @@ def _run_checks(out_path: str) -> None:
     candidates += list(zip(fine.tolist(), local.tolist(), strict=True))
     sweep_loss, sweep_value = min(candidates)
     bounds = diagnose.trust_interval("stiffness", sweep_value, span)
-    fit = gradfit.fit_magnitude(env, nominal, "stiffness", sweep_value, bounds, train, GRAD_STEPS)
+    curvature = float(diagnose._curvature(local, fine))  # as the diagnosis passes it
+    fit = gradfit.fit_magnitude(
+        env, nominal, "stiffness", sweep_value, bounds, train, GRAD_STEPS, curvature=curvature
+    )
     results["fit"] = {
         "sweep_value": sweep_value,
         "sweep_train_loss": sweep_loss,
@@ -205,6 +208,41 @@ def test_gradient_steps_improve_on_the_sweep_for_a_planted_stiffness(checks):
     assert grad_err < 0.5 * sweep_err, fit
     assert fit["grad_train_loss"] < fit["sweep_train_loss"], fit
     assert fit["grad_held_out"] < fit["sweep_held_out"], fit
+
+
+def test_the_fit_finds_a_quadratics_minimum_and_stays_inside_its_bounds(monkeypatch):
+    """fit_magnitude's steps alone, on a known loss (no simulation): c (v - m)^2."""
+    from jaxiil.reality import gradfit
+
+    def run(minimum, curvature_error, steps=8):
+        c = 3.0e-3
+
+        def fake(env, base, name, value, batch):
+            return c * (value - minimum) ** 2, 2.0 * c * (value - minimum)
+
+        monkeypatch.setattr(gradfit, "scalar_gradient", fake)
+        # the sweep's curvature is only an estimate: off by a factor
+        return gradfit.fit_magnitude(
+            None, None, "stiffness", 0.29, (0.1, 0.5), None, steps, 2.0 * c * curvature_error
+        )
+
+    for error in (0.5, 1.0, 3.0):
+        fit = run(0.3137, error)
+        assert abs(fit.value - 0.3137) < 2e-3, (error, fit.values)
+    edge = run(0.8, 1.0)  # beyond the trust interval: it goes to the edge, never past it
+    assert all(0.1 <= v <= 0.5 for v in edge.values) and edge.value == 0.5
+    flat = run(0.3137, -1.0)  # a sweep that was not convex: a fixed first step, still there
+    assert abs(flat.value - 0.3137) < 5e-3, flat.values
+    # an effect the sweep found absent starts at its range's end, 0 (the sigmoid it replaced
+    # jumped from end to end there)
+    monkeypatch.setattr(gradfit, "scalar_gradient", lambda e, b, n, v, t: (v**2, 2.0 * v))
+    absent = gradfit.fit_magnitude(None, None, "imu_mass", 0.0, (0.0, 1.5), None, 4, 2.0)
+    assert absent.values == [0.0] and absent.value == 0.0  # zero gradient there: it stops
+    monkeypatch.setattr(
+        gradfit, "scalar_gradient", lambda e, b, n, v, t: ((v - 0.2) ** 2, 2 * (v - 0.2))
+    )
+    near = gradfit.fit_magnitude(None, None, "imu_mass", 0.0, (0.0, 1.5), None, 6, 2.0)
+    assert all(0.0 <= v <= 1.5 for v in near.values) and abs(near.value - 0.2) < 1e-6
 
 
 if __name__ == "__main__":
