@@ -4,7 +4,8 @@
     python benchmarks/env_throughput.py --quick         # B in 1, 8, 32 (a minute on 2 cores)
     python benchmarks/env_throughput.py --json out.json
 
-Brax-style: the first (compiling) call of each measured function is timed apart from the
+Brax-style: every measured function is compiled with `jaxiil.xla_options`
+(512-bit vectors on AVX-512), the first (compiling) call of each is timed apart from the
 measured ones, every result is `block_until_ready`-ed, and the device kind is printed. The
 env is measured the way the trainer runs it, `jit(env.step_batch)` (the substeps batch-minor:
 env axis last), and, unless `--no-vmap`, as `jit(vmap(env.step))` (the gymnax path, the
@@ -41,6 +42,7 @@ from jaxiil import rod
 from jaxiil.arm import config as arm_config
 from jaxiil.arm import coverage, imu, interaction, objects, tendons
 from jaxiil.arm import env as arm_env
+from jaxiil.xla_options import fast_jit
 
 
 def _timed(fn, *args, repeats):
@@ -152,7 +154,7 @@ def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
     params_minor = jax.tree.map(lambda a: a[..., None], params)
     task = cfg.task
     part_fns = _parts(env, params_minor, task.substeps, task.samples_per_step)
-    bare = jax.jit(part_fns.pop("rod"))
+    bare = fast_jit(part_fns.pop("rod"))
     sensors = part_fns.pop("sensors")
     rows = []
     for b in batches:
@@ -160,8 +162,8 @@ def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
         _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
         states_minor = arm_env._to_minor(states)
         actions = jax.random.uniform(jax.random.PRNGKey(1), (b, 4), minval=-1.0, maxval=1.0)
-        batch_step = jax.jit(env.step_batch)
-        vmap_step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+        batch_step = fast_jit(env.step_batch)
+        vmap_step = fast_jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
 
         def whole(s, keys=keys, actions=actions, batch_step=batch_step):
             return batch_step(keys, s, actions, params)[0]
@@ -192,8 +194,8 @@ def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
         if parts:
             times = {"rod": bare_s}
             for name, fn in part_fns.items():
-                _, times[name] = _timed(jax.jit(fn), states_minor, repeats=repeats)
-            _, times["sensors"] = _timed(jax.jit(jax.vmap(sensors)), states, repeats=repeats)
+                _, times[name] = _timed(fast_jit(fn), states_minor, repeats=repeats)
+            _, times["sensors"] = _timed(fast_jit(jax.vmap(sensors)), states, repeats=repeats)
             contact = max(times["rod+contact"] - times["rod"], 0.0)
             shares = {
                 "rod": times["rod"] / step_s,

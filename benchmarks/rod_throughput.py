@@ -7,7 +7,8 @@
 The rod is the reference arm (issue 2): L = 0.30 m, r = 12 mm, rho = 1100 kg/m^3, E = 1 MPa,
 G = E/3, hanging under gravity from a clamp, damped (nu = 2/s), at dt = 1e-4 s (n_elem = 100
 is unstable at that dt, so it runs at 5e-5 s; PyElastica likewise), optionally touching a
-fixed vertical cylinder. jaxiil runs `jit(advance)` on a batch-minor stack of B rods whose
+fixed vertical cylinder. jaxiil runs `jit(advance)` (compiled with `jaxiil.xla_options`:
+512-bit vectors on AVX-512) on a batch-minor stack of B rods whose
 stiffness differs by a few per cent (so nothing constant-folds), sharded over the host's
 devices; the compile run is timed separately and dropped, and each figure is the median of
 `--repeats` runs. PyElastica runs one rod in one process, its usual use.
@@ -74,6 +75,7 @@ from jaxiil.rod import (  # noqa: E402
     stack_trees,
     straight_rod,
 )
+from jaxiil.xla_options import fast_jit  # noqa: E402
 
 L, R, RHO, E = 0.30, 0.012, 1100.0, 1.0e6
 NU = 2.0
@@ -140,7 +142,7 @@ def shard(tree, n_dev: int, batch: int):
 def bench_jaxiil(n_elem, batch, contact, substeps, repeats, n_dev):
     scene, state = jaxiil_scene(n_elem, batch, contact)
     scene, state = shard(scene, n_dev, batch), shard(state, n_dev, batch)
-    run = jax.jit(lambda sc, st: advance(sc, st, substeps)[0])
+    run = fast_jit(lambda sc, st: advance(sc, st, substeps)[0])
     t0 = time.perf_counter()
     state = jax.block_until_ready(run(scene, state))
     compile_s = time.perf_counter() - t0
@@ -174,7 +176,7 @@ def bench_pyelastica(n_elem, contact, substeps, repeats):
 def cost_per_env_substep(n_elem: int, batch: int, contact: bool) -> dict:
     """XLA's own flop and byte counts for one substep, divided by the batch."""
     scene, state = jaxiil_scene(n_elem, batch, contact)
-    compiled = jax.jit(lambda sc, st: advance(sc, st, 1)[0]).lower(scene, state).compile()
+    compiled = fast_jit(lambda sc, st: advance(sc, st, 1)[0]).lower(scene, state).compile()
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     hlo = compiled.as_text()

@@ -37,6 +37,7 @@ from flax import struct
 
 from jaxiil.analysis.records import EpisodeRecords
 from jaxiil.errors import InputError
+from jaxiil.xla_options import fast_jit
 
 STAGES = ("exploration", "iil")
 
@@ -263,7 +264,7 @@ def _compiled(env, policy, n_steps: int) -> Callable:
         def batch(policy_params, placements):
             return _episodes(env, params, policy, n_steps, policy_params, placements)
 
-        _COMPILED[key] = jax.jit(batch)
+        _COMPILED[key] = fast_jit(batch)
     return _COMPILED[key]
 
 
