@@ -72,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "their sweeps (a Newton step, then sign-adaptive steps; kept only when the replayed "
         "train loss falls). Default 0: the sweeps already meet the self-check's floors, and on "
         "a 2-core CPU the reverse pass compiles for ~3 min and a step costs ~1 s per trial-"
-        "second; 4 steps cut a planted stiffness's residual gap from 0.25 to 0.02 deg "
+        "second; 4 steps cut a planted stiffness's residual gap from 0.25 to 0.01 deg "
         "(docs/reality.md)",
     )
     p.set_defaults(_gap=_diagnose)

@@ -163,9 +163,8 @@ def _run_checks(out_path: str) -> None:
     Path(out_path).write_text(json.dumps(results, indent=1))
 
 
-@pytest.fixture(scope="module")
-def checks(tmp_path_factory):
-    out = tmp_path_factory.mktemp("grad") / "checks.json"
+def _checks(tmp_dir: Path) -> dict:
+    out = tmp_dir / "checks.json"
     env = dict(os.environ, JAX_ENABLE_X64="1", PYTHONPATH=str(ROOT))
     proc = subprocess.run(
         [sys.executable, __file__, str(out)],
@@ -180,8 +179,17 @@ def checks(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_every_effect_gradient_is_finite_and_matches_a_central_difference(checks):
+def test_gradients_through_the_reality_model(tmp_path):
+    """One test (one subprocess, one compilation): under pytest-xdist a module fixture would run
+    once per worker that draws one of several tests."""
+    checks = _checks(tmp_path)
     assert checks["fit"]["dtype"] == "float64"
+    _every_effect_matches_a_central_difference(checks)
+    _the_gradient_at_zero_magnitude_is_the_effects(checks)
+    _gradient_steps_improve_on_the_sweep(checks)
+
+
+def _every_effect_matches_a_central_difference(checks):
     points = checks["points"]
     assert set(points) == set(POINTS)
     for name, r in points.items():
@@ -191,8 +199,7 @@ def test_every_effect_gradient_is_finite_and_matches_a_central_difference(checks
         assert r["grad"] == pytest.approx(r["fd"], rel=rel), (name, r)
 
 
-@pytest.mark.slow
-def test_the_gradient_at_zero_magnitude_is_the_effects(checks):
+def _the_gradient_at_zero_magnitude_is_the_effects(checks):
     for name, r in checks["zero"].items():
         assert r["fd"] != 0.0, (name, r)
         # a forward difference is first-order accurate: 5 %
@@ -200,8 +207,8 @@ def test_the_gradient_at_zero_magnitude_is_the_effects(checks):
         assert r["grad"] == pytest.approx(r["fd"], rel=rel), (name, r)
 
 
-@pytest.mark.slow
-def test_gradient_steps_improve_on_the_sweep_for_a_planted_stiffness(checks):
+def _gradient_steps_improve_on_the_sweep(checks):
+    """On a planted stiffness: the fit error halved, the train and held-out losses lower."""
     fit = checks["fit"]
     sweep_err = abs(fit["sweep_value"] - PLANTED_STIFFNESS)
     grad_err = abs(fit["grad_value"] - PLANTED_STIFFNESS)
