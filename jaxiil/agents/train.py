@@ -30,6 +30,7 @@ from jaxiil.agents.config import IILConfig, LoopConfig, TrainConfig, config_to_d
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
 from jaxiil.agents.networks import Networks, RecurrentState, reset_carry
 from jaxiil.agents.replay import SequenceBuffer, Transition
+from jaxiil.xla_options import fast_jit
 
 STAGES = ("exploration", "iil")
 
@@ -693,10 +694,10 @@ def jitted(ctx: Context) -> dict[str, Any]:
     return {
         # no buffer donation: init_state shares arrays between fields (zero carries, the
         # reference copy), and XLA refuses to donate one buffer twice
-        "iterate": jax.jit(partial(iterate, ctx)),
-        "train_step": jax.jit(partial(train_step, ctx)),
-        "warmup_step": jax.jit(partial(warmup_step, ctx)),
-        "policy_warmup_step": jax.jit(partial(warmup_step, ctx, mode="sample")),
+        "iterate": fast_jit(partial(iterate, ctx)),
+        "train_step": fast_jit(partial(train_step, ctx)),
+        "warmup_step": fast_jit(partial(warmup_step, ctx)),
+        "policy_warmup_step": fast_jit(partial(warmup_step, ctx, mode="sample")),
         "evaluate": lambda params, key: stage_return(shared(params, key), ctx.stage),
     }
 
@@ -784,7 +785,7 @@ def compiled_evaluation(cfg: TrainConfig, env: Any) -> Any:
     key = _cache_key(part, env)
     if key is not None and key in _EVALUATIONS:
         return _EVALUATIONS[key]
-    fn = jax.jit(partial(evaluate_returns, make_context(cfg, env, "exploration")))
+    fn = fast_jit(partial(evaluate_returns, make_context(cfg, env, "exploration")))
     if key is not None:
         _EVALUATIONS[key] = fn
     return fn
