@@ -54,6 +54,10 @@ KNOCK_COS = math.cos(math.radians(45.0))  # tilted beyond 45 degrees: knocked ov
 WRAP_MARGIN = 0.01  # m beyond arm + object radius still counted as wrapping
 PLACEMENT_TRIES = 16  # candidates drawn per reset; the first clear of the hanging arm is used
 ARM_GROUND_FRICTION = 0.5
+# envs a batched step runs at once (`step_batch`): on the 2-core Xeon the batch-minor step ran
+# 4.3e5 env-substeps/s at B = 256 but 3.0e5 at B = 1024 in one block, its arrays (~0.25 MB
+# each at 1024) no longer fitting the cache
+ENV_BLOCK = 256
 SETTLE_DAMPING = 20.0  # 1/s while the cached rest state settles (about critical for mode 1)
 
 
@@ -629,18 +633,22 @@ class BlindGraspEnv:
         actions: jax.Array,
         params: EnvParams,
         params_axis: int | None = None,
+        block: int | None = None,
     ):
         """`step` for a batch of envs, with the rod in its fast batch-minor layout.
 
         The same results as `jax.vmap(step, in_axes=(0, 0, 0, params_axis))` (to float
         round-off), several times faster on CPU: under vmap the rod's kernels see the env
         axis first, here last (see `_chunk_hooks`). Everything outside the substeps (rewards,
-        privileged measures, auto-reset) is the per-env code under vmap.
+        privileged measures, auto-reset) is the per-env code under vmap. A batch larger than
+        `block` envs (default `ENV_BLOCK`) that it divides runs block after block
+        (`lax.map`), so that a block's batch-minor arrays stay in the CPU's cache.
 
         Args:
           keys: (B, 2) PRNG keys; states: EnvState with a leading env axis; actions: (B, 4).
           params: EnvParams, shared by all envs (params_axis None) or with a leading env
             axis (params_axis 0, e.g. drawn per env).
+          block: envs per block (None: `ENV_BLOCK`).
         Returns:
           `step`'s outputs, each with a leading env axis.
         """
@@ -648,6 +656,28 @@ class BlindGraspEnv:
             raise ValueError(f"params_axis must be None or 0, got {params_axis!r}")
         if not isinstance(actions, jax.core.Tracer):
             checked_action(actions)
+        b = actions.shape[0]
+        block = ENV_BLOCK if block is None else int(block)
+        if block < 1:
+            raise ValueError(f"block must be >= 1, got {block}")
+        if b <= block or b % block:
+            return self._step_block(keys, states, actions, params, params_axis)
+        n = b // block
+
+        def split(tree):
+            return jax.tree.map(lambda a: a.reshape((n, block) + a.shape[1:]), tree)
+
+        def one(xs):
+            k, s, a, p = xs
+            return self._step_block(k, s, a, params if p is None else p, params_axis)
+
+        per_env = split(params) if params_axis == 0 else None
+        blocks = (split(keys), split(states), split(actions), per_env)
+        out = jax.lax.map(one, blocks)
+        return jax.tree.map(lambda a: a.reshape((b,) + a.shape[2:]), out)
+
+    def _step_block(self, keys, states, actions, params, params_axis):
+        """`step_batch` on one block of envs."""
         actions, n_bad = jax.vmap(clean_action)(jnp.asarray(actions, jnp.float32))
         physics = self._control_step(params, states, actions, batch=True, params_axis=params_axis)
         return jax.vmap(self._finish, in_axes=(0, 0, 0, 0, params_axis))(

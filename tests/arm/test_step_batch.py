@@ -46,7 +46,9 @@ def test_step_batch_equals_vmapped_step_in_float64(params_axis):
         keys = jax.random.split(jax.random.PRNGKey(3), B)
         _, states = jax.vmap(env.reset, in_axes=(0, params_axis))(keys, params)
         vstep = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, params_axis)))
-        bstep = jax.jit(lambda k, s, a, p: env.step_batch(k, s, a, p, params_axis))
+        # shared params: three blocks of one env (lax.map over blocks); per-env: one block
+        block = 1 if params_axis is None else None
+        bstep = jax.jit(lambda k, s, a, p: env.step_batch(k, s, a, p, params_axis, block))
         actions = jnp.array([[1.0, -1.0, 0.5, 0.0], [-1.0, 1.0, 0.0, -0.5], [0.3, 0.8, -1.0, 1.0]])
         s_v = s_b = states
         touched = False
@@ -73,5 +75,7 @@ def test_step_batch_rejects_a_bad_params_axis_and_a_nan_action():
     _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     with pytest.raises(ValueError, match="params_axis"):
         env.step_batch(keys, states, jnp.zeros((2, 4)), params, params_axis=1)
+    with pytest.raises(ValueError, match="block"):
+        env.step_batch(keys, states, jnp.zeros((2, 4)), params, block=0)
     with pytest.raises(ValueError, match="non-finite"):
         env.step_batch(keys, states, jnp.array([[0.0] * 4, [np.nan, 0, 0, 0]]), params)
