@@ -545,9 +545,6 @@ class BlindGraspEnv:
                 **extra,
             )
 
-        def sample(p, rp, st, hold_flag, visited):
-            return self._sample(p, rp, st, hold_flag, visited)
-
         def chips(p, rod_start, rod_end):
             # what the chips read over this sample period: the mean acceleration over it (as
             # an accelerometer's output filter averages) and the rate at its end
@@ -586,7 +583,7 @@ class BlindGraspEnv:
             if batch:
                 rod_end, c = _to_major(rod_end), _to_major(c)
             dyn = (rod_end, c.base, c.spool, c.tension, c.tendon_sigma, c.obj)
-            st, visited = each(sample, (pa, 0, 0, 0, 0))(
+            st, visited = each(self._sample, (pa, 0, 0, 0, 0))(
                 params, rod_params, with_dyn(dyn, hold_min_rise=hold), in_hold, visited
             )
             raw = each(chips, (pa, 0, 0))(params, rod_start, st.rod) if cfg.sensors.raw else None
