@@ -56,10 +56,6 @@ def _timed(fn, *args, repeats):
     return compile_s, (time.perf_counter() - t0) / repeats
 
 
-def _batch(tree, n):
-    return jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), tree)
-
-
 def _parts(env, params, substeps, samples):
     """Functions each doing one control step's worth of one part of the substeps.
 
@@ -77,7 +73,7 @@ def _parts(env, params, substeps, samples):
         return rod.advance(rod_scene(state), state.rod, substeps)[0].x
 
     def rod_contact(state):
-        ground = jax.tree.map(lambda a: a[..., None], arm_env._ground())
+        ground = arm_env._shared_minor(arm_env._ground())
         scene = rod_scene(
             state,
             cylinders=arm_env._cylinders(state.body, state.obj),
@@ -151,7 +147,7 @@ def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
     env = arm_env.make_env(cfg)
     params = env.default_params
     # shared params with a trailing axis of one, as step_batch broadcasts them
-    params_minor = jax.tree.map(lambda a: a[..., None], params)
+    params_minor = arm_env._shared_minor(params)
     task = cfg.task
     part_fns = _parts(env, params_minor, task.substeps, task.samples_per_step)
     bare = fast_jit(part_fns.pop("rod"))

@@ -491,11 +491,7 @@ class BlindGraspEnv:
         a trailing axis of one that broadcasts over the batch.
         """
         if batch:
-            params = (
-                _to_minor(params)
-                if params_axis == 0
-                else jax.tree.map(lambda a: a[..., None], params)
-            )
+            params = _to_minor(params) if params_axis == 0 else _shared_minor(params)
             rod_params, state = _to_minor(rod_params), _to_minor(state)
         couple, react, pose_mid, first = self._coupling(params, rod_params, state)
 
@@ -804,9 +800,9 @@ def _arm_loads(params: EnvParams, rod_params: RodParams, stiffness, mid, pose, s
     with jax.named_scope("ground"):
         # the ground's push on the arm, passed as a load: the rod's contact_forces then hold
         # the object's forces alone, every substep (brief knocks are not missed)
-        trailing = (1,) * (mid.x.ndim - 2)
         ground = _ground()
-        ground = jax.tree.map(lambda a: a.reshape(a.shape + trailing), ground)
+        if mid.x.ndim > 2:  # a batch-minor batch: the plane broadcasts over it
+            ground = _shared_minor(ground)
         ground = rod_contact.plane_contact(rod_params, mid, ground, params.contact, dt)
     return tension, f, tq, ground
 
@@ -836,6 +832,11 @@ def _tip_oscillation(acc: _Acc, substeps: int) -> jax.Array:
 def _to_minor(tree):
     """Leading env axis moved last on every leaf (the rod's batch-minor layout)."""
     return jax.tree.map(lambda a: jnp.moveaxis(a, 0, -1), tree)
+
+
+def _shared_minor(tree):
+    """One env's arrays with a trailing axis of one, broadcasting over a batch-minor batch."""
+    return jax.tree.map(lambda a: a[..., None], tree)
 
 
 def _to_major(tree):
