@@ -7,11 +7,17 @@
 The rod is the reference arm (issue 2): L = 0.30 m, r = 12 mm, rho = 1100 kg/m^3, E = 1 MPa,
 G = E/3, hanging under gravity from a clamp, damped (nu = 2/s), at dt = 1e-4 s (n_elem = 100
 is unstable at that dt, so it runs at 5e-5 s; PyElastica likewise), optionally touching a
-fixed vertical cylinder. jaxiil runs `jit(advance)` (compiled with `jaxiil.xla_options`:
-512-bit vectors on AVX-512) on a batch-minor stack of B rods whose
-stiffness differs by a few per cent (so nothing constant-folds), sharded over the host's
-devices; the compile run is timed separately and dropped, and each figure is the median of
-`--repeats` runs. PyElastica runs one rod in one process, its usual use.
+fixed vertical cylinder. jaxiil runs on a batch-minor stack of B rods whose stiffness differs
+by a few per cent (so nothing constant-folds), with two kernels, timed alternately:
+
+- `xla`: `jit(jaxiil.rod.advance)`, the JAX scan compiled by XLA (with `jaxiil.xla_options`:
+  512-bit vectors on AVX-512), the batch sharded over the host's devices;
+- `native`: `jit(jaxiil.rod.native.advance)`, the same substeps as one fused C++ kernel, the
+  batch's blocks of 16 envs shared between the cores (CPU only, where a compiler builds it).
+
+The compile run is timed separately and dropped, and each figure is the median of `--repeats`
+runs. PyElastica runs one rod in one process, its usual use. In `--json` each row also names
+its `kernel` (null for PyElastica).
 """
 
 from __future__ import annotations
@@ -44,6 +50,13 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--n-elem", type=int, nargs="+", help="element counts (default 10 20 50 100)")
     p.add_argument("--no-pyelastica", action="store_true", help="skip the PyElastica baseline")
     p.add_argument(
+        "--kernel",
+        choices=("xla", "native", "both"),
+        default="both",
+        help="jaxiil's kernel: the JAX scan compiled by XLA, the fused CPU kernel "
+        "(jaxiil.rod.native), or both side by side (default; native only where it builds)",
+    )
+    p.add_argument(
         "--profile",
         action="store_true",
         help="also print XLA's flop and byte counts per env-substep (n_elem 20, "
@@ -71,7 +84,8 @@ from jaxiil.rod import (  # noqa: E402
     advance,
     base_at_rest,
     default_contact,
-    pyelastica_ref,  # noqa: E402
+    native,
+    pyelastica_ref,
     stack_trees,
     straight_rod,
 )
@@ -103,8 +117,9 @@ def machine() -> str:
 
 
 def jaxiil_scene(n_elem: int, batch: int, contact: bool):
+    """B rods batch-minor: eight distinct stiffnesses, tiled (building is not timed)."""
     scenes, states = [], []
-    for i in range(batch):
+    for i in range(min(batch, 8)):
         e = E * (1.0 + 0.05 * np.sin(i))
         params, state = straight_rod(n_elem, L, R, RHO, e, e / 3, damping=NU)
         scene = Scene(params=params, dt=jnp.asarray(dt_for(n_elem)), base=base_at_rest(state))
@@ -121,11 +136,15 @@ def jaxiil_scene(n_elem: int, batch: int, contact: bool):
             scene = scene.replace(cylinders=cyl, contact=default_contact())
         scenes.append(scene)
         states.append(state)
-        if i == 7 and batch > 8:  # the rest repeat the first eight: building is not timed
-            break
     reps = -(-batch // len(scenes))
-    scenes, states = (scenes * reps)[:batch], (states * reps)[:batch]
-    return stack_trees(scenes), stack_trees(states)
+
+    def tile(tree):
+        stacked = stack_trees(tree)
+        return jax.tree.map(
+            lambda a: np.tile(np.asarray(a), (1,) * (a.ndim - 1) + (reps,))[..., :batch], stacked
+        )
+
+    return tile(scenes), tile(states)
 
 
 def shard(tree, n_dev: int, batch: int):
@@ -139,10 +158,14 @@ def shard(tree, n_dev: int, batch: int):
     return jax.tree.map(put, tree)
 
 
-def bench_jaxiil(n_elem, batch, contact, substeps, repeats, n_dev):
+def bench_jaxiil(n_elem, batch, contact, substeps, repeats, n_dev, kernel="xla"):
     scene, state = jaxiil_scene(n_elem, batch, contact)
-    scene, state = shard(scene, n_dev, batch), shard(state, n_dev, batch)
-    run = fast_jit(lambda sc, st: advance(sc, st, substeps)[0])
+    if kernel == "native":
+        # one call on one device; the kernel shares its blocks of envs between the cores
+        run = jax.jit(lambda sc, st: native.advance(sc, st, substeps)[0])
+    else:
+        scene, state = shard(scene, n_dev, batch), shard(state, n_dev, batch)
+        run = fast_jit(lambda sc, st: advance(sc, st, substeps)[0])
     t0 = time.perf_counter()
     state = jax.block_until_ready(run(scene, state))
     compile_s = time.perf_counter() - t0
@@ -212,6 +235,12 @@ def main() -> None:
     substeps = 200 if args.quick else args.substeps
     repeats = 3 if args.quick else args.repeats
     use_pe = not args.no_pyelastica and pyelastica_ref.available()
+    kernels = ["xla", "native"] if args.kernel == "both" else [args.kernel]
+    if "native" in kernels and not native.available():
+        print(f"fused kernel unavailable: {native.unavailable_reason()}", file=sys.stderr)
+        if args.kernel == "native":
+            sys.exit(2)
+        kernels.remove("native")
     rows = []
     for n_elem in n_elems:
         for contact in (False, True):
@@ -220,6 +249,7 @@ def main() -> None:
                 rows.append(
                     dict(
                         backend="pyelastica",
+                        kernel=None,
                         n_elem=n_elem,
                         batch=1,
                         contact=contact,
@@ -228,22 +258,27 @@ def main() -> None:
                     )
                 )
             for batch in batches:
-                rate, comp = bench_jaxiil(n_elem, batch, contact, substeps, repeats, args.devices)
-                rows.append(
-                    dict(
-                        backend="jaxiil",
-                        n_elem=n_elem,
-                        batch=batch,
-                        contact=contact,
-                        env_substeps_per_s=rate,
-                        compile_s=comp,
+                for kernel in kernels:
+                    rate, comp = bench_jaxiil(
+                        n_elem, batch, contact, substeps, repeats, args.devices, kernel
                     )
-                )
-                if not args.json:
-                    print(
-                        f"  measured jaxiil n={n_elem} B={batch} contact={contact}: {rate:.3g}/s",
-                        file=sys.stderr,
+                    rows.append(
+                        dict(
+                            backend="jaxiil",
+                            kernel=kernel,
+                            n_elem=n_elem,
+                            batch=batch,
+                            contact=contact,
+                            env_substeps_per_s=rate,
+                            compile_s=comp,
+                        )
                     )
+                    if not args.json:
+                        print(
+                            f"  measured jaxiil/{kernel} n={n_elem} B={batch} contact={contact}: "
+                            f"{rate:.3g}/s",
+                            file=sys.stderr,
+                        )
     baseline = {
         (r["n_elem"], r["contact"]): r["env_substeps_per_s"]
         for r in rows
@@ -267,6 +302,7 @@ def main() -> None:
                 r["env_substeps_per_s"]
                 for r in rows
                 if r["backend"] == "jaxiil"
+                and r["kernel"] == "xla"
                 and r["n_elem"] == 20
                 and r["contact"]
                 and r["batch"] == 1024
@@ -283,13 +319,14 @@ def main() -> None:
         return
     print(f"machine: {result['machine']}   jax {jax.__version__}   median of {repeats} runs")
     print(
-        f"{'backend':<11}{'n_elem':>7}{'batch':>7}{'contact':>9}{'env-substeps/s':>16}"
+        f"{'backend':<11}{'kernel':<8}{'n_elem':>7}{'batch':>7}{'contact':>9}{'env-substeps/s':>16}"
         f"{'x PyElastica':>14}{'compile s':>11}"
     )
     for r in rows:
         ratio = "" if r["vs_pyelastica"] is None else f"{r['vs_pyelastica']:.1f}"
         print(
-            f"{r['backend']:<11}{r['n_elem']:>7}{r['batch']:>7}{str(r['contact']):>9}"
+            f"{r['backend']:<11}{r['kernel'] or '':<8}{r['n_elem']:>7}{r['batch']:>7}"
+            f"{str(r['contact']):>9}"
             f"{r['env_substeps_per_s']:>16.3g}{ratio:>14}{r['compile_s']:>11.2f}"
         )
     if "profile" in result:

@@ -1,0 +1,93 @@
+"""Compile the fused rod kernel (advance.cc) for this machine, once, into a per-user cache.
+
+The kernel is built on first use rather than at install time because it is compiled for the
+processor it runs on (`-march=native`: AVX-512 where there is AVX-512), and a wheel or an
+install step cannot know that. The library's name carries a hash of the source, the compiler,
+its flags and the XLA FFI headers, so an edit, a compiler or a jax upgrade rebuilds it, and
+several processes building at once each rename a finished file into place (never a partial
+one).
+
+Set JAXIIL_NATIVE=0 to never build or use it; JAXIIL_NATIVE_CACHE to put it elsewhere than
+~/.cache/jaxiil/native.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+SOURCE = Path(__file__).with_name("advance.cc")
+
+
+class NativeUnavailable(RuntimeError):
+    """The fused kernel cannot be built or loaded here (the message says why)."""
+
+
+def _compiler() -> str | None:
+    for name in (os.environ.get("CXX"), "c++", "g++", "clang++"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def _flags() -> list[str]:
+    flags = ["-O3", "-std=c++17", "-shared", "-fPIC", "-fno-math-errno", "-pthread"]
+    if platform.machine() in ("x86_64", "AMD64"):
+        # the lanes of the kernel are 64-byte vectors: let GCC use 512-bit registers for them
+        flags += ["-march=native", "-mprefer-vector-width=512"]
+    else:
+        flags += ["-mcpu=native"] if platform.machine() in ("aarch64", "arm64") else []
+    return flags
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("JAXIIL_NATIVE_CACHE")
+    return Path(root) if root else Path.home() / ".cache" / "jaxiil" / "native"
+
+
+@functools.cache
+def library_path() -> Path:
+    """The compiled kernel's path, building it if needed; NativeUnavailable if it cannot be."""
+    if os.environ.get("JAXIIL_NATIVE", "1") == "0":
+        raise NativeUnavailable("disabled by JAXIIL_NATIVE=0")
+    cxx = _compiler()
+    if cxx is None:
+        raise NativeUnavailable("no C++ compiler (c++, g++ or clang++) on PATH")
+    import jax.ffi
+
+    include = Path(jax.ffi.include_dir())
+    try:
+        version = subprocess.run(
+            [cxx, "--version"], capture_output=True, text=True, check=True, timeout=30
+        ).stdout
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise NativeUnavailable(f"{cxx} --version failed: {exc}") from exc
+    header = include / "xla" / "ffi" / "api" / "ffi.h"
+    key = hashlib.sha256()
+    for part in (SOURCE.read_bytes(), version.encode(), " ".join(_flags()).encode()):
+        key.update(part)
+    key.update(header.read_bytes() if header.exists() else b"")
+    target = _cache_dir() / f"jaxiil_rod_{key.hexdigest()[:16]}.so"
+    if target.exists():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+        out = Path(tmp) / target.name
+        cmd = [cxx, *_flags(), f"-I{include}", str(SOURCE), "-o", str(out)]
+        try:
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        except (OSError, subprocess.SubprocessError) as exc:
+            raise NativeUnavailable(f"compiling {SOURCE.name} failed: {exc}") from exc
+        if done.returncode != 0:
+            tail = (done.stderr or done.stdout).strip().splitlines()[-5:]
+            raise NativeUnavailable(
+                f"compiling {SOURCE.name} failed ({' '.join(cmd)}):\n" + "\n".join(tail)
+            )
+        os.replace(out, target)
+    return target
