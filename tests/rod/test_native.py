@@ -209,10 +209,10 @@ def test_bad_requests_get_clear_errors(monkeypatch):
     with pytest.raises(ValueError, match="one batch axis"):
         native.advance(scene, stacked, 10)
     monkeypatch.setenv("JAXIIL_NATIVE", "0")
-    build.library_path.cache_clear()
+    build.build_library.cache_clear()
     try:
         with pytest.raises(build.NativeUnavailable, match="JAXIIL_NATIVE=0"):
             build.library_path()
     finally:
         monkeypatch.delenv("JAXIIL_NATIVE")
-        build.library_path.cache_clear()
+        build.build_library.cache_clear()

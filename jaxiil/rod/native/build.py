@@ -1,4 +1,4 @@
-"""Compile the fused rod kernel (advance.cc) for this machine, once, into a per-user cache.
+"""Compile the fused kernels (advance.cc and its kin) for this machine, once, into a per-user cache.
 
 The kernel is built on first use rather than at install time because it is compiled for the
 processor it runs on (`-march=native`: AVX-512 where there is AVX-512), and a wheel or an
@@ -51,9 +51,20 @@ def _cache_dir() -> Path:
     return Path(root) if root else Path.home() / ".cache" / "jaxiil" / "native"
 
 
-@functools.cache
 def library_path() -> Path:
-    """The compiled kernel's path, building it if needed; NativeUnavailable if it cannot be."""
+    """The rod kernel's library (advance.cc), built if needed; NativeUnavailable if it cannot be."""
+    return build_library("jaxiil_rod", (SOURCE,))
+
+
+@functools.cache
+def build_library(
+    name: str, sources: tuple[Path, ...], include_dirs: tuple[Path, ...] = ()
+) -> Path:
+    """A shared library of `sources` (C++ with the XLA FFI), built once per content.
+
+    The rod kernel's directory (rod_kernel.h) and the FFI headers are always on the include
+    path; every header in `include_dirs` and in that directory is part of the cache key.
+    """
     if os.environ.get("JAXIIL_NATIVE", "1") == "0":
         raise NativeUnavailable("disabled by JAXIIL_NATIVE=0")
     cxx = _compiler()
@@ -62,6 +73,7 @@ def library_path() -> Path:
     import jax.ffi
 
     include = Path(jax.ffi.include_dir())
+    includes = (SOURCE.parent, *include_dirs, include)
     try:
         version = subprocess.run(
             [cxx, "--version"], capture_output=True, text=True, check=True, timeout=30
@@ -70,24 +82,26 @@ def library_path() -> Path:
         raise NativeUnavailable(f"{cxx} --version failed: {exc}") from exc
     header = include / "xla" / "ffi" / "api" / "ffi.h"
     key = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), version.encode(), " ".join(_flags()).encode()):
+    for part in (version.encode(), " ".join(_flags()).encode()):
         key.update(part)
+    for path in (*sources, *(h for d in includes[:-1] for h in sorted(d.glob("*.h")))):
+        key.update(path.read_bytes())
     key.update(header.read_bytes() if header.exists() else b"")
-    target = _cache_dir() / f"jaxiil_rod_{key.hexdigest()[:16]}.so"
+    target = _cache_dir() / f"{name}_{key.hexdigest()[:16]}.so"
     if target.exists():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        cmd = [cxx, *_flags(), f"-I{include}", str(SOURCE), "-o", str(out)]
+        cmd = [cxx, *_flags(), *(f"-I{d}" for d in includes), *map(str, sources), "-o", str(out)]
         try:
             done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         except (OSError, subprocess.SubprocessError) as exc:
-            raise NativeUnavailable(f"compiling {SOURCE.name} failed: {exc}") from exc
+            raise NativeUnavailable(f"compiling {name} failed: {exc}") from exc
         if done.returncode != 0:
             tail = (done.stderr or done.stdout).strip().splitlines()[-5:]
             raise NativeUnavailable(
-                f"compiling {SOURCE.name} failed ({' '.join(cmd)}):\n" + "\n".join(tail)
+                f"compiling {name} failed ({' '.join(cmd)}):\n" + "\n".join(tail)
             )
         os.replace(out, target)
     return target
