@@ -24,6 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="times (s) to draw (default: five, evenly spaced)",
     )
     parser.add_argument("--x64", action="store_true", help="simulate in float64")
+    parser.add_argument(
+        "--kernel",
+        choices=("auto", "xla", "native"),
+        default="auto",
+        help="the JAX scan compiled by XLA, or the fused CPU kernel (jaxiil.rod.native); "
+        "auto: native where it builds (default)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,7 +45,15 @@ def run(args: argparse.Namespace) -> int:
     if args.x64:
         jax.config.update("jax_enable_x64", True)
     scenario = load_scenario(args.scenario)
-    traj, blown_up_at = simulate_scenario(scenario, progress=True)
+    kernel = args.kernel
+    if kernel != "xla":
+        from jaxiil.rod import native
+
+        if not native.available():
+            if kernel == "native":
+                raise InputError(f"--kernel native: {native.unavailable_reason()}")
+            kernel = "xla"
+    traj, blown_up_at = simulate_scenario(scenario, progress=True, kernel=kernel)
     from jaxiil.atomic import save_npz
 
     save_npz(args.out, **traj)
@@ -59,8 +74,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def simulate_scenario(scenario, progress: bool = False):
-    """Run a scenario; returns (trajectory dict in the DESIGN.md layout, blow-up time or None)."""
+def simulate_scenario(scenario, progress: bool = False, kernel: str = "xla"):
+    """Run a scenario; returns (trajectory dict in the DESIGN.md layout, blow-up time or None).
+
+    kernel: "xla" or "native" (`jaxiil.rod.step.simulate`)."""
     import jax
     import numpy as np
     from tqdm import tqdm
@@ -71,7 +88,7 @@ def simulate_scenario(scenario, progress: bool = False):
     scene, state = build(scenario)
     sim = scenario.sim
     chunk = max(1, min(sim.n_saves, 50))
-    run_chunk = jax.jit(simulate, static_argnums=(2, 3))
+    run_chunk = jax.jit(simulate, static_argnums=(2, 3, 4))
     frames = [state]
     forces = [np.zeros((scenario.rod.n_elem, 3))]
     done = 0
@@ -84,7 +101,7 @@ def simulate_scenario(scenario, progress: bool = False):
     )
     while done < sim.n_saves:
         k = min(chunk, sim.n_saves - done)
-        state, saved, f = run_chunk(scene, state, k, sim.save_every)
+        state, saved, f = run_chunk(scene, state, k, sim.save_every, kernel)
         frames.extend(jax.tree.map(lambda a, i=i: a[i], saved) for i in range(k))
         forces.extend(np.asarray(f[i]).T for i in range(k))
         done += k

@@ -315,21 +315,32 @@ def advance_coupled(
 
 
 def simulate(
-    scene: Scene, state: RodState, n_saves: int, save_every: int
+    scene: Scene, state: RodState, n_saves: int, save_every: int, kernel: str = "xla"
 ) -> tuple[RodState, RodState, jax.Array]:
     """Run n_saves * save_every substeps, saving every save_every-th state.
 
     Memory for gradients is O(n_saves + save_every) states: the inner advance is
     checkpointed as a whole, so choose save_every ~ sqrt(total) for long gradient runs.
+    `kernel` (static): "xla" runs `advance`, "native" the fused CPU kernel
+    (`jaxiil.rod.native.advance`: the same substeps, differentiated through `advance`).
 
     Returns:
       (final state, saved states stacked on a new leading axis (n_saves, ...),
        contact forces on the elements at the saves (n_saves, 3, n, *B)).
     """
 
+    if kernel == "native":
+        from jaxiil.rod import native  # the kernel module imports this one
+
+        step = native.advance
+    elif kernel == "xla":
+        step = jax.checkpoint(advance, static_argnums=(2,))
+    else:
+        raise ValueError(f"kernel must be 'xla' or 'native', got {kernel!r}")
+
     def body(carry, _):
         st, sc = carry
-        st, info = jax.checkpoint(advance, static_argnums=(2,))(sc, st, save_every)
+        st, info = step(sc, st, save_every)
         if sc.base is not None:
             sc = sc.replace(base=boundary.advance_base(sc.base, sc.dt * save_every))
         return (st, sc), (st, info.contact_forces)

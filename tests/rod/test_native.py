@@ -216,3 +216,21 @@ def test_bad_requests_get_clear_errors(monkeypatch):
     finally:
         monkeypatch.delenv("JAXIIL_NATIVE")
         build.build_library.cache_clear()
+
+
+def test_rod_sim_scenario_runs_the_same_on_both_kernels(x64):
+    from pathlib import Path
+
+    from jaxiil.rod.command import simulate_scenario
+    from jaxiil.rod.scenario import parse_scenario
+    from jaxiil.yamlio import loads
+
+    text = (Path(__file__).parents[2] / "experiments/scenarios/bending_arm.yaml").read_text()
+    data = loads(text)
+    data["sim"].update(duration=0.3, save_every=500)  # the arm curls onto the cylinder
+    scenario = parse_scenario(data)
+    xla, _ = simulate_scenario(scenario, kernel="xla")
+    fused, _ = simulate_scenario(scenario, kernel="native")
+    assert np.max(np.abs(xla["contact_forces"])) > 0.0
+    for key in ("positions", "directors", "contact_forces"):
+        np.testing.assert_allclose(fused[key], xla[key], rtol=0, atol=1e-9, err_msg=key)
