@@ -49,9 +49,11 @@ def run(args: argparse.Namespace) -> int:
     if kernel != "xla":
         from jaxiil.rod import native
 
-        if not native.available():
-            if kernel == "native":
-                raise InputError(f"--kernel native: {native.unavailable_reason()}")
+        if native.available():
+            kernel = "native"
+        elif kernel == "native":
+            raise InputError(f"--kernel native: {native.unavailable_reason()}")
+        else:
             kernel = "xla"
     traj, blown_up_at = simulate_scenario(scenario, progress=True, kernel=kernel)
     from jaxiil.atomic import save_npz
