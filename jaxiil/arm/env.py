@@ -34,6 +34,7 @@ terminates (`terminated`); a blown-up simulation is reset with `truncated` and r
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -205,6 +206,21 @@ class _Coupled(struct.PyTreeNode):
     acc: _Acc
 
 
+class _Held(struct.PyTreeNode):
+    """What a chunk's substeps read but do not change (from EnvState, after `_prepare`).
+
+    spool_target (2,) m; tendon_stiffness () N/m (the episode's draw); body: the object.
+    """
+
+    spool_target: jax.Array
+    tendon_stiffness: jax.Array
+    body: objects.ObjectBody
+
+
+def _held(state: EnvState) -> _Held:
+    return _Held(state.spool_target, state.drawn.tendon_stiffness, state.body)
+
+
 def clean_action(action: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Non-finite entries replaced by 0 (and counted), the rest clipped to [-1, 1]."""
     finite = jnp.isfinite(action)
@@ -361,7 +377,7 @@ class BlindGraspEnv:
         )
 
     # ---- physics -------------------------------------------------------------------------
-    def _coupling(self, params: EnvParams, rod_params: RodParams, state: EnvState):
+    def _coupling(self, params: EnvParams, rod_params: RodParams, held: _Held):
         """The env's side of `rod.advance_coupled`: base, servos, tendons, ground, object.
 
         Per substep, in order: (couple) servos -> tendon loads and the ground's push on the
@@ -372,7 +388,7 @@ class BlindGraspEnv:
         Returns (couple, react, pose_mid, first): the two hooks of `rod.advance_coupled`, the
         clamp's midpoint pose from (base, PID output), and the PID output for a chunk's first
         substep. The carried `_Coupled` holds the base at the substep's start and the PID's
-        output for it. Every array may carry trailing batch axes (see `_chunk_hooks`).
+        output for it. Every array may carry trailing batch axes (see `_chunk`).
         """
         dt = self.dt
         half = 0.5 * dt
@@ -392,7 +408,7 @@ class BlindGraspEnv:
         def servo(c: _Coupled):
             """The clamp's midpoint pose, the spools and the friction state of a substep."""
             pose = pose_mid(c.base, c.base_next)
-            spool = tendons.servo_step(c.spool, state.spool_target, params.spool_speed, dt)
+            spool = tendons.servo_step(c.spool, held.spool_target, params.spool_speed, dt)
             sigma = tendons.friction_direction(
                 c.tendon_sigma, spool - c.spool, params.tendon_friction_length
             )
@@ -401,12 +417,12 @@ class BlindGraspEnv:
         def object_mid(c: _Coupled):
             """The object at its midpoint pose, and its parts as the rod's cylinders."""
             obj_mid = objects.half_kinematic(c.obj, half)
-            return obj_mid, _cylinders(state.body, obj_mid)
+            return obj_mid, _cylinders(held.body, obj_mid)
 
         def couple(mid: RodState, c: _Coupled):
             pose, spool, sigma = servo(c)
             tension, f, tq, ground = _arm_loads(
-                params, rod_params, state.drawn.tendon_stiffness, mid, pose, spool, sigma, dt
+                params, rod_params, held.tendon_stiffness, mid, pose, spool, sigma, dt
             )
             obj_mid, cylinders = object_mid(c)
             scene = _scene(rod_params, dt, pose, ground, f, tq, cylinders, params.contact)
@@ -415,10 +431,10 @@ class BlindGraspEnv:
         def react(c: _Coupled, kicked: RodState, info):
             obj_mid = c.obj
             with jax.named_scope("object"):
-                f_arm, t_arm = objects.arm_wrench(state.body, obj_mid, *info.cylinder_reaction)
-                f_gr, t_gr = objects.ground_wrench(state.body, obj_mid, dt)
+                f_arm, t_arm = objects.arm_wrench(held.body, obj_mid, *info.cylinder_reaction)
+                f_gr, t_gr = objects.ground_wrench(held.body, obj_mid, dt)
                 obj = objects.dynamic(
-                    state.body, obj_mid, f_arm + f_gr, t_arm + t_gr, params.gravity, dt
+                    held.body, obj_mid, f_arm + f_gr, t_arm + t_gr, params.gravity, dt
                 )
                 obj = objects.half_kinematic(obj, half)
             b_new = c.base_next
@@ -479,27 +495,36 @@ class BlindGraspEnv:
         )
         return state, rod_params, k_lift >= rise_steps
 
-    def _chunk_hooks(self, params, rod_params, state, batch: bool, params_axis):
-        """`rod.advance_coupled`'s hooks, and start(base) -> (PID output, midpoint pose).
+    @property
+    def chunk_substeps(self) -> int:
+        """Rod substeps per chunk (between two samples of the privileged measures)."""
+        task = self.config.task
+        return task.substeps // task.samples_per_step
 
-        Per env (batch False) these are `_coupling`'s closures on one env's arrays. For a batch
-        (a leading env axis on state and rod_params, and on params when params_axis is 0)
-        they are the same closures on batch-minor arrays (env axis last), the layout the rod's
-        kernels are written for and several times faster on CPU than the same code under
-        vmap: every function a substep calls (rod, tendons, ground, object, PID) is written
-        for trailing batch axes, so nothing is vmapped inside the substeps. Shared params get
-        a trailing axis of one that broadcasts over the batch.
+    def _chunk(self, params, rod_params, held: _Held, rod_start: RodState, c0: _Coupled):
+        """One chunk on the XLA path: `rod.advance_coupled` with `_coupling`'s hooks.
+
+        Per env, these are one env's arrays. In a batch (`_control_step` with batch True) every
+        array is batch-minor (env axis last), the layout the rod's kernels are written for and
+        several times faster on CPU than the same code under vmap: every function a substep
+        calls (rod, tendons, ground, object, PID) is written for trailing batch axes, so
+        nothing is vmapped inside the substeps; shared params carry a trailing axis of one
+        that broadcasts over the batch. `jaxiil.arm.native.chunk` computes the same with the
+        fused kernel (and differentiates this).
+
+        Returns (the rod at the chunk's end, the carried `_Coupled` at its end).
         """
-        if batch:
-            params = _to_minor(params) if params_axis == 0 else _shared_minor(params)
-            rod_params, state = _to_minor(rod_params), _to_minor(state)
-        couple, react, pose_mid, first = self._coupling(params, rod_params, state)
-
-        def start(base):
-            base_next = first(base)
-            return base_next, pose_mid(base, base_next)
-
-        return couple, react, start
+        couple, react, pose_mid, first = self._coupling(params, rod_params, held)
+        base_next = first(c0.base)  # the PID's output for the chunk's first substep
+        return rod.advance_coupled(
+            rod_start,
+            c0.replace(base_next=base_next),
+            pose_mid(c0.base, base_next),
+            self.chunk_substeps,
+            self.dt,
+            couple,
+            react,
+        )
 
     def _control_step(
         self,
@@ -508,15 +533,17 @@ class BlindGraspEnv:
         action: jax.Array,
         batch: bool = False,
         params_axis: int | None = None,
+        kernel: str = "xla",
     ):
         """The physics of one control step: `samples_per_step` chunks of coupled substeps.
 
         Per env, or (batch True) for a batch with a leading env axis on state and action, and
-        on params when params_axis is 0 (None: one EnvParams shared by all envs).
+        on params when params_axis is 0 (None: one EnvParams shared by all envs). kernel
+        "native" (batch only) runs each chunk through the fused kernel, "xla" through `_chunk`.
         """
         cfg = self.config
         task = cfg.task
-        chunk = task.substeps // task.samples_per_step
+        chunk = self.chunk_substeps
         pa = params_axis
 
         def each(fn, in_axes, out_axes=0):
@@ -524,7 +551,16 @@ class BlindGraspEnv:
             return jax.vmap(fn, in_axes=in_axes, out_axes=out_axes) if batch else fn
 
         state, rod_params, in_hold = each(self._prepare, (pa, 0, 0))(params, state, action)
-        couple, react, start = self._chunk_hooks(params, rod_params, state, batch, pa)
+        chunk_params, chunk_rod, held = params, rod_params, _held(state)
+        if batch:  # the chunks run batch-minor (see `_chunk`)
+            chunk_params = _to_minor(params) if pa == 0 else _shared_minor(params)
+            chunk_rod, held = _to_minor(rod_params), _to_minor(held)
+        if kernel == "native":
+            from jaxiil.arm import native
+
+            run = functools.partial(native.chunk, self)
+        else:
+            run = self._chunk
 
         # only the fields a substep changes are carried through the scans; the rest (the
         # object's geometry, the drawn physics, the targets) are loop constants, which keeps
@@ -561,21 +597,12 @@ class BlindGraspEnv:
                 obj=obj,
                 acc=acc,
             )
-            if batch:  # the chunk runs batch-minor (see `_chunk_hooks`)
+            if batch:  # the chunk runs batch-minor (see `_chunk`)
                 rod_start_in, c0 = _to_minor(rod_start), _to_minor(c0)
             else:
                 rod_start_in = rod_start
-            base_next, pose_start = start(c0.base)
             with jax.named_scope("rod"):
-                rod_end, c = rod.advance_coupled(
-                    rod_start_in,
-                    c0.replace(base_next=base_next),
-                    pose_start,
-                    chunk,
-                    self.dt,
-                    couple,
-                    react,
-                )
+                rod_end, c = run(chunk_params, chunk_rod, held, rod_start_in, c0)
             if batch:
                 rod_end, c = _to_major(rod_end), _to_major(c)
             dyn = (rod_end, c.base, c.spool, c.tension, c.tendon_sigma, c.obj)
@@ -627,6 +654,7 @@ class BlindGraspEnv:
         params: EnvParams,
         params_axis: int | None = None,
         block: int | None = None,
+        kernel: str = "xla",
     ):
         """`step` for a batch of envs, with the rod in its fast batch-minor layout.
 
@@ -642,11 +670,17 @@ class BlindGraspEnv:
           params: EnvParams, shared by all envs (params_axis None) or with a leading env
             axis (params_axis 0, e.g. drawn per env).
           block: envs per block (None: `ENV_BLOCK`).
+          kernel: what runs the substeps (static): "xla" (the default and the reference: the
+            JAX code, any backend), "native" (the fused CPU kernel `jaxiil.arm.native`, the same
+            physics ~4x faster on CPU, to round-off; NativeUnavailable where it cannot be built
+            or the backend is not the CPU) or "auto" (native where available, else xla).
+            Reverse-mode gradients are the same either way (the kernel's are the XLA path's).
         Returns:
           `step`'s outputs, each with a leading env axis.
         """
         if params_axis not in (None, 0):
             raise ValueError(f"params_axis must be None or 0, got {params_axis!r}")
+        kernel = resolve_kernel(kernel)
         if not isinstance(actions, jax.core.Tracer):
             checked_action(actions)
         b = actions.shape[0]
@@ -654,7 +688,7 @@ class BlindGraspEnv:
         if block < 1:
             raise ValueError(f"block must be >= 1, got {block}")
         if b <= block or b % block:
-            return self._step_block(keys, states, actions, params, params_axis)
+            return self._step_block(keys, states, actions, params, params_axis, kernel)
         n = b // block
 
         def split(tree):
@@ -662,17 +696,19 @@ class BlindGraspEnv:
 
         def one(xs):
             k, s, a, p = xs
-            return self._step_block(k, s, a, params if p is None else p, params_axis)
+            return self._step_block(k, s, a, params if p is None else p, params_axis, kernel)
 
         per_env = split(params) if params_axis == 0 else None
         blocks = (split(keys), split(states), split(actions), per_env)
         out = jax.lax.map(one, blocks)
         return jax.tree.map(lambda a: a.reshape((b,) + a.shape[2:]), out)
 
-    def _step_block(self, keys, states, actions, params, params_axis):
+    def _step_block(self, keys, states, actions, params, params_axis, kernel="xla"):
         """`step_batch` on one block of envs."""
         actions, n_bad = jax.vmap(clean_action)(jnp.asarray(actions, jnp.float32))
-        physics = self._control_step(params, states, actions, batch=True, params_axis=params_axis)
+        physics = self._control_step(
+            params, states, actions, batch=True, params_axis=params_axis, kernel=kernel
+        )
         return jax.vmap(self._finish, in_axes=(0, 0, 0, 0, params_axis))(
             keys, states, n_bad, physics, params
         )
@@ -842,6 +878,28 @@ def _shared_minor(tree):
 def _to_major(tree):
     """The inverse of `_to_minor`: the env axis back in front."""
     return jax.tree.map(lambda a: jnp.moveaxis(a, -1, 0), tree)
+
+
+KERNELS = ("xla", "native", "auto")
+
+
+def resolve_kernel(kernel: str) -> str:
+    """The kernel a `step_batch` choice runs: "xla" or "native" ("auto": native where available).
+
+    Raises ValueError for an unknown name and `jaxiil.rod.native.NativeUnavailable` (saying
+    why) for "native" where the fused kernel cannot run."""
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
+    if kernel == "xla":
+        return kernel
+    from jaxiil.arm import native
+
+    reason = native.unavailable_reason()
+    if reason is None:
+        return "native"
+    if kernel == "auto":
+        return "xla"
+    raise native.NativeUnavailable(f"the env's fused kernel: {reason}")
 
 
 def reset_key(step_key: jax.Array) -> jax.Array:
