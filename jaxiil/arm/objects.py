@@ -247,9 +247,14 @@ def yaw_rotation(yaw) -> jax.Array:
 
 
 def place(body: ObjectBody, xy: jax.Array, yaw, com_height) -> ObjectState:
-    """The object at rest on the ground at horizontal position xy (2,), turned by yaw."""
+    """The object at rest on the ground at horizontal position xy (2,), turned by yaw.
+
+    The state takes the float type of `com_height` (the env's), whatever xy and yaw come as:
+    a float32 placement from a log must not turn a float64 env's object float32."""
+    dtype = jnp.result_type(com_height, jnp.zeros(()).dtype)
+    xy, yaw = jnp.asarray(xy, dtype), jnp.asarray(yaw, dtype)
     rotation = yaw_rotation(yaw)
-    position = jnp.concatenate([xy, jnp.reshape(com_height, (1,))])
+    position = jnp.concatenate([xy, jnp.reshape(com_height, (1,)).astype(dtype)])
     zeros = jnp.zeros(3)
     return ObjectState(
         position=position,

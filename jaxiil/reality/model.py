@@ -18,7 +18,8 @@ Extra info keys: `imu_raw` (S, 4, 6) what the (misaligned, biased) chips read, `
 frames, `base_target` (3,) the commanded base position.
 
 Open loop: `rollout` scans `step` over a trial's logged actions from a given object placement;
-`batched_rollout` compiles it over N trials (and per-trial effects) at once.
+`batched_rollout` compiles it over N trials (and per-trial effects) at once, stepping them
+together (`rollout_batch`, `RealityEnv.step_batch`: the rod batch-minor).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from jaxiil.arm.env import BlindGraspEnv, EnvParams, EnvState, clean_action
 from jaxiil.reality import actuation, physics, sensing
 from jaxiil.reality.effect_params import EffectParams, nominal_effects, resolve
 from jaxiil.reality.effects import EffectSet, parse_effects
+from jaxiil.xla_options import fast_jit
 
 FAR_AWAY = 10.0  # m: an object placed here is out of the arm's reach (a log without object)
 
@@ -202,17 +204,51 @@ class RealityEnv:
           (obs (36,) float32, state, reward () float32, terminated () bool, truncated () bool,
            info: the base env's keys plus those of the module docstring).
         """
-        fx = params.effects
-        action = jnp.asarray(action, jnp.float32)
-        cleaned, _ = clean_action(action)
-        executed, act = actuation.actuate(
-            fx, state.actuation, cleaned, self.control_dt, params.env.max_pull
-        )
-        # non-finite entries still reach the base env, which counts them (info["nan_action"])
-        executed = jnp.where(jnp.isfinite(action), executed, action)
+        executed, act = self._actuate(state, action, params)
         _, env_state, reward, terminated, truncated, info = self.base_env.step(
             key, state.env, executed, params.env
         )
+        return self._sense(
+            state, executed, act, env_state, reward, terminated, truncated, info, params
+        )
+
+    def step_batch(
+        self,
+        keys: jax.Array,
+        states: RealityState,
+        actions: jax.Array,
+        params: RealityParams,
+        kernel: str = "xla",
+    ):
+        """`step` for a batch of envs (leading axis on every argument, params per env too).
+
+        The actuation and sensing effects run per env under vmap; the nominal env's step runs
+        as `BlindGraspEnv.step_batch` (the rod batch-minor; `kernel` as there), which is where
+        the time goes. Same results as `jax.vmap(step)` to float round-off.
+        """
+        executed, act = jax.vmap(self._actuate)(states, actions, params)
+        # (the kernel is named only when asked for, so the env's default applies otherwise)
+        extra = {} if kernel == "xla" else {"kernel": kernel}
+        _, env_states, reward, terminated, truncated, info = self.base_env.step_batch(
+            keys, states.env, executed, params.env, params_axis=0, **extra
+        )
+        return jax.vmap(self._sense)(
+            states, executed, act, env_states, reward, terminated, truncated, info, params
+        )
+
+    def _actuate(self, state: RealityState, action: jax.Array, params: RealityParams):
+        """The action the servos and the base execute, and the actuation effects' memory."""
+        action = jnp.asarray(action, jnp.float32)
+        cleaned, _ = clean_action(action)
+        executed, act = actuation.actuate(
+            params.effects, state.actuation, cleaned, self.control_dt, params.env.max_pull
+        )
+        # non-finite entries still reach the base env, which counts them (info["nan_action"])
+        return jnp.where(jnp.isfinite(action), executed, action), act
+
+    def _sense(self, state, executed, act, env_state, reward, terminated, truncated, info, params):
+        """The sensed observation after the nominal step, and the auto-reset of the effects."""
+        fx = params.effects
         sensed, chips, sense = sensing.sense_step(
             fx, state.sense, info["imu_raw"], info["imu_orientations"], self.sample_dt
         )
@@ -314,6 +350,7 @@ def batched_rollout(
     placements: Placement,
     keys: jax.Array,
     resettle: bool = True,
+    kernel: str = "xla",
 ) -> dict:
     """N open-loop trials at once, each with its own effects (jit-compiled, cached per env).
 
@@ -321,18 +358,63 @@ def batched_rollout(
       effects: EffectParams with a leading batch axis N on every leaf (`stack_effects`).
       actions: (N, K, 4); placements: Placement with leaves (N, 2) and (N,); keys: (N, 2).
       resettle: re-settle the rest when a body effect is on (static).
+      kernel: what runs the nominal env's substeps (`BlindGraspEnv.step_batch`; static).
     Returns:
       the dict of `rollout` with a leading axis N on every array.
     """
-    sig = (env.base_env, resettle)
+    sig = (env.base_env, resettle, kernel)
     if sig not in _COMPILED:
 
-        def one(fx, acts, place, key):
-            params = env.make_params(fx, resettle=resettle)
-            return rollout(env, params, acts, place, key)
+        def run(fx, acts, place, key):
+            params = jax.vmap(lambda f: env.make_params(f, resettle=resettle))(fx)
+            return rollout_batch(env, params, acts, place, key, kernel)
 
-        _COMPILED[sig] = jax.jit(jax.vmap(one))
+        _COMPILED[sig] = fast_jit(run)
     return _COMPILED[sig](effects, actions, placements, keys)
+
+
+def rollout_batch(
+    env: RealityEnv,
+    params: RealityParams,
+    actions: jax.Array,
+    placements: Placement,
+    keys: jax.Array,
+    kernel: str = "xla",
+) -> dict:
+    """`rollout` for N trials at once, stepping them together (`RealityEnv.step_batch`).
+
+    The same results as `jax.vmap(rollout)` to float round-off, with the nominal env's rod in
+    its fast batch-minor layout.
+
+    Args:
+      params: RealityParams with a leading axis N; actions (N, K, 4); placements: leaves
+        (N, 2) and (N,); keys (N, 2); kernel: as `BlindGraspEnv.step_batch` (static).
+    Returns:
+      the dict of `rollout` with a leading axis N on every array.
+    """
+    obs0, state = jax.vmap(env.reset)(keys, params)
+    state = jax.vmap(place_object)(state, placements)
+    r0 = jax.vmap(lambda st: imu.orientations(st.env.rod, env.imu_elements))(state)
+
+    def step(st, a):
+        obs, st, _, _, _, info = env.step_batch(keys, st, a, params, kernel)
+        out = {
+            "obs": obs,
+            "orientations": info["imu_orientations_true"],
+            "raw_true": info["imu_raw_true"],
+            "imu_raw": info["imu_raw"],
+            "base_target": info["base_target"],
+            "contact": jnp.any(info["contact"], axis=-1),
+            "blowup": info["blowup"],
+        }
+        return st, out
+
+    _, out = jax.lax.scan(jax.checkpoint(step), state, jnp.swapaxes(actions, 0, 1))
+    out = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), out)  # trial axis first
+    out["obs_end"] = out["obs"][:, -1]
+    out["obs"] = jnp.concatenate([obs0[:, None], out["obs"][:, :-1]], axis=1)
+    out["r0"] = r0
+    return out
 
 
 def stack_effects(items: list[EffectParams]) -> EffectParams:
@@ -357,6 +439,7 @@ __all__ = [
     "nominal_env",
     "place_object",
     "rollout",
+    "rollout_batch",
     "stack_effects",
     "with_raw",
 ]

@@ -184,3 +184,34 @@ def test_doubling_the_stiffness_halves_a_soft_tendons_bend():
     # 0.731 N vs 0.808 N)
     ratio = (k1[:-1].mean() / k2[:-1].mean()) / (t1[-1] / t2[-1])
     assert ratio == pytest.approx(2.0, rel=0.01)
+
+
+def test_stepping_trials_together_equals_one_trial_at_a_time():
+    """rollout_batch (the nominal env's step_batch, rod batch-minor) against vmap(rollout)."""
+    with jax.enable_x64(True):
+        cfg = trials.trial_config(seconds=0.6)  # 3 control steps
+        renv = model.nominal_env(BlindGraspEnv(cfg))
+        design = trials.design(1, 3, cfg)
+        sets = ["imu_misalignment=5", "stiffness=1.0,tendon_friction=0.3", "imu_filter=1"]
+        fx = model.stack_effects([ep.resolve(parse_effects(s, seed=2)) for s in sets])
+        acts = np.repeat(design["actions"][:, :3], 3, 0)
+        acts[:, :, 0] = [[0.2, 0.9, -0.5]] * 3  # tendon 1 pulled and released
+        place = model.Placement(
+            xy=jnp.asarray(np.repeat(design["object_xy"], 3, 0)),
+            yaw=jnp.asarray(np.repeat(design["object_yaw"], 3, 0)),
+        )
+        keys = jnp.stack([jax.random.PRNGKey(i) for i in range(3)])
+        params = jax.vmap(lambda f: renv.make_params(f, resettle=False))(fx)
+        together = jax.jit(model.rollout_batch, static_argnums=(0,))(
+            renv, params, jnp.asarray(acts), place, keys
+        )
+        alone = jax.jit(jax.vmap(model.rollout, in_axes=(None, 0, 0, 0, 0)), static_argnums=0)(
+            renv, params, jnp.asarray(acts), place, keys
+        )
+        assert set(together) == set(alone)
+        for name in ("obs", "obs_end", "orientations", "imu_raw", "base_target", "r0"):
+            np.testing.assert_allclose(
+                np.asarray(together[name]), np.asarray(alone[name]), atol=1e-9, err_msg=name
+            )
+        # the trials differ from each other: each got its own effects and actions
+        assert np.max(np.abs(np.asarray(together["obs"][0] - together["obs"][1]))) > 1e-3
