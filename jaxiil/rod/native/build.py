@@ -48,7 +48,19 @@ def _flags() -> list[str]:
 
 def _cache_dir() -> Path:
     root = os.environ.get("JAXIIL_NATIVE_CACHE")
-    return Path(root) if root else Path.home() / ".cache" / "jaxiil" / "native"
+    if root:
+        return Path(root)
+    home = Path.home() / ".cache" / "jaxiil" / "native"
+    try:
+        home.mkdir(parents=True, exist_ok=True)
+        if os.access(home, os.W_OK):
+            return home
+    except OSError:
+        pass
+    # no writable home (a CI container, a service account): a per-user temporary directory
+    return (
+        Path(tempfile.gettempdir()) / f"jaxiil-native-{os.getuid() if hasattr(os, 'getuid') else 0}"
+    )
 
 
 def library_path() -> Path:
