@@ -3,6 +3,7 @@
     python benchmarks/env_throughput.py                 # B in 1, 256, 1024, 4096
     python benchmarks/env_throughput.py --quick         # B in 1, 8, 32 (a minute on 2 cores)
     python benchmarks/env_throughput.py --json out.json
+    python benchmarks/env_throughput.py --batches 1024 --no-parts --no-vmap --rounds 5
 
 Brax-style: every measured function is compiled with `jaxiil.xla_options`
 (512-bit vectors on AVX-512), the first (compiling) call of each is timed apart from the
@@ -27,12 +28,21 @@ them, at the same batch size and the same number of substeps a control step make
 and their share of the whole step is reported (the rest is the glue: base, servo, rewards,
 auto-reset, the scans, the layout changes). Parts timed alone miss what they cost in situ
 (fusion with their neighbours, memory traffic), so the shares are a guide, not a budget.
+
+With `--kernel both` (the default where the fused CPU kernels build) the env and the bare rod
+are each timed on both kernels, all four alternately in every round: the env's XLA path and
+`step_batch(kernel="native")` (jaxiil.arm.native), the bare rod's XLA scan and
+`jaxiil.rod.native.advance`; the floor is then reported for each kernel (env / bare rod on the
+same kernel, the median of the rounds' ratios), with the native env's speed-up over the XLA
+env. The part shares are the XLA path's.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import sys
 import time
 
 import jax
@@ -42,6 +52,8 @@ from jaxiil import rod
 from jaxiil.arm import config as arm_config
 from jaxiil.arm import coverage, imu, interaction, objects, tendons
 from jaxiil.arm import env as arm_env
+from jaxiil.arm import native as arm_native
+from jaxiil.rod import native as rod_native
 from jaxiil.xla_options import fast_jit
 
 
@@ -71,6 +83,9 @@ def _parts(env, params, substeps, samples):
 
     def rod_only(state):
         return rod.advance(rod_scene(state), state.rod, substeps)[0].x
+
+    def rod_only_native(state):
+        return rod_native.advance(rod_scene(state), state.rod, substeps)[0].x
 
     def rod_contact(state):
         ground = arm_env._shared_minor(arm_env._ground())
@@ -131,6 +146,7 @@ def _parts(env, params, substeps, samples):
 
     return {
         "rod": rod_only,
+        "rod native": rod_only_native,
         "rod+contact": rod_contact,
         "tendons": tendon_part,
         "object": object_part,
@@ -143,7 +159,7 @@ def _median(xs):
     return xs[len(xs) // 2] if len(xs) % 2 else 0.5 * (xs[len(xs) // 2 - 1] + xs[len(xs) // 2])
 
 
-def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
+def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True, native=True):
     env = arm_env.make_env(cfg)
     params = env.default_params
     # shared params with a trailing axis of one, as step_batch broadcasts them
@@ -151,6 +167,7 @@ def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
     task = cfg.task
     part_fns = _parts(env, params_minor, task.substeps, task.samples_per_step)
     bare = fast_jit(part_fns.pop("rod"))
+    bare_native = fast_jit(part_fns.pop("rod native"))
     sensors = part_fns.pop("sensors")
     rows = []
     for b in batches:
@@ -159,6 +176,7 @@ def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
         states_minor = arm_env._to_minor(states)
         actions = jax.random.uniform(jax.random.PRNGKey(1), (b, 4), minval=-1.0, maxval=1.0)
         batch_step = fast_jit(env.step_batch)
+        native_step = fast_jit(functools.partial(env.step_batch, kernel="native"))
         vmap_step = fast_jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
 
         def whole(s, keys=keys, actions=actions, batch_step=batch_step):
@@ -167,19 +185,49 @@ def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
         def whole_vmap(s, keys=keys, actions=actions, vmap_step=vmap_step):
             return vmap_step(keys, s, actions, params)[0]
 
+        def whole_native(s, keys=keys, actions=actions, native_step=native_step):
+            return native_step(keys, s, actions, params)[0]
+
         # the whole step and the bare rod alternately, `rounds` times: the floor is their ratio
         # measured side by side, and the medians resist the shared machine's noise
         compile_s, _ = _timed(whole, states, repeats=1)
         bare_compile_s, _ = _timed(bare, states_minor, repeats=1)
         vmap_compile_s = _timed(whole_vmap, states, repeats=1)[0] if vmap_too else float("nan")
-        step_times, bare_times, vmap_times = [], [], []
+        nan = float("nan")
+        native_compile_s = _timed(whole_native, states, repeats=1)[0] if native else nan
+        if native:
+            _timed(bare_native, states_minor, repeats=1)
+        step_times, bare_times, vmap_times, nat_times, nat_bare_times = [], [], [], [], []
         for _ in range(rounds):
             step_times.append(_timed(whole, states, repeats=repeats)[1])
             bare_times.append(_timed(bare, states_minor, repeats=repeats)[1])
+            if native:
+                nat_times.append(_timed(whole_native, states, repeats=repeats)[1])
+                nat_bare_times.append(_timed(bare_native, states_minor, repeats=repeats)[1])
             if vmap_too:
                 vmap_times.append(_timed(whole_vmap, states, repeats=repeats)[1])
         step_s, bare_s = _median(step_times), _median(bare_times)
         ratio = _median([r / s for r, s in zip(bare_times, step_times, strict=True)])
+        per_s = b * task.substeps
+        if native:
+            nat_s, nat_bare_s = _median(nat_times), _median(nat_bare_times)
+            native_row = {
+                "compile_s": native_compile_s,
+                "step_s": nat_s,
+                "substeps_per_s": per_s / nat_s,
+                "bare_rod_substeps_per_s": per_s / nat_bare_s,
+                "env_over_bare_rod": _median(
+                    [r / s for r, s in zip(nat_bare_times, nat_times, strict=True)]
+                ),
+                "env_native_over_xla": _median(
+                    [x / s for x, s in zip(step_times, nat_times, strict=True)]
+                ),
+                "bare_rod_native_over_xla": _median(
+                    [x / s for x, s in zip(bare_times, nat_bare_times, strict=True)]
+                ),
+            }
+        else:
+            native_row = None
         speedup = (
             _median([v / s for v, s in zip(vmap_times, step_times, strict=True)])
             if vmap_too
@@ -217,6 +265,7 @@ def run(batches, repeats, cfg, parts=True, rounds=3, vmap_too=True):
                 "batch_over_vmap": speedup,
                 "rounds": rounds,
                 "share": shares,
+                "native": native_row,
             }
         )
     return rows
@@ -238,7 +287,19 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--no-vmap", action="store_true", help="do not time jit(vmap(env.step)) beside it"
     )
+    parser.add_argument(
+        "--kernel",
+        choices=("xla", "both"),
+        default="both",
+        help="time the XLA path only, or beside it the fused CPU kernels (env and bare rod; "
+        "default, where they build)",
+    )
     args = parser.parse_args(argv)
+    native = args.kernel == "both"
+    if native and not (arm_native.available() and rod_native.available()):
+        reason = arm_native.unavailable_reason() or rod_native.unavailable_reason()
+        print(f"fused kernels unavailable ({reason}): timing XLA only", file=sys.stderr)
+        native = False
     batches = args.batches or ([1, 8, 32] if args.quick else [1, 256, 1024, 4096])
     cfg = arm_config.load(args.config) if args.config else arm_config.ArmEnvConfig()
     device = jax.devices()[0]
@@ -249,6 +310,7 @@ def main(argv=None) -> int:
         parts=not args.no_parts,
         rounds=args.rounds,
         vmap_too=not args.no_vmap,
+        native=native,
     )
     print(
         f"device: {device.platform} {device.device_kind}  control {cfg.task.control_hz} Hz, "
@@ -269,6 +331,25 @@ def main(argv=None) -> int:
             f"{s['rod']:>5.0%} {s['contact']:>8.0%} {s['tendons']:>8.0%} {s['object']:>7.0%} "
             f"{s['sensors']:>8.0%}"
         )
+    if native:
+        print(
+            f"\nmedians of {args.rounds} rounds, all four timed alternately; env-substeps/s "
+            f"(floor: env / bare rod on the same kernel, >= 50 % at B = 1024)"
+        )
+        print(
+            f"{'B':>6} {'env native':>11} {'env XLA':>9} {'rod native':>11} {'rod XLA':>9} "
+            f"{'floor native':>13} {'floor XLA':>10} {'env nat/XLA':>12} {'rod nat/XLA':>12} "
+            f"{'compile s':>10}"
+        )
+        for r in rows:
+            nr = r["native"]
+            print(
+                f"{r['batch']:>6} {nr['substeps_per_s']:>11.3g} {r['substeps_per_s']:>9.3g} "
+                f"{nr['bare_rod_substeps_per_s']:>11.3g} {r['bare_rod_substeps_per_s']:>9.3g} "
+                f"{nr['env_over_bare_rod']:>13.0%} {r['env_over_bare_rod']:>10.0%} "
+                f"{nr['env_native_over_xla']:>12.2f} {nr['bare_rod_native_over_xla']:>12.2f} "
+                f"{nr['compile_s']:>10.1f}"
+            )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(

@@ -180,6 +180,7 @@ class Chunk {
     rb_.a[CYL_VEL].resize(3 * k_);
     rb_.a[CYL_OMEGA].resize(3 * k_);
     rb_.a[CYL_MU].resize(k_);
+    centre_.resize(3 * n);
     arm_.resize(3 * n);
     seg_.resize(3 * n);
     seg_len_.resize(n);
@@ -289,6 +290,9 @@ class Chunk {
     const T eps2 = T(1e-12);  // tendons._TURN_EPS2
     const T eps = std::sqrt(eps2);
     for (int64_t r = 0; r < 3 * n; ++r) F[r] = M[r] = splat<T>(0);
+    for (int c = 0; c < 3; ++c)
+      for (int64_t i = 0; i < n; ++i)
+        centre_[c * n + i] = T(0.5) * (x[c * (n + 1) + i + 1] + x[c * (n + 1) + i]);
     for (int k = 0; k < 2; ++k) {
       // the spool's exit: base + Q_base^T r_anchor
       V3<V> prev;
@@ -305,8 +309,7 @@ class Chunk {
                 q[(1 * 3 + c) * n + i] * off[(k * 3 + 1) * n + i] +
                 q[(2 * 3 + c) * n + i] * off[(k * 3 + 2) * n + i];
           arm_[c * n + i] = a;
-          V centre = T(0.5) * (x[c * (n + 1) + i + 1] + x[c * (n + 1) + i]);
-          point[c] = centre + a;
+          point[c] = centre_[c * n + i] + a;
           sq[c] = point[c] - prev[c];
           seg_[c * n + i] = sq[c];
         }
@@ -318,13 +321,13 @@ class Chunk {
       V tension = e(T_STIFFNESS, 0) * vmax(length - e(T_REST_LENGTH, k) + e(S_SPOOL, k), splat<T>(0));
       e(S_TENSION, k) = tension;
       V capstan = e(T_FRICTION, k) * e(S_SIGMA, k);
-      bool frictionless = true;
-      for (int l = 0; l < W; ++l) frictionless &= capstan[l] == T(0);
+      const bool frictionless = !any_lane(capstan != T(0));
       V3<V> u_prev{};
       V theta = splat<T>(0);
       for (int64_t i = 0; i < n; ++i) {
         V3<V> u;
-        for (int c = 0; c < 3; ++c) u[c] = seg_[c * n + i] / seg_len_[i];
+        V inv_len = T(1) / seg_len_[i];
+        for (int c = 0; c < 3; ++c) u[c] = seg_[c * n + i] * inv_len;
         V t_seg = tension;
         if (!frictionless) {
           // tendons.turning_angles: the accumulated chord turning before segment i
@@ -377,6 +380,10 @@ class Chunk {
       V3<V> vi = {v[i], v[(n + 1) + i], v[2 * (n + 1) + i]};
       V gap = dot(xi - pt, nrm) - r;
       V pen = vmax(-gap, splat<T>(0));
+      if (!any_lane(pen != T(0))) {  // no lane penetrating: the force is exactly zero
+        for (int cc = 0; cc < 3; ++cc) out[cc * (n + 1) + i] = splat<T>(0);
+        continue;
+      }
       V v_n = dot(vi, nrm);
       V f_n = normal_force<T>(pen, v_n, k * w, c * w);
       V3<V> fr = friction<T>(vi - v_n * nrm, f_n, mu, gamma);
@@ -408,9 +415,12 @@ class Chunk {
     force = {zero, zero, zero};
     torque = force;
     for (int64_t j = 0; j < m_; ++j) {
-      V3<V> lever = rot_mv(O_RIM, j, m_);
-      V z = pos[2] + lever[2] - T(0);
+      const auto& R = e_[S_OBJ_ROT];
+      V lever_z = R[6] * e(O_RIM, j) + R[7] * e(O_RIM, m_ + j) + R[8] * e(O_RIM, 2 * m_ + j);
+      V z = pos[2] + lever_z - T(0);
       V pen = vmax(-z, zero);
+      if (!any_lane(pen != T(0))) continue;  // no lane below the ground: zero force
+      V3<V> lever = rot_mv(O_RIM, j, m_);
       V3<V> vp = vel + cross(w, lever);
       V f_n = pen > T(0) ? vmax(k * pen - c * vp[2], zero) : zero;
       V3<V> v_t = {vp[0], vp[1], zero};
@@ -419,7 +429,8 @@ class Chunk {
       V speed = is_zero ? zero : vsqrt<T>(is_zero ? splat<T>(1) : sq);
       V mag = vmin(gmu * f_n, gamma * speed);
       V denom = speed > T(0) ? speed : splat<T>(1);
-      V3<V> f = {-mag * v_t[0] / denom, -mag * v_t[1] / denom, -mag * v_t[2] / denom + f_n};
+      V inv = T(1) / denom;
+      V3<V> f = {-mag * v_t[0] * inv, -mag * v_t[1] * inv, -mag * v_t[2] * inv + f_n};
       force = force + f;
       torque = torque + cross(lever, f);
     }
@@ -526,7 +537,7 @@ class Chunk {
   Block<T> rb_;
   std::vector<V> e_[N_EARGS];
   V dirs_[9];
-  std::vector<V> arm_, seg_, seg_len_, pull_, lever_;
+  std::vector<V> centre_, arm_, seg_, seg_len_, pull_, lever_;
 };
 
 template <class T>

@@ -53,6 +53,18 @@ inline T lane_max(V a) {
   return m;
 }
 
+// whether any lane of a comparison's mask is set: the mask's 64 bytes folded as 8 integers
+// (a handful of instructions, where a loop over the lanes is 16 scalar compares and branches)
+template <class M>
+inline bool any_lane(M mask) {
+  static_assert(sizeof(M) == 64, "64-byte lane vectors");
+  typedef long long L __attribute__((vector_size(64)));
+  L bits = (L)mask;
+  long long r = 0;
+  for (int i = 0; i < 8; ++i) r |= bits[i];
+  return r != 0;
+}
+
 template <class V>
 struct V3 {
   V c[3];
@@ -485,9 +497,19 @@ class Rod {
       V3<V> cv = {e3(CYL_VEL, 0, kc, j), e3(CYL_VEL, 1, kc, j), e3(CYL_VEL, 2, kc, j)};
       V3<V> cw = {e3(CYL_OMEGA, 0, kc, j), e3(CYL_OMEGA, 1, kc, j), e3(CYL_OMEGA, 2, kc, j)};
       V R = e(CYL_RADIUS, j), h = e(CYL_HALF, j), mu = e(CYL_MU, j);
+      V reach = vsqrt<T>(R * R + h * h);  // the radius of the cylinder's bounding sphere
       V3<V> force_sum = {splat<T>(0), splat<T>(0), splat<T>(0)}, torque_sum = force_sum;
       for (int64_t i = 0; i < n; ++i) {
         V3<V> a = {x(0, i), x(1, i), x(2, i)}, b = {x(0, i + 1), x(1, i + 1), x(2, i + 1)};
+        {
+          // An element whose capsule lies outside the bounding sphere in every lane cannot
+          // touch the cylinder: its penetration, hence its force, is exactly zero, so the
+          // rest is skipped (most elements of a rod beside one object, every substep). A
+          // point of the element is within len/2 of its midpoint; 1e-3 covers round-off.
+          V3<V> off = splat<T>(T(0.5)) * (a + b) - ctr;
+          V lim = (reach + e(RADIUS, i) + T(0.5) * b_.len[i]) * T(1.001);
+          if (!any_lane(!(dot(off, off) > lim * lim))) continue;  // (NaN is near)
+        }
         V3<V> va = {v(0, i), v(1, i), v(2, i)}, vb = {v(0, i + 1), v(1, i + 1), v(2, i + 1)};
         // contact.closest_to_line
         V3<V> u = b - a, r0 = a - ctr;
@@ -523,6 +545,7 @@ class Rod {
         }
         V dist = outside ? out_dist : vmax(d_r, d_z);
         V pen = vmax(e(RADIUS, i) - dist, splat<T>(0));
+        if (!any_lane(pen != T(0))) continue;  // no lane penetrating: the force is exactly zero
         V3<V> sv = cv + cross(cw, rel);
         V3<V> v_rel = va + s * (vb - va) - sv;
         V v_n = dot(v_rel, normal);
