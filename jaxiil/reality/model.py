@@ -218,7 +218,7 @@ class RealityEnv:
         states: RealityState,
         actions: jax.Array,
         params: RealityParams,
-        kernel: str = "xla",
+        kernel: str = "auto",
     ):
         """`step` for a batch of envs (leading axis on every argument, params per env too).
 
@@ -350,7 +350,7 @@ def batched_rollout(
     placements: Placement,
     keys: jax.Array,
     resettle: bool = True,
-    kernel: str = "xla",
+    kernel: str = "auto",
 ) -> dict:
     """N open-loop trials at once, each with its own effects (jit-compiled, cached per env).
 
@@ -379,7 +379,7 @@ def rollout_batch(
     actions: jax.Array,
     placements: Placement,
     keys: jax.Array,
-    kernel: str = "xla",
+    kernel: str = "auto",
 ) -> dict:
     """`rollout` for N trials at once, stepping them together (`RealityEnv.step_batch`).
 

@@ -202,8 +202,11 @@ def test_stepping_trials_together_equals_one_trial_at_a_time():
         )
         keys = jnp.stack([jax.random.PRNGKey(i) for i in range(3)])
         params = jax.vmap(lambda f: renv.make_params(f, resettle=False))(fx)
-        together = jax.jit(model.rollout_batch, static_argnums=(0,))(
-            renv, params, jnp.asarray(acts), place, keys
+        # the XLA path: equal to 1e-9 (the fused kernel rounds the env's float32 outputs, obs
+        # and raw IMU samples, a few ulps differently; tests/arm/test_native_env.py holds it
+        # to the XLA path before that cast)
+        together = jax.jit(model.rollout_batch, static_argnums=(0, 5))(
+            renv, params, jnp.asarray(acts), place, keys, "xla"
         )
         alone = jax.jit(jax.vmap(model.rollout, in_axes=(None, 0, 0, 0, 0)), static_argnums=0)(
             renv, params, jnp.asarray(acts), place, keys
