@@ -23,6 +23,7 @@ cell is dropped (counted in meta), and a blown-up simulation ends its episode th
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 from collections.abc import Callable, Sequence
@@ -221,7 +222,9 @@ def _episode(env, base_params, policy, n_steps: int, policy_params, p: Placement
     return steps | _per_episode(state, placed)
 
 
-def _episodes(env, base_params, policy, n_steps: int, policy_params, placements: Placements):
+def _episodes(
+    env, base_params, policy, n_steps: int, policy_params, placements: Placements, kernel="auto"
+):
     """The episodes of `placements` (leading axis E) stepped together through the env's
     `step_batch` (the rod batch-minor, several times faster on CPU than `vmap(_episode)`, the
     fallback for envs without it). The same records as `vmap(_episode)`, to float round-off:
@@ -230,6 +233,9 @@ def _episodes(env, base_params, policy, n_steps: int, policy_params, placements:
     if step_batch is None:
         one = lambda p: _episode(env, base_params, policy, n_steps, policy_params, p)  # noqa: E731
         return jax.vmap(one)(placements)
+    # `kernel` ("auto": the fused CPU kernel where it builds, the same physics) for an env
+    # whose step_batch takes one
+    kernel = {"kernel": kernel} if "kernel" in inspect.signature(step_batch).parameters else {}
     setup = lambda p: _setup(env, base_params, p, n_steps)  # noqa: E731
     params, obs, state, placed, keys = jax.vmap(setup)(placements)
     e = obs.shape[0]
@@ -240,7 +246,9 @@ def _episodes(env, base_params, policy, n_steps: int, policy_params, placements:
         pc, action, latent = jax.vmap(policy.step, in_axes=(None, 0, 0, None))(
             policy_params, pc, obs, k
         )
-        nxt_obs, nxt, _, term, trunc, info = step_batch(key, state, action, params, params_axis=0)
+        nxt_obs, nxt, _, term, trunc, info = step_batch(
+            key, state, action, params, params_axis=0, **kernel
+        )
         out = jax.vmap(_record)(obs, state, action, latent, info, alive)
         return (nxt, nxt_obs, pc, alive & ~(term | trunc)), out
 

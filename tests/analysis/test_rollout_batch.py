@@ -25,7 +25,11 @@ def test_batched_episodes_equal_the_vmapped_episode_scan():
         # cells close to the arm's foot, so some episodes touch their object
         pl = ro.grid_placements((-0.06, 0.06, -0.06, 0.06), (2, 1), 2, (0.03, 0.03), (0.1, 0.1))
         n = 4
-        batched = jax.jit(lambda pp, p: ro._episodes(env, params, policy, n, pp, p))(None, pl)
+        # the XLA path (the fused kernel rounds the float32 outputs a few ulps differently;
+        # tests/arm/test_native_env.py holds it to the XLA path before that cast)
+        batched = jax.jit(lambda pp, p: ro._episodes(env, params, policy, n, pp, p, "xla"))(
+            None, pl
+        )
         one = lambda p: ro._episode(env, params, policy, n, None, p)  # noqa: E731
         vmapped = jax.jit(jax.vmap(one))(pl)
         assert batched.keys() == vmapped.keys()
