@@ -3,7 +3,8 @@
     jaxiil gap adapt --run DIR --out OUT [--effects NAME=VALUE,... | --effects-file FX.yaml]
                      [--seed S] [--pairs N] [--mapper-gru 64] [--mapper-steps N]
                      [--finetune-iters N] [--eval-envs N]
-                     [--effect-run DIR | --effect-config CFG.yaml | --no-effect-run] [--resume]
+                     [--effect-run DIR | --effect-config CFG.yaml | --diagnosis REPORT.json
+                      | --no-effect-run] [--resume]
 
 From a trained run and the effects a real arm shows (the reality model, `jaxiil.reality.model`;
 by default `REAL_ARM_EFFECTS`, every effect at a magnitude inside its plausible range):
@@ -16,8 +17,10 @@ by default `REAL_ARM_EFFECTS`, every effect at a magnitude inside its plausible 
 3. the run's policy fine-tuned in the reality model behind the frozen mapper (`finetune`)
    -> OUT/finetune/, OUT/config.json (`jaxiil export --run OUT` then writes policy + mapper);
 4. beside them, a policy trained with the effects in its training simulator: `--effect-run`
-   (an existing run), or trained here into OUT/effect_run with `--effect-config` or, by
-   default, with the run's own config and the reality model as its env;
+   (an existing run), or trained here into OUT/effect_run with `--effect-config`, or with the
+   run's own config and as its env the simulator plus the effects a diagnosis selected
+   (`--diagnosis`: the `selected` effects of a `jaxiil gap diagnose` report.json, at their
+   fitted values), or by default the reality model's own (planted) effects;
 5. every policy measured on the reality model, the same placements for all (`adapt_measure`)
    -> OUT/adapt.json and OUT/adapt.md (the table, with the paper's 91.4 % / 71.1 %).
 """
@@ -98,6 +101,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     eff.add_argument(
         "--effect-config", default=None, metavar="CFG.yaml", help="train one with this config"
     )
+    eff.add_argument(
+        "--diagnosis",
+        default=None,
+        metavar="REPORT.json",
+        help="train it with the effects a `jaxiil gap diagnose` report selected, at their "
+        "fitted values (instead of the reality model's own)",
+    )
     eff.add_argument("--no-effect-run", action="store_true", help="skip that comparison")
     parser.add_argument("--resume", action="store_true", help="reuse what OUT already holds")
     parser.add_argument("--no-progress", action="store_true", help="no progress output")
@@ -152,6 +162,49 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError(f"--effect-run: {args.effect_run} is not a `jaxiil train` run")
     if args.effect_config and not Path(args.effect_config).is_file():
         raise InputError(f"--effect-config: {args.effect_config} does not exist")
+    if args.diagnosis:
+        diagnosed_effects(args.diagnosis)
+
+
+def diagnosed_effects(path: str | Path) -> str:
+    """The effects a `jaxiil gap diagnose` report selected, as "NAME=VALUE,..." (CLI units).
+
+    Raises:
+      InputError: a missing or malformed report, or one that selected no effect.
+    """
+    import json
+
+    from jaxiil.reality.effects import parse_effects
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"--diagnosis: {path} does not exist")
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"--diagnosis {path}: not a JSON report ({err})") from None
+    chosen = (report.get("selected") or {}).get("effects") if isinstance(report, dict) else None
+    if not isinstance(chosen, list):
+        raise InputError(f"--diagnosis {path}: no `selected.effects` list (not a diagnose report)")
+    if not chosen:
+        raise InputError(
+            f"--diagnosis {path}: the diagnosis selected no effect (the nominal simulator "
+            "already explains the logs): nothing to add to the training simulator"
+        )
+    parts = []
+    for i, item in enumerate(chosen):
+        if not isinstance(item, dict) or "effect" not in item or "fitted" not in item:
+            raise InputError(f"--diagnosis {path}: selected.effects[{i}] lacks effect/fitted")
+        value = item["fitted"]
+        if not isinstance(value, int | float) or not math.isfinite(value):
+            raise InputError(f"--diagnosis {path}: selected.effects[{i}].fitted = {value!r}")
+        parts.append(f"{item['effect']}={float(value):.6g}")
+    text = ",".join(parts)
+    try:
+        parse_effects(text)  # names and ranges checked here, not after a training run
+    except InputError as err:
+        raise InputError(f"--diagnosis {path}: {err}") from None
+    return text
 
 
 def _say(args: argparse.Namespace, text: str) -> None:
@@ -356,6 +409,12 @@ def run(args: argparse.Namespace) -> int:
         e_dir = out / "effect_run"
         if args.effect_config:
             e_cfg = load_config(args.effect_config)
+        elif args.diagnosis:
+            e_cfg = replace(
+                src_cfg,
+                env={"name": "reality", "base": base_section,
+                     "effects": diagnosed_effects(args.diagnosis), "seed": args.seed},
+            )  # fmt: skip
         else:
             e_cfg = replace(
                 src_cfg,
@@ -364,7 +423,12 @@ def run(args: argparse.Namespace) -> int:
             )  # fmt: skip
         _say(args, f"training a policy with the effects in its simulator into {e_dir}")
         program.train(e_cfg, e_dir, resume=e_dir.exists(), progress=not args.no_progress)
-        effect = {"run": str(e_dir), "trained_here": True, "env": config_to_dict(e_cfg.env)}
+        effect = {
+            "run": str(e_dir),
+            "trained_here": True,
+            "env": config_to_dict(e_cfg.env),
+            "diagnosis": args.diagnosis,
+        }
     timings["effect_run"] = time.perf_counter() - t
 
     # 5. measurement on the reality model -----------------------------------------------------
@@ -388,8 +452,12 @@ def run(args: argparse.Namespace) -> int:
     if effect:
         e_stage = finetune.pick_stage(e_dir)
         e_actor, e_step = restore_actor(e_dir / e_stage / "checkpoints")
-        same = config_to_dict(e_cfg.env).get("effects") == fx_section
-        note = "" if same else " (its own effects)"
+        e_effects = config_to_dict(e_cfg.env).get("effects")
+        same = e_effects == fx_section
+        if args.diagnosis:
+            note = f" (the diagnosed: {e_effects})"
+        else:
+            note = "" if same else " (its own effects)"
         if not (e_dir / e_stage / "complete.json").is_file() or e_stage != "iil":
             note += f" (unfinished: {e_stage} stage at iteration {e_step})"
         effect.update(stage=e_stage, step=e_step)

@@ -137,3 +137,51 @@ def test_gap_adapt_through_the_jaxiil_command(tmp_path, capsys):
     assert main(["gap", "adapt", "--run", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "does not exist" in err
+
+
+def test_diagnosed_effects_come_from_the_report_selection(tmp_path):
+    report = {
+        "gap_nominal_deg": 9.0,
+        "selected": {
+            "effects": [
+                {"effect": "stiffness", "fitted": 0.3054, "unit": "relative"},
+                {"effect": "imu_misalignment", "fitted": 4.5, "unit": "deg"},
+            ],
+            "gap_deg": 0.2,
+        },
+    }
+    path = tmp_path / "report.json"
+    path.write_text(json.dumps(report))
+    text = adapt_command.diagnosed_effects(path)
+    assert text == "stiffness=0.3054,imu_misalignment=4.5"
+    from jaxiil.reality.effects import parse_effects
+
+    assert parse_effects(text).magnitudes["stiffness"] == pytest.approx(0.3054)
+    # what is wrong is named: no file, no selection, an empty one, an unknown or wild effect
+    cases = [
+        (tmp_path / "none.json", None, "does not exist"),
+        (tmp_path / "bad.json", "{not json", "not a JSON report"),
+        (tmp_path / "nosel.json", json.dumps({"ranking": []}), "selected.effects"),
+        (tmp_path / "empty.json", json.dumps({"selected": {"effects": []}}), "selected no effect"),
+        (
+            tmp_path / "wobble.json",
+            json.dumps({"selected": {"effects": [{"effect": "imu_wobble", "fitted": 1.0}]}}),
+            "imu_wobble",
+        ),
+        (
+            tmp_path / "wild.json",
+            json.dumps({"selected": {"effects": [{"effect": "stiffness", "fitted": 99.0}]}}),
+            "stiffness",
+        ),
+    ]
+    for p, body, message in cases:
+        if body is not None:
+            p.write_text(body)
+        with pytest.raises(InputError, match=message):
+            adapt_command.diagnosed_effects(p)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({}))
+    argv = ["--run", str(run), "--out", str(tmp_path / "o"), "--diagnosis", str(p)]
+    with pytest.raises(InputError, match="--diagnosis"):
+        adapt_command.run(_parse(argv))
