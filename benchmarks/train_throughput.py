@@ -16,8 +16,10 @@ Timed, each compiled first (its compile time reported apart, Brax-benchmark styl
   alone (`update_many`: the gradient updates), on the same state; the shares are theirs.
 The env enters only through the env contract (docs/env_contract.md) and, where it has one, its
 batched `step_batch` (what training uses; `--vmap-step` forces `jax.vmap(env.step)` to compare),
-so a faster env changes the numbers, not the benchmark. Collection + learning alone may not
-add up to the full iteration exactly (XLA fuses across the boundary).
+so a faster env changes the numbers, not the benchmark. `--env-kernel` picks the kernel of a
+`step_batch` that takes one (the arm's: "auto", the default as in training, runs the fused CPU
+kernel where it builds; "xla" forces the XLA path, for the side-by-side). Collection +
+learning alone may not add up to the full iteration exactly (XLA fuses across the boundary).
 """
 
 from __future__ import annotations
@@ -92,6 +94,12 @@ def main(argv: list[str] | None = None) -> dict:
         action="store_true",
         help="step the envs with jax.vmap(env.step) even where the env has a batched step_batch",
     )
+    parser.add_argument(
+        "--env-kernel",
+        choices=("auto", "xla", "native"),
+        default="auto",
+        help="the kernel of the env's step_batch where it takes one (train.ENV_KERNEL)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args(argv)
 
@@ -147,7 +155,16 @@ def main(argv: list[str] | None = None) -> dict:
     net = cfg.network
     env = make_env(cfg.env.name, cfg.env.kwargs)
     train.USE_STEP_BATCH = not args.vmap_step
-    env_step = "step_batch" if train.step_envs(env) == getattr(env, "step_batch", None) else "vmap"
+    train.ENV_KERNEL = args.env_kernel
+    stepper = train.step_envs(env)
+    if stepper == getattr(env, "step_batch", None):
+        env_step = "step_batch"
+    elif getattr(stepper, "func", None) == getattr(env, "step_batch", None):
+        from jaxiil.arm.env import resolve_kernel  # the only env whose step_batch takes one
+
+        env_step = f"step_batch({resolve_kernel(stepper.keywords['kernel'])})"
+    else:
+        env_step = "vmap"
     stage = (args.stage or cfg.stages[0]) if args.config else "exploration"
     ctx, fns = compiled(cfg, env, stage)
     # the iil stage needs a frozen reference: a fresh actor stands in (same cost)

@@ -15,6 +15,7 @@ The orchestration (checkpoints, logs, evaluation, stages) lives in `jaxiil.agent
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
 from dataclasses import dataclass
 from functools import partial
@@ -231,6 +232,11 @@ def policy_step(
 
 # False: always jax.vmap(env.step), even for an env with a batched step (benchmarks compare)
 USE_STEP_BATCH = True
+# the kernel of an env's `step_batch` where it takes one (the arm's, `BlindGraspEnv.step_batch`):
+# "auto" runs the fused CPU kernel (jaxiil.arm.native: the same physics, several times faster)
+# where it builds and JAX has one device, else XLA; "xla" or "native" force one (read at trace
+# time; part of the compile cache's key)
+ENV_KERNEL = "auto"
 
 
 def _defined_by(cls: type, name: str) -> type | None:
@@ -249,8 +255,23 @@ def step_envs(env: Any):
     cls = type(env)
     owner = _defined_by(cls, "step_batch")
     if USE_STEP_BATCH and owner is not None and owner is _defined_by(cls, "step"):
-        return env.step_batch
+        kernel = env_kernel(env)
+        return env.step_batch if kernel is None else partial(env.step_batch, kernel=kernel)
     return jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+
+def env_kernel(env: Any) -> str | None:
+    """The kernel `step_envs` asks of the env's `step_batch` (None: it takes no such choice).
+
+    `ENV_KERNEL`, with "auto" resolved to "xla" when JAX has several devices: the state may
+    then be sharded over them (loop.shard_envs), which XLA partitions and a custom call not.
+    """
+    step_batch = getattr(env, "step_batch", None)
+    if step_batch is None or "kernel" not in inspect.signature(step_batch).parameters:
+        return None
+    if ENV_KERNEL == "auto" and len(jax.devices()) > 1:
+        return "xla"
+    return ENV_KERNEL
 
 
 def collect(
@@ -757,7 +778,7 @@ def compiled(cfg: TrainConfig, env: Any, stage: str) -> tuple[Context, dict[str,
         cfg_key = dataclasses.replace(cfg, iil=IILConfig())
     else:
         cfg_key = cfg
-    key = _cache_key(cfg_key, env, stage)
+    key = _cache_key(cfg_key, env, stage, USE_STEP_BATCH, ENV_KERNEL)
     if key is None:
         ctx = make_context(cfg, env, stage)
         return ctx, jitted(ctx)
@@ -782,7 +803,7 @@ def compiled_evaluation(cfg: TrainConfig, env: Any) -> Any:
             _LOOP_DEFAULTS, eval_envs=cfg.loop.eval_envs, eval_steps=cfg.loop.eval_steps
         ),
     )
-    key = _cache_key(part, env)
+    key = _cache_key(part, env, USE_STEP_BATCH, ENV_KERNEL)
     if key is not None and key in _EVALUATIONS:
         return _EVALUATIONS[key]
     fn = fast_jit(partial(evaluate_returns, make_context(cfg, env, "exploration")))

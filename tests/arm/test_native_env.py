@@ -168,3 +168,36 @@ def test_kernel_choice():
     assert arm_env.resolve_kernel("xla") == "xla"
     with pytest.raises(ValueError, match="kernel"):
         arm_env.resolve_kernel("fast")
+
+
+def test_gradient_of_a_chunk_matches_finite_differences_of_the_kernel(float64_runs):
+    env, params, states, actions, *_ = float64_runs
+    with jax.enable_x64(True):
+        states, rod_params, _ = jax.vmap(env._prepare)(params, states, jnp.nan_to_num(actions))
+        zeros = jnp.zeros((B, env.n_elem))
+        acc = arm_env._Acc(v_sum=jnp.zeros((B, 3)), v_sq=jnp.zeros(B), f_sum=zeros, f_max=zeros)
+        c0 = arm_env._Coupled(
+            base=states.base,
+            base_next=states.base,
+            spool=states.spool,
+            tension=states.tension,
+            tendon_sigma=states.tendon_sigma,
+            obj=states.obj,
+            acc=acc,
+        )
+        minor = arm_env._to_minor
+        p, rp, held = minor(params), minor(rod_params), minor(arm_env._held(states))
+        rod0, c0 = minor(states.rod), minor(c0)
+
+        def tip_height(pull):
+            # the tips' mean height after one chunk, as the tendon stiffness is scaled
+            scaled = held.replace(tendon_stiffness=held.tendon_stiffness * pull)
+            return jnp.mean(native.chunk(env, p, rp, scaled, rod0, c0)[0].x[2, -1])
+
+        # the backward pass is the XLA chunk's (custom_vjp); the truth, the kernel's forward
+        grad = float(jax.jit(jax.grad(tip_height))(1.0))
+        forward = jax.jit(tip_height)
+        h = 1e-4
+        fd = (float(forward(1.0 + h)) - float(forward(1.0 - h))) / (2 * h)
+    assert abs(grad) > 1e-6, "the scaled tendons moved nothing"
+    np.testing.assert_allclose(grad, fd, rtol=1e-5)
