@@ -669,7 +669,8 @@ class BlindGraspEnv:
           keys: (B, 2) PRNG keys; states: EnvState with a leading env axis; actions: (B, 4).
           params: EnvParams, shared by all envs (params_axis None) or with a leading env
             axis (params_axis 0, e.g. drawn per env).
-          block: envs per block (None: `ENV_BLOCK`).
+          block: envs per block (None: `ENV_BLOCK` on the XLA path, the whole batch on the
+            fused kernel).
           kernel: what runs the substeps (static): "xla" (the default and the reference: the
             JAX code, any backend), "native" (the fused CPU kernel `jaxiil.arm.native`, the same
             physics ~4x faster on CPU, to round-off; NativeUnavailable where it cannot be built
@@ -684,7 +685,11 @@ class BlindGraspEnv:
         if not isinstance(actions, jax.core.Tracer):
             checked_action(actions)
         b = actions.shape[0]
-        block = ENV_BLOCK if block is None else int(block)
+        if block is None:
+            # the fused kernel keeps its own blocks of 16 envs in cache: splitting the batch
+            # would only serialise the XLA glue around it (measured: 5 % slower at B = 1024)
+            block = b if kernel == "native" else ENV_BLOCK
+        block = int(block)
         if block < 1:
             raise ValueError(f"block must be >= 1, got {block}")
         if b <= block or b % block:

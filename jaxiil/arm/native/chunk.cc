@@ -490,6 +490,8 @@ class Chunk {
       V3<V> cf = {rb_.cf[i], rb_.cf[n + i], rb_.cf[2 * n + i]};
       V sq = dot(cf, cf);
       auto is_zero = sq < T(1e-24);  // rm.safe_norm
+      // untouched in every lane: f = 0 adds nothing to the sum and the (non-negative) max
+      if (!any_lane(!is_zero)) continue;
       V f = is_zero ? splat<T>(0) : vsqrt<T>(is_zero ? splat<T>(1) : sq);
       e(S_F_SUM, i) = e(S_F_SUM, i) + f;
       e(S_F_MAX, i) = vmax_nan(e(S_F_MAX, i), f);
