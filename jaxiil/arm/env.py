@@ -23,6 +23,9 @@ The tendon loads are evaluated at the substep's midpoint configuration, as the r
 are: evaluated at the start instead, a stiff tendon (k = 1e4 N/m) pumps energy into the arm's
 axial mode at a rate ~ omega^2 dt / 2, faster than the damping removes it. The rod's merged
 drifts, and its blow-up test once a chunk, are why the env keeps most of the bare rod's speed.
+`step_batch(..., kernel="native")` runs each chunk through a fused CPU kernel instead
+(jaxiil.arm.native: the same substep, term for term, in C++; the XLA path stays the default
+and the reference).
 
 An episode: `task_steps` control steps in which the policy moves the base target in x, y
 (velocity commands) and pulls the tendons; then the lift test (`lift_steps`): the base target
