@@ -39,7 +39,8 @@ def _num(row: dict, key: str) -> float:
 def curves(run: Path) -> dict:
     """The grasp (iil) stage's curves on the whole run's env-step axis."""
     offset = 0.0
-    explo = _stage_rows(run, "exploration")
+    # the SAC ablations train the iil stage alone: no exploration stage to count
+    explo = _stage_rows(run, "exploration") if (run / "exploration").is_dir() else []
     if explo:
         offset = _num(explo[-1], "env_steps")
     rows = _stage_rows(run, "iil")
