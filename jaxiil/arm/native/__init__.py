@@ -29,9 +29,7 @@ CPU only, and only where a C++ compiler is found (built on first use with
 
 from __future__ import annotations
 
-import ctypes
 import functools
-import os
 from pathlib import Path
 
 import jax
@@ -42,7 +40,7 @@ from jaxiil.arm import base as base_mod
 from jaxiil.arm import objects
 from jaxiil.rod import Scene
 from jaxiil.rod import math as rm
-from jaxiil.rod.native.build import NativeUnavailable, build_library
+from jaxiil.rod.native.build import NativeUnavailable, cpu_threads, register_kernels
 from jaxiil.rod.step import _freeze_if_bad
 
 __all__ = ["NativeUnavailable", "available", "chunk", "unavailable_reason"]
@@ -57,17 +55,7 @@ _TARGETS = {
 @functools.cache
 def _register() -> str | None:
     """Build, load and register the kernel; None on success, else the reason it failed."""
-    if jax.default_backend() != "cpu":
-        return f"the fused kernel is for the CPU (default backend: {jax.default_backend()})"
-    try:
-        lib = ctypes.cdll.LoadLibrary(str(build_library("jaxiil_arm", (SOURCE,))))
-    except NativeUnavailable as exc:
-        return str(exc)
-    except OSError as exc:
-        return f"loading the compiled kernel failed: {exc}"
-    for target, symbol in _TARGETS.items():
-        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
-    return None
+    return register_kernels("jaxiil_arm", (SOURCE,), _TARGETS)
 
 
 def available() -> bool:
@@ -78,13 +66,6 @@ def available() -> bool:
 def unavailable_reason() -> str | None:
     """Why the kernel cannot run here, or None if it can."""
     return _register()
-
-
-def _threads() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 def _ground_constants(body: objects.ObjectBody, dt):
@@ -279,4 +260,4 @@ def chunk(env, params, rod_params, held, rod_start, c0, threads: int | None = No
     reason = _register()
     if reason is not None:
         raise NativeUnavailable(reason)
-    return _chunk(env, int(threads or _threads()), params, rod_params, held, rod_start, c0)
+    return _chunk(env, int(threads or cpu_threads()), params, rod_params, held, rod_start, c0)

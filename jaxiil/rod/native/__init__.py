@@ -24,16 +24,14 @@ CPU only, and only where a C++ compiler is found (built on first use, see `build
 
 from __future__ import annotations
 
-import ctypes
 import functools
-import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxiil.rod import math as rm
-from jaxiil.rod.native.build import NativeUnavailable, library_path
+from jaxiil.rod.native.build import SOURCE, NativeUnavailable, cpu_threads, register_kernels
 from jaxiil.rod.step import Scene, StepInfo, _freeze_if_bad
 from jaxiil.rod.step import advance as jax_advance
 from jaxiil.rod.types import RodState
@@ -50,17 +48,7 @@ _TARGETS = {
 @functools.cache
 def _register() -> str | None:
     """Build, load and register the kernel; None on success, else the reason it failed."""
-    if jax.default_backend() != "cpu":
-        return f"the fused kernel is for the CPU (default backend: {jax.default_backend()})"
-    try:
-        lib = ctypes.cdll.LoadLibrary(str(library_path()))
-    except NativeUnavailable as exc:
-        return str(exc)
-    except OSError as exc:
-        return f"loading the compiled kernel failed: {exc}"
-    for target, symbol in _TARGETS.items():
-        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
-    return None
+    return register_kernels("jaxiil_rod", (SOURCE,), _TARGETS)
 
 
 def available() -> bool:
@@ -71,13 +59,6 @@ def available() -> bool:
 def unavailable_reason() -> str | None:
     """Why the kernel cannot run here, or None if it can."""
     return _register()
-
-
-def _threads() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 def _batch_minor(a, shape):
@@ -273,4 +254,4 @@ def advance(
         raise NativeUnavailable(reason)
     if n_substeps < 1:
         raise ValueError(f"n_substeps must be at least 1, got {n_substeps}")
-    return _advance(scene, state, int(n_substeps), int(threads or _threads()))
+    return _advance(scene, state, int(n_substeps), int(threads or cpu_threads()))

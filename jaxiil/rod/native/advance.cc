@@ -22,7 +22,6 @@
 
 #include <algorithm>
 #include <cstdint>
-#include <thread>
 #include <vector>
 
 #include "rod_kernel.h"
@@ -68,21 +67,8 @@ void run_blocks(const Problem<T>& p, int64_t first, int64_t last) {
 
 template <class T>
 ffi::Error run(const Problem<T>& p, int64_t threads) {
-  constexpr int W = Lanes<T>::W;
-  const int64_t blocks = (p.d.B + W - 1) / W;
-  threads = std::max<int64_t>(1, std::min(threads, blocks));
-  if (threads == 1) {
-    run_blocks(p, 0, blocks);
-    return ffi::Error::Success();
-  }
-  std::vector<std::thread> pool;
-  const int64_t per = (blocks + threads - 1) / threads;
-  for (int64_t t = 1; t < threads; ++t) {
-    const int64_t a = t * per, b = std::min(blocks, a + per);
-    if (a < b) pool.emplace_back([&p, a, b] { run_blocks(p, a, b); });
-  }
-  run_blocks(p, 0, std::min(blocks, per));
-  for (auto& th : pool) th.join();
+  const int64_t blocks = (p.d.B + Lanes<T>::W - 1) / Lanes<T>::W;
+  parallel_blocks(blocks, threads, [&p](int64_t a, int64_t b) { run_blocks(p, a, b); });
   return ffi::Error::Success();
 }
 

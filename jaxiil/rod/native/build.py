@@ -13,6 +13,7 @@ Set JAXIIL_NATIVE=0 to never build or use it; JAXIIL_NATIVE_CACHE to put it else
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import hashlib
 import os
@@ -117,3 +118,35 @@ def build_library(
             )
         os.replace(out, target)
     return target
+
+
+def register_kernels(name: str, sources: tuple[Path, ...], targets: dict[str, str]) -> str | None:
+    """Build `sources` into library `name`, load it and register its FFI handlers on the CPU.
+
+    Args:
+      targets: XLA FFI target name -> the handler symbol the library exports.
+    Returns:
+      None on success, else why the kernels cannot run here (not the CPU, no compiler, ...).
+    """
+    import jax
+    import jax.ffi
+
+    if jax.default_backend() != "cpu":
+        return f"the fused kernels are for the CPU (default backend: {jax.default_backend()})"
+    try:
+        lib = ctypes.cdll.LoadLibrary(str(build_library(name, sources)))
+    except NativeUnavailable as exc:
+        return str(exc)
+    except OSError as exc:
+        return f"loading the compiled kernel failed: {exc}"
+    for target, symbol in targets.items():
+        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)), platform="cpu")
+    return None
+
+
+def cpu_threads() -> int:
+    """How many threads a kernel call shares its blocks between: the cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1

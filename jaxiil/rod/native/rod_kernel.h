@@ -15,6 +15,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <thread>
 #include <vector>
 
 namespace jaxiil_native {
@@ -604,5 +605,21 @@ class Rod {
   const Series<T>& s_;
   int64_t n_;
 };
+
+// run(first, last) over the blocks [0, blocks), split into contiguous ranges between `threads`
+// threads (the caller's own included). Each block is computed alone, so the split does not
+// change a bit of the result.
+template <class Run>
+void parallel_blocks(int64_t blocks, int64_t threads, Run run) {
+  threads = std::max<int64_t>(1, std::min(threads, blocks));
+  const int64_t per = (blocks + threads - 1) / threads;
+  std::vector<std::thread> pool;
+  for (int64_t t = 1; t < threads; ++t) {
+    const int64_t a = t * per, b = std::min(blocks, a + per);
+    if (a < b) pool.emplace_back([&run, a, b] { run(a, b); });
+  }
+  run(0, std::min(blocks, per));
+  for (auto& th : pool) th.join();
+}
 
 }  // namespace jaxiil_native
