@@ -295,6 +295,19 @@ def place_object(state: RealityState, placement: Placement) -> RealityState:
     return state.replace(env=env_state.replace(obj=obj))
 
 
+def _step_record(obs: jax.Array, info: dict) -> dict:
+    """What a trial keeps of one step (one env, or a leading env axis on everything)."""
+    return {
+        "obs": obs,
+        "orientations": info["imu_orientations_true"],
+        "raw_true": info["imu_raw_true"],
+        "imu_raw": info["imu_raw"],
+        "base_target": info["base_target"],
+        "contact": jnp.any(info["contact"], axis=-1),  # any element touching
+        "blowup": info["blowup"],
+    }
+
+
 def rollout(
     env: RealityEnv,
     params: RealityParams,
@@ -322,16 +335,7 @@ def rollout(
 
     def step(st, a):
         obs, st, _, _, _, info = env.step(key, st, a, params)
-        out = {
-            "obs": obs,
-            "orientations": info["imu_orientations_true"],
-            "raw_true": info["imu_raw_true"],
-            "imu_raw": info["imu_raw"],
-            "base_target": info["base_target"],
-            "contact": jnp.any(info["contact"]),
-            "blowup": info["blowup"],
-        }
-        return st, out
+        return st, _step_record(obs, info)
 
     _, out = jax.lax.scan(jax.checkpoint(step), state, actions)
     out["obs_end"] = out["obs"][-1]
@@ -398,16 +402,7 @@ def rollout_batch(
 
     def step(st, a):
         obs, st, _, _, _, info = env.step_batch(keys, st, a, params, kernel)
-        out = {
-            "obs": obs,
-            "orientations": info["imu_orientations_true"],
-            "raw_true": info["imu_raw_true"],
-            "imu_raw": info["imu_raw"],
-            "base_target": info["base_target"],
-            "contact": jnp.any(info["contact"], axis=-1),
-            "blowup": info["blowup"],
-        }
-        return st, out
+        return st, _step_record(obs, info)
 
     _, out = jax.lax.scan(jax.checkpoint(step), state, jnp.swapaxes(actions, 0, 1))
     out = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), out)  # trial axis first
