@@ -196,13 +196,10 @@ def _forward(scene: Scene, state: RodState, n_substeps: int, threads: int):
             f"native.advance takes one rod or a stack with one batch axis, got batch shape "
             f"{state.t.shape}"
         )
-    if single:  # one rod: a batch of one
-        add = functools.partial(jax.tree.map, lambda a: a[..., None])
-        run_scene, run_state = scene.replace(dt=jnp.asarray(scene.dt)), add(state)
-        # the scene's arrays are broadcast by _arguments; only the state needs the axis
-    else:
-        run_scene, run_state = scene, state
-    x, v, Q, omega, info = _call(run_scene, run_state, n_substeps, threads)
+    # one rod runs as a batch of one: the state gains the axis (`_arguments` broadcasts the
+    # scene's arrays whether or not they carry it)
+    run_state = jax.tree.map(lambda a: a[..., None], state) if single else state
+    x, v, Q, omega, info = _call(scene, run_state, n_substeps, threads)
     if single:
         x, v, Q, omega = (a[..., 0] for a in (x, v, Q, omega))
         info = jax.tree.map(lambda a: a[..., 0], info)
