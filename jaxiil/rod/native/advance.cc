@@ -1,8 +1,8 @@
 // The rod's `advance` (jaxiil/rod/step.py) as one fused CPU kernel, called from JAX through
 // the XLA FFI (jaxiil/rod/native/__init__.py builds and registers it).
 //
-// Same physics, term for term, as the JAX code it mirrors (each block below names its JAX
-// function): position Verlet with the half drifts merged, internal stretch/shear and
+// Same physics, term for term, as the JAX code it mirrors (rod_kernel.h holds the substep;
+// each of its functions names its JAX counterpart): position Verlet with the half drifts merged, internal stretch/shear and
 // bend/twist, the rigid-body couples, gravity, held external loads, the clamp at a moving
 // base, penalty contact with planes and capped cylinders, the analytic damper. What differs is
 // only how it runs:
@@ -16,9 +16,9 @@
 // and the exact formula lane by lane otherwise; the two agree to round-off.
 //
 // Buffers, all of one float type and batch-minor (environments last, B of them), in the
-// order jaxiil/rod/native/__init__.py::_ARGS lists; results: x, v, Q, omega (before the final
-// re-orthonormalisation, which the caller does), the last kick's contact force per element,
-// and each cylinder's reaction force and torque.
+// order jaxiil/rod/native/__init__.py::_arguments lists; results: x, v, Q, omega (before the
+// final re-orthonormalisation, which the caller does), the last kick's contact force per
+// element, and each cylinder's reaction force and torque.
 
 #include <algorithm>
 #include <cstdint>

@@ -201,7 +201,7 @@ struct Problem {
       has_element_couples;
 };
 
-// argument indices (keep in step with _ARGS in __init__.py)
+// argument indices (keep in step with `_arguments` in jaxiil/rod/native/__init__.py)
 enum Arg {
   X, VEL, Q, OMEGA,
   REST_LENGTHS, REST_VORONOI, RADIUS, ELEMENT_MASS, NODE_MASS, INERTIA, SHEAR, BEND,
