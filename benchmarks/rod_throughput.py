@@ -8,7 +8,8 @@ The rod is the reference arm (issue 2): L = 0.30 m, r = 12 mm, rho = 1100 kg/m^3
 G = E/3, hanging under gravity from a clamp, damped (nu = 2/s), at dt = 1e-4 s (n_elem = 100
 is unstable at that dt, so it runs at 5e-5 s; PyElastica likewise), optionally touching a
 fixed vertical cylinder. jaxiil runs on a batch-minor stack of B rods whose stiffness differs
-by a few per cent (so nothing constant-folds), with two kernels, timed alternately:
+by a few per cent (so nothing constant-folds), with two kernels, one after the other at each
+size, in the same run:
 
 - `xla`: `jit(jaxiil.rod.advance)`, the JAX scan compiled by XLA (with `jaxiil.xla_options`:
   512-bit vectors on AVX-512), the batch sharded over the host's devices;
