@@ -227,10 +227,8 @@ class RealityEnv:
         the time goes. Same results as `jax.vmap(step)` to float round-off.
         """
         executed, act = jax.vmap(self._actuate)(states, actions, params)
-        # (the kernel is named only when asked for, so the env's default applies otherwise)
-        extra = {} if kernel == "xla" else {"kernel": kernel}
         _, env_states, reward, terminated, truncated, info = self.base_env.step_batch(
-            keys, states.env, executed, params.env, params_axis=0, **extra
+            keys, states.env, executed, params.env, params_axis=0, kernel=kernel
         )
         return jax.vmap(self._sense)(
             states, executed, act, env_states, reward, terminated, truncated, info, params
