@@ -182,9 +182,8 @@ class Chunk {
     centre_.resize(3 * n);
     arm_.resize(3 * n);
     seg_.resize(3 * n);
-    seg_len_.resize(n);
-    pull_.resize(3 * n);
     lever_.resize(3 * k_);
+    for (auto* g : {&g_r_, &g_kw_, &g_cw_, &g_gamma_}) g->resize(n + 1);
   }
 
   void run_block(int64_t b0, int64_t nb) {
@@ -195,6 +194,7 @@ class Chunk {
     rb_.a[CYL_HALF] = e_[O_PART_HALF];
     for (int64_t j = 0; j < k_; ++j) rb_.a[CYL_MU][j] = e_[O_FRICTION][0];  // env._cylinders
     for (int64_t r = 0; r < 9; ++r) dirs_[r] = e_[B_DIRECTORS][r];
+    ground_constants();
     advance();
     for (int i = 0; i < 4; ++i) e_[kRodSlots[i].first] = rb_.a[kRodSlots[i].second];  // the rod
     for (int a = 0; a < N_STATE; ++a) Block<T>::store(e_[a], p_.out[a], d.B, b0, nb);
@@ -277,18 +277,22 @@ class Chunk {
     }
   }
 
-  // tendons.drive: both tendons' tensions, and the sum of their loads on the elements
+  // tendons.drive: both tendons' tensions, and the sum of their loads on the elements.
+  // Two passes over the elements per tendon: the path (the segments' directions and the
+  // length, which sets the tension), then each element's load from the tension entering and
+  // leaving it, pull_{i+1} - pull_i, written (first tendon) or added (second) in place.
   void tendon_loads(const Base& pose) {
     const int64_t n = n_;
     auto& x = rb_.a[X];
     auto& q = rb_.a[Q];
-    auto& F = rb_.a[ELEMENT_FORCES];
-    auto& M = rb_.a[ELEMENT_TORQUES];
-    const auto& off = e_[T_OFFSETS];
+    V* F = rb_.a[ELEMENT_FORCES].data();
+    V* M = rb_.a[ELEMENT_TORQUES].data();
+    const V* off = e_[T_OFFSETS].data();
     const auto& anc = e_[T_ANCHORS];
+    V* arm = arm_.data();
+    V* dir = seg_.data();  // the segments' unit vectors
     const T eps2 = T(1e-12);  // tendons._TURN_EPS2
     const T eps = std::sqrt(eps2);
-    for (int64_t r = 0; r < 3 * n; ++r) F[r] = M[r] = splat<T>(0);
     for (int c = 0; c < 3; ++c)
       for (int64_t i = 0; i < n; ++i)
         centre_[c * n + i] = T(0.5) * (x[c * (n + 1) + i + 1] + x[c * (n + 1) + i]);
@@ -307,13 +311,13 @@ class Chunk {
           V a = q[(0 * 3 + c) * n + i] * off[(k * 3 + 0) * n + i] +
                 q[(1 * 3 + c) * n + i] * off[(k * 3 + 1) * n + i] +
                 q[(2 * 3 + c) * n + i] * off[(k * 3 + 2) * n + i];
-          arm_[c * n + i] = a;
+          arm[c * n + i] = a;
           point[c] = centre_[c * n + i] + a;
           sq[c] = point[c] - prev[c];
-          seg_[c * n + i] = sq[c];
         }
-        V l = vsqrt<T>(dot(sq, sq));
-        seg_len_[i] = l;
+        V l, inv_len;
+        norm_and_inverse<T>(dot(sq, sq), l, inv_len);
+        for (int c = 0; c < 3; ++c) dir[c * n + i] = sq[c] * inv_len;
         length = length + l;
         prev = point;
       }
@@ -321,73 +325,96 @@ class Chunk {
       e(S_TENSION, k) = tension;
       V capstan = e(T_FRICTION, k) * e(S_SIGMA, k);
       const bool frictionless = !any_lane(capstan != T(0));
-      V3<V> u_prev{};
+      V3<V> u_prev{}, pull_prev{};
       V theta = splat<T>(0);
-      for (int64_t i = 0; i < n; ++i) {
-        V3<V> u;
-        V inv_len = T(1) / seg_len_[i];
-        for (int c = 0; c < 3; ++c) u[c] = seg_[c * n + i] * inv_len;
-        V t_seg = tension;
-        if (!frictionless) {
-          // tendons.turning_angles: the accumulated chord turning before segment i
-          if (i > 0) {
-            V3<V> du = u - u_prev;
-            theta = theta + (vsqrt<T>(du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + eps2) - eps);
+      for (int64_t i = 0; i <= n; ++i) {
+        V3<V> pull = {splat<T>(0), splat<T>(0), splat<T>(0)};  // past the tip: nothing leaves
+        if (i < n) {
+          V3<V> u = {dir[i], dir[n + i], dir[2 * n + i]};
+          V t_seg = tension;
+          if (!frictionless) {
+            // tendons.turning_angles: the accumulated chord turning before segment i
+            if (i > 0) {
+              V3<V> du = u - u_prev;
+              theta = theta + (vsqrt<T>(du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + eps2) - eps);
+            }
+            V arg = -capstan * theta;
+            V decay;
+            for (int l = 0; l < W; ++l) decay[l] = std::exp(arg[l]);
+            t_seg = tension * decay;
           }
-          V arg = -capstan * theta;
-          V decay;
-          for (int l = 0; l < W; ++l) decay[l] = std::exp(arg[l]);
-          t_seg = tension * decay;
+          pull = t_seg * u;
+          u_prev = u;
         }
-        for (int c = 0; c < 3; ++c) pull_[c * n + i] = t_seg * u[c];
-        u_prev = u;
-      }
-      for (int64_t i = 0; i < n; ++i) {
-        V3<V> f, a;
-        for (int c = 0; c < 3; ++c) {
-          V leaving = i + 1 < n ? pull_[c * n + i + 1] : splat<T>(0);
-          f[c] = leaving - pull_[c * n + i];
-          a[c] = arm_[c * n + i];
+        if (i > 0) {
+          // element i-1: pulled by the segment leaving it, less the one entering it
+          const int64_t j = i - 1;
+          V3<V> f = pull - pull_prev;
+          V3<V> tq = cross(V3<V>{arm[j], arm[n + j], arm[2 * n + j]}, f);
+          for (int c = 0; c < 3; ++c) {
+            // the first tendon's load is 0 + f: f itself, as written
+            F[c * n + j] = k == 0 ? f[c] : F[c * n + j] + f[c];
+            M[c * n + j] = k == 0 ? tq[c] : M[c * n + j] + tq[c];
+          }
         }
-        V3<V> tq = cross(a, f);
-        for (int c = 0; c < 3; ++c) {
-          F[c * n + i] = F[c * n + i] + f[c];
-          M[c * n + i] = M[c * n + i] + tq[c];
-        }
+        pull_prev = pull;
       }
     }
   }
 
-  // contact.plane_contact with the ground, passed to the rod as node forces
-  void ground_push() {
+  // contact.plane_contact's per-node constants for the ground (the same expressions, once a
+  // chunk instead of every substep): the node's radius, stiffness and damping scaled by the
+  // length it stands for, and its friction slope
+  void ground_constants() {
     const int64_t n = n_;
-    auto& x = rb_.a[X];
-    auto& v = rb_.a[VEL];
-    auto& out = rb_.a[NODE_FORCES];
     const auto& rl = e_[P_REST_LENGTHS];
     const auto& rad = e_[P_RADIUS];
-    V k = e(C_K, 0), c = e(C_C, 0), fd = e(C_FD, 0), mu = e(G_MU, 0);
+    V k = e(C_K, 0), c = e(C_C, 0), fd = e(C_FD, 0);
     V dt = splatT(p_.dt);
-    V3<V> nrm = e3(G_NORMAL), pt = e3(G_POINT);
     for (int64_t i = 0; i <= n; ++i) {
       V r = T(0.5) * (rad[i > 0 ? i - 1 : 0] + rad[i < n ? i : n - 1]);
       V h_hi = i < n ? T(0.5) * rl[i] : splat<T>(0);
       V h_lo = i > 0 ? T(0.5) * rl[i - 1] : splat<T>(0);
       V w = h_hi + h_lo;
-      V gamma = fd * e(P_NODE_MASS, i) / dt;
+      g_r_[i] = r;
+      g_kw_[i] = k * w;
+      g_cw_[i] = c * w;
+      g_gamma_[i] = fd * e(P_NODE_MASS, i) / dt;
+    }
+  }
+
+  // contact.plane_contact with the ground, passed to the rod as node forces. Nodes above the
+  // ground in every lane get exactly zero force; where that is every node the rod is told
+  // there are no node forces this substep (adding zeros changes nothing).
+  void ground_push() {
+    const int64_t n = n_;
+    auto& x = rb_.a[X];
+    auto& v = rb_.a[VEL];
+    auto& out = rb_.a[NODE_FORCES];
+    V mu = e(G_MU, 0);
+    V3<V> nrm = e3(G_NORMAL), pt = e3(G_POINT);
+    bool any = false;
+    for (int64_t i = 0; i <= n; ++i) {
       V3<V> xi = {x[i], x[(n + 1) + i], x[2 * (n + 1) + i]};
-      V3<V> vi = {v[i], v[(n + 1) + i], v[2 * (n + 1) + i]};
-      V gap = dot(xi - pt, nrm) - r;
+      V gap = dot(xi - pt, nrm) - g_r_[i];
       V pen = vmax(-gap, splat<T>(0));
       if (!any_lane(pen != T(0))) {  // no lane penetrating: the force is exactly zero
-        for (int cc = 0; cc < 3; ++cc) out[cc * (n + 1) + i] = splat<T>(0);
+        if (any)
+          for (int cc = 0; cc < 3; ++cc) out[cc * (n + 1) + i] = splat<T>(0);
         continue;
       }
+      if (!any) {  // the nodes before this one: zero
+        for (int cc = 0; cc < 3; ++cc)
+          for (int64_t j = 0; j < i; ++j) out[cc * (n + 1) + j] = splat<T>(0);
+        any = true;
+      }
+      V3<V> vi = {v[i], v[(n + 1) + i], v[2 * (n + 1) + i]};
       V v_n = dot(vi, nrm);
-      V f_n = normal_force<T>(pen, v_n, k * w, c * w);
-      V3<V> fr = friction<T>(vi - v_n * nrm, f_n, mu, gamma);
+      V f_n = normal_force<T>(pen, v_n, g_kw_[i], g_cw_[i]);
+      V3<V> fr = friction<T>(vi - v_n * nrm, f_n, mu, g_gamma_[i]);
       for (int cc = 0; cc < 3; ++cc) out[cc * (n + 1) + i] = f_n * nrm[cc] + fr[cc];
     }
+    rp_.has_node_forces = any;
   }
 
   // _coupling.couple: servos, tendon loads and the ground on the midpoint rod, the object
@@ -538,7 +565,8 @@ class Chunk {
   Block<T> rb_;
   std::vector<V> e_[N_EARGS];
   V dirs_[9];
-  std::vector<V> centre_, arm_, seg_, seg_len_, pull_, lever_;
+  std::vector<V> centre_, arm_, seg_, lever_;
+  std::vector<V> g_r_, g_kw_, g_cw_, g_gamma_;  // ground_constants
 };
 
 template <class T>

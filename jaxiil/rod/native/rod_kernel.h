@@ -15,6 +15,9 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
 #include <thread>
 #include <vector>
 
@@ -54,16 +57,44 @@ inline T lane_max(V a) {
   return m;
 }
 
-// whether any lane of a comparison's mask is set: the mask's 64 bytes folded as 8 integers
-// (a handful of instructions, where a loop over the lanes is 16 scalar compares and branches)
+// whether any lane of a comparison's mask is set. With AVX-512 one test into a mask register
+// (the env's kernel asks this ~100 times a substep, to skip terms that are zero in every
+// lane); elsewhere the mask's 64 bytes folded as 8 integers.
 template <class M>
 inline bool any_lane(M mask) {
   static_assert(sizeof(M) == 64, "64-byte lane vectors");
+#if defined(__AVX512F__)
+  const __m512i bits = (__m512i)mask;
+  return _mm512_test_epi64_mask(bits, bits) != 0;
+#else
   typedef long long L __attribute__((vector_size(64)));
   L bits = (L)mask;
   long long r = 0;
   for (int i = 0; i < 8; ++i) r |= bits[i];
   return r != 0;
+#endif
+}
+
+// The length of vectors of squared length `sq` and its inverse, lane-wise: (sqrt(sq),
+// 1 / sqrt(sq)). In float64 exactly that (a square root and a division). In float32 with
+// AVX-512, the 14-bit reciprocal square root refined by one Newton step (relative error
+// ~2^-23, a float32 ulp or two): the divider unit does one square root or division per ~10
+// cycles, and the env's tendons need both for every routing segment of every substep. Where
+// `sq` is 0 the inverse is not finite on either path (and the float32 norm is NaN).
+template <class T, class V = typename Lanes<T>::V>
+inline void norm_and_inverse(V sq, V& norm, V& inv) {
+#if defined(__AVX512F__)
+  if constexpr (sizeof(T) == 4) {
+    const V r0 = (V)_mm512_rsqrt14_ps((__m512)sq);
+    const V half_sq = T(0.5) * sq;
+    const V r = r0 * (T(1.5) - half_sq * r0 * r0);
+    inv = r;
+    norm = sq * r;
+    return;
+  }
+#endif
+  norm = vsqrt<T>(sq);
+  inv = T(1) / norm;
 }
 
 template <class V>
@@ -511,9 +542,18 @@ class Rod {
           V lim = (reach + e(RADIUS, i) + T(0.5) * b_.len[i]) * T(1.001);
           if (!any_lane(!(dot(off, off) > lim * lim))) continue;  // (NaN is near)
         }
+        // Clear of the cylinder's slab |z| <= h + radius at both ends, on the same side, in
+        // every lane: the whole element is (its points' z lie between its ends'), so no
+        // penetration; a margin of 1e-3 of the radius covers round-off (NaN is near).
+        V3<V> r0 = a - ctr;
+        const V slab = h + e(RADIUS, i) * T(1.001);
+        {
+          V z_a = dot(r0, ax), z_b = dot(b - ctr, ax);
+          if (!any_lane(!(((z_a > slab) & (z_b > slab)) | ((z_a < -slab) & (z_b < -slab))))) continue;
+        }
         V3<V> va = {v(0, i), v(1, i), v(2, i)}, vb = {v(0, i + 1), v(1, i + 1), v(2, i + 1)};
         // contact.closest_to_line
-        V3<V> u = b - a, r0 = a - ctr;
+        V3<V> u = b - a;
         V3<V> u_perp = u - dot(u, ax) * ax, r_perp = r0 - dot(r0, ax) * ax;
         V uu = dot(u_perp, u_perp);
         auto parallel = uu <= T(1e-12) * dot(u, u);
@@ -525,6 +565,15 @@ class Rod {
         V z = dot(rel, ax);
         V3<V> radial = rel - z * ax;
         V rho_sq = dot(radial, radial);
+        {
+          // the closest point beyond the radius + the element's radius from the axis, or
+          // beyond the slab, in every lane (margins as above): the distance exceeds the
+          // element's radius, the penetration is exactly zero (skips two square roots and
+          // two divisions)
+          V reach_r = (R + e(RADIUS, i)) * T(1.001);
+          auto clear = (rho_sq > reach_r * reach_r) | ((z < T(0) ? -z : z) > slab);
+          if (!any_lane(!clear)) continue;
+        }
         auto rho_zero = rho_sq < T(1e-24);
         V rho = rho_zero ? splat<T>(0) : vsqrt<T>(rho_zero ? splat<T>(1) : rho_sq);
         V inv_rho = T(1) / (rho > T(0) ? rho : splat<T>(1));
