@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> dict:
         "--env-kernel",
         choices=("auto", "xla", "native"),
         default="auto",
-        help="the kernel of the env's step_batch where it takes one (train.ENV_KERNEL)",
+        help="the kernel of the env's step_batch where it takes one (loop.env_kernel)",
     )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args(argv)
@@ -127,9 +127,13 @@ def main(argv: list[str] | None = None) -> dict:
         if v is not None
     }
     if args.config:
-        cfg = replace(load_config(args.config), loop={**loop, "progress": False})
+        cfg = replace(
+            load_config(args.config),
+            loop={**loop, "progress": False, "env_kernel": args.env_kernel},
+        )
     else:
         loop = {"num_envs": 64, "steps_per_iter": 16, "updates_per_iter": 16, **loop}
+        loop["env_kernel"] = args.env_kernel
         cfg = config_from_dict(
             {
                 "env": {"name": args.env},
@@ -155,8 +159,7 @@ def main(argv: list[str] | None = None) -> dict:
     net = cfg.network
     env = make_env(cfg.env.name, cfg.env.kwargs)
     train.USE_STEP_BATCH = not args.vmap_step
-    train.ENV_KERNEL = args.env_kernel
-    stepper = train.step_envs(env)
+    stepper = train.step_envs(env, cfg.loop.env_kernel)
     if stepper == getattr(env, "step_batch", None):
         env_step = "step_batch"
     elif getattr(stepper, "func", None) == getattr(env, "step_batch", None):

@@ -58,4 +58,5 @@ loop:
   checkpoint_every: 10          # iterations between checkpoints (a kill loses at most this)
   keep_checkpoints: 3           # newest checkpoints kept per stage
   shard_envs: false             # spread the envs over all devices with jax.sharding
+  env_kernel: auto              # auto: the fused CPU kernel where it builds (one device), else xla | xla | native
   progress: true                # show a progress bar

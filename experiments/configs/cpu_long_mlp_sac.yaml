@@ -52,4 +52,5 @@ loop:
   checkpoint_every: 250          # iterations between checkpoints (a kill loses at most this)
   keep_checkpoints: 10          # newest checkpoints kept per stage (eval reads them all)
   shard_envs: false             # spread the envs over all devices with jax.sharding
+  env_kernel: auto              # auto: the fused CPU kernel where it builds (one device), else xla | xla | native
   progress: false               # no progress bar: the run writes to a log under nohup

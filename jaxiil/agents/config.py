@@ -22,6 +22,7 @@ from jaxiil.errors import InputError
 Activation = Literal["relu", "tanh", "elu", "gelu"]
 Schedule = Literal["linear", "cosine", "constant"]
 StartState = Literal["stored", "zero"]
+EnvKernel = Literal["auto", "xla", "native"]
 
 
 @dataclass(frozen=True)
@@ -104,6 +105,9 @@ class LoopConfig:
     checkpoint_every: int = 50
     keep_checkpoints: int = 3
     shard_envs: bool = False
+    # what runs an env's substeps where its step_batch offers a choice (the arm's): "auto"
+    # the fused CPU kernel where it builds and JAX has one device, else XLA; "xla"/"native" force
+    env_kernel: EnvKernel = "auto"
     progress: bool = True
 
 

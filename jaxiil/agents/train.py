@@ -232,21 +232,18 @@ def policy_step(
 
 # False: always jax.vmap(env.step), even for an env with a batched step (benchmarks compare)
 USE_STEP_BATCH = True
-# the kernel of an env's `step_batch` where it takes one (the arm's, `BlindGraspEnv.step_batch`):
-# "auto" runs the fused CPU kernel (jaxiil.arm.native: the same physics, several times faster)
-# where it builds and JAX has one device, else XLA; "xla" or "native" force one (read at trace
-# time; part of the compile cache's key)
-ENV_KERNEL = "auto"
 
 
 def _defined_by(cls: type, name: str) -> type | None:
     return next((c for c in cls.__mro__ if name in vars(c)), None)
 
 
-def step_envs(env: Any):
+def step_envs(env: Any, kernel: str = "auto"):
     """`step` over a batch of envs with shared params: the env's own `step_batch` where it has
     one (the arm's: the rod in its fast batch-minor layout, the same physics to round-off),
     else `jax.vmap(env.step)`. Both take and return a leading env axis.
+
+    `kernel` (`loop.env_kernel`) is passed to a `step_batch` that takes one (`env_kernel`).
 
     `step_batch` counts only where the class that defines `step` defines it too: a wrapper
     that forwards unknown attributes to an inner env (an observation mapper, the reality
@@ -255,23 +252,24 @@ def step_envs(env: Any):
     cls = type(env)
     owner = _defined_by(cls, "step_batch")
     if USE_STEP_BATCH and owner is not None and owner is _defined_by(cls, "step"):
-        kernel = env_kernel(env)
+        kernel = env_kernel(env, kernel)
         return env.step_batch if kernel is None else partial(env.step_batch, kernel=kernel)
     return jax.vmap(env.step, in_axes=(0, 0, 0, None))
 
 
-def env_kernel(env: Any) -> str | None:
+def env_kernel(env: Any, kernel: str = "auto") -> str | None:
     """The kernel `step_envs` asks of the env's `step_batch` (None: it takes no such choice).
 
-    `ENV_KERNEL`, with "auto" resolved to "xla" when JAX has several devices: the state may
-    then be sharded over them (loop.shard_envs), which XLA partitions and a custom call not.
+    `kernel` ("auto", "xla" or "native"), with "auto" resolved to "xla" when JAX has several
+    devices: the state may then be sharded over them (loop.shard_envs), which XLA partitions
+    and a custom call not. The env resolves the rest ("auto": native where it builds).
     """
     step_batch = getattr(env, "step_batch", None)
     if step_batch is None or "kernel" not in inspect.signature(step_batch).parameters:
         return None
-    if ENV_KERNEL == "auto" and len(jax.devices()) > 1:
+    if kernel == "auto" and len(jax.devices()) > 1:
         return "xla"
-    return ENV_KERNEL
+    return kernel
 
 
 def collect(
@@ -330,7 +328,7 @@ def _rollout(
             random_actions,
         )  # fmt: skip
         env_keys = jax.random.split(k_env, n)
-        obs, env_state, _, terminated, truncated, info = step_envs(env)(
+        obs, env_state, _, terminated, truncated, info = step_envs(env, ctx.cfg.loop.env_kernel)(
             env_keys, col.env_state, action, params
         )
         done = terminated | truncated
@@ -778,7 +776,7 @@ def compiled(cfg: TrainConfig, env: Any, stage: str) -> tuple[Context, dict[str,
         cfg_key = dataclasses.replace(cfg, iil=IILConfig())
     else:
         cfg_key = cfg
-    key = _cache_key(cfg_key, env, stage, USE_STEP_BATCH, ENV_KERNEL)
+    key = _cache_key(cfg_key, env, stage, USE_STEP_BATCH)
     if key is None:
         ctx = make_context(cfg, env, stage)
         return ctx, jitted(ctx)
@@ -800,10 +798,13 @@ def compiled_evaluation(cfg: TrainConfig, env: Any) -> Any:
         network=cfg.network,
         replay=dataclasses.replace(TrainConfig().replay, burn_in=cfg.replay.burn_in),
         loop=dataclasses.replace(
-            _LOOP_DEFAULTS, eval_envs=cfg.loop.eval_envs, eval_steps=cfg.loop.eval_steps
+            _LOOP_DEFAULTS,
+            eval_envs=cfg.loop.eval_envs,
+            eval_steps=cfg.loop.eval_steps,
+            env_kernel=cfg.loop.env_kernel,
         ),
     )
-    key = _cache_key(part, env, USE_STEP_BATCH, ENV_KERNEL)
+    key = _cache_key(part, env, USE_STEP_BATCH)
     if key is not None and key in _EVALUATIONS:
         return _EVALUATIONS[key]
     fn = fast_jit(partial(evaluate_returns, make_context(cfg, env, "exploration")))

@@ -33,6 +33,7 @@ def test_defaults_follow_the_paper():
         ({"sac": {"gamma": 1.5}}, "sac.gamma"),
         ({"env": {"length": 3}}, "env.name"),
         ({"loop": {"steps_per_iter": 2}, "replay": {"burn_in": 4}}, "loop.steps_per_iter"),
+        ({"loop": {"env_kernel": "gpu"}}, "loop.env_kernel"),
     ],
 )
 def test_bad_key_or_value_is_named(data, named):
@@ -81,3 +82,20 @@ def test_yaml_error_names_the_file(tmp_path):
         load_config(p)
     with pytest.raises(InputError, match="does not exist"):
         load_config(tmp_path / "missing.yaml")
+
+
+def test_env_kernel_key_reaches_the_arm_step_batch():
+    """loop.env_kernel picks the kernel step_envs passes to a step_batch that takes one, and
+    nothing for an env whose step_batch does not (or that has none)."""
+    from jaxiil.agents import train
+    from jaxiil.arm.register import blind_grasp
+
+    assert config_from_dict({}).loop.env_kernel == "auto"
+    arm = blind_grasp(arm={"n_elem": 4})
+    for kernel in ("xla", "native", "auto"):
+        stepper = train.step_envs(
+            arm, config_from_dict({"loop": {"env_kernel": kernel}}).loop.env_kernel
+        )
+        assert stepper.func == arm.step_batch and stepper.keywords == {"kernel": kernel}
+    toy = make_env("point_mass", {})
+    assert train.env_kernel(toy, "native") is None
