@@ -3,7 +3,9 @@
 The kernel is built on first use rather than at install time because it is compiled for the
 processor it runs on (`-march=native`: AVX-512 where there is AVX-512), and a wheel or an
 install step cannot know that. The library's name carries a hash of the source, the compiler,
-its flags and the XLA FFI headers, so an edit, a compiler or a jax upgrade rebuilds it, and
+its flags, the processor's instruction-set features and the XLA FFI headers, so an edit, a
+compiler or a jax upgrade, or a home directory shared with a machine of another processor
+(`-march=native` code can be illegal there), builds it anew, and
 several processes building at once each rename a finished file into place (never a partial
 one).
 
@@ -47,6 +49,28 @@ def _flags() -> list[str]:
     return flags
 
 
+@functools.cache
+def _processor() -> bytes:
+    """What `-march=native` resolves from: the CPU's model and feature flags (Linux), else the
+    platform's processor string."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            wanted = ("model name", "flags", "features", "cpu part", "cpu implementer")
+            seen = {}
+            for line in f:
+                name, _, value = line.partition(":")
+                name = name.strip().lower()
+                if name in wanted and name not in seen:
+                    seen[name] = value.strip()
+                if not line.strip() and seen:  # the first processor's block is enough
+                    break
+            if seen:
+                return repr(sorted(seen.items())).encode()
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.processor()}".encode()
+
+
 def _cache_dir() -> Path:
     root = os.environ.get("JAXIIL_NATIVE_CACHE")
     if root:
@@ -67,6 +91,27 @@ def _cache_dir() -> Path:
 def library_path() -> Path:
     """The rod kernel's library (advance.cc), built if needed; NativeUnavailable if it cannot be."""
     return build_library("jaxiil_rod", (SOURCE,))
+
+
+def library_name(
+    name: str, compiler_version: str, sources: tuple[Path, ...], includes: tuple[Path, ...]
+) -> str:
+    """The cached library's file name: `name` and a hash of everything the binary depends on.
+
+    Args:
+      compiler_version: the compiler's `--version` text.
+      sources: the C++ sources.
+      includes: include directories, the FFI's last: the headers of the others are hashed,
+        of the FFI's only its api/ffi.h.
+    """
+    key = hashlib.sha256()
+    for part in (compiler_version.encode(), " ".join(_flags()).encode(), _processor()):
+        key.update(part)
+    for path in (*sources, *(h for d in includes[:-1] for h in sorted(d.glob("*.h")))):
+        key.update(path.read_bytes())
+    header = includes[-1] / "xla" / "ffi" / "api" / "ffi.h"
+    key.update(header.read_bytes() if header.exists() else b"")
+    return f"{name}_{key.hexdigest()[:16]}.so"
 
 
 @functools.cache
@@ -93,14 +138,7 @@ def build_library(
         ).stdout
     except (OSError, subprocess.SubprocessError) as exc:
         raise NativeUnavailable(f"{cxx} --version failed: {exc}") from exc
-    header = include / "xla" / "ffi" / "api" / "ffi.h"
-    key = hashlib.sha256()
-    for part in (version.encode(), " ".join(_flags()).encode()):
-        key.update(part)
-    for path in (*sources, *(h for d in includes[:-1] for h in sorted(d.glob("*.h")))):
-        key.update(path.read_bytes())
-    key.update(header.read_bytes() if header.exists() else b"")
-    target = _cache_dir() / f"{name}_{key.hexdigest()[:16]}.so"
+    target = _cache_dir() / library_name(name, version, sources, includes)
     if target.exists():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
