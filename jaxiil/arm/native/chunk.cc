@@ -222,19 +222,23 @@ class Chunk {
     return o;
   }
 
-  // _coupling.pose_at: the clamp at `position`, moving at `velocity`, not turning
-  Base pose_at(const V3<V>& position, const V3<V>& velocity) {
+  // A clamp pose that does not turn, its directors the base's: the poses below only move
+  // it (set_pose), so the directors are copied once a block, not at every substep
+  Base still_pose() {
     Base bs;
-    bs.pos = position;
-    bs.vel = velocity;
     bs.om = {splat<T>(0), splat<T>(0), splat<T>(0)};
     for (int r = 0; r < 9; ++r) bs.dir[r] = dirs_[r];
     return bs;
   }
+  // _coupling.pose_at: the clamp at `position`, moving at `velocity`, not turning
+  static void set_pose(Base& bs, const V3<V>& position, const V3<V>& velocity) {
+    bs.pos = position;
+    bs.vel = velocity;
+  }
   // _coupling.pose_mid
-  Base pose_mid(const Pid& old_b, const Pid& new_b) {
+  void pose_mid(Base& bs, const Pid& old_b, const Pid& new_b) {
     const V half = splatT(0.5 * p_.dt);
-    return pose_at(old_b.pos + half * new_b.vel, new_b.vel);
+    set_pose(bs, old_b.pos + half * new_b.vel, new_b.vel);
   }
 
   // objects.half_kinematic: pose advanced by half_dt at the current velocities
@@ -452,10 +456,11 @@ class Chunk {
       V3<V> v_t = {vp[0], vp[1], zero};
       V sq = dot(v_t, v_t);
       auto is_zero = sq < T(1e-24);
-      V speed = is_zero ? zero : vsqrt<T>(is_zero ? splat<T>(1) : sq);
+      V root, inv_root;  // (float64: sqrt and 1 / sqrt exactly, as the JAX code)
+      norm_and_inverse<T>(is_zero ? splat<T>(1) : sq, root, inv_root);
+      V speed = is_zero ? zero : root;
       V mag = vmin(gmu * f_n, gamma * speed);
-      V denom = speed > T(0) ? speed : splat<T>(1);
-      V inv = T(1) / denom;
+      V inv = is_zero ? splat<T>(1) : inv_root;  // 1 / (speed > 0 ? speed : 1)
       V3<V> f = {-mag * v_t[0] * inv, -mag * v_t[1] * inv, -mag * v_t[2] * inv + f_n};
       force = force + f;
       torque = torque + cross(lever, f);
@@ -523,11 +528,11 @@ class Chunk {
       e(S_F_MAX, i) = vmax_nan(e(S_F_MAX, i), f);
     }
     const V dt = splatT(p_.dt);
-    pose_end = pose_at(base.pos + dt * b_new.vel, b_new.vel);
+    set_pose(pose_end, base.pos + dt * b_new.vel, b_new.vel);
     Pid after = pid_step(b_new);
     base = b_new;
     base_next = after;
-    pose_next = pose_mid(base, base_next);
+    pose_mid(pose_next, base, base_next);
   }
 
   // rod.advance_coupled: half drift, (couple, kick, react, drift) n times, the last drift half
@@ -538,16 +543,16 @@ class Chunk {
     for (int l = 0; l < W; ++l) decay[l] = std::exp(-e(P_DAMPING, 0)[l] * dt[l]);
     Pid base{e3(S_BASE_POS), e3(S_BASE_VEL), e3(S_BASE_INT), e3(S_BASE_TARGET)};
     Pid base_next = pid_step(base);
-    Base pose = pose_mid(base, base_next), pose_end;
+    Base pose = still_pose(), pose_next = pose, pose_end = pose;
+    pose_mid(pose, base, base_next);
     rod.drift(half, &pose);
     couple(pose);
     for (int64_t s = 0; s < p_.n_substeps; ++s) {
       rod.kick(dt, decay, &pose, true);
-      Base pose_next;
       react(base, base_next, pose_next, pose_end);
       if (s + 1 < p_.n_substeps) {
         rod.drift(dt, &pose_next);
-        pose = pose_next;
+        set_pose(pose, pose_next.pos, pose_next.vel);
         couple(pose);
       }
     }

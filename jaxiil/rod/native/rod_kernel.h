@@ -539,8 +539,15 @@ class Rod {
           // rest is skipped (most elements of a rod beside one object, every substep). A
           // point of the element is within len/2 of its midpoint; 1e-3 covers round-off.
           V3<V> off = splat<T>(T(0.5)) * (a + b) - ctr;
-          V lim = (reach + e(RADIUS, i) + T(0.5) * b_.len[i]) * T(1.001);
+          V half_len = T(0.5) * b_.len[i];
+          V lim = (reach + e(RADIUS, i) + half_len) * T(1.001);
           if (!any_lane(!(dot(off, off) > lim * lim))) continue;  // (NaN is near)
+          // The same about the axis: a point of the element is at least the midpoint's
+          // distance from the axis less len/2 from it; beyond the radius + the element's
+          // radius there, in every lane, no penetration.
+          V3<V> off_perp = off - dot(off, ax) * ax;
+          V lim_r = (R + e(RADIUS, i) + half_len) * T(1.001);
+          if (!any_lane(!(dot(off_perp, off_perp) > lim_r * lim_r))) continue;
         }
         // Clear of the cylinder's slab |z| <= h + radius at both ends, on the same side, in
         // every lane: the whole element is (its points' z lie between its ends'), so no
