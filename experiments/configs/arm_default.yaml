@@ -12,9 +12,14 @@ arm:
   base_height: 0.32           # height of the clamp above the ground; the tip hangs 2 cm above it
 tendons:
   routing: helix              # helix: two crossed helices of opposite handedness | straight: antagonistic pair
+                              # | finger: tendon 1 bends an elbow over [start, split), tendon 2 curls the
+                              #   part below split a quarter turn round from it (see jaxiil/arm/tendons.py)
   offset: 0.008               # distance of each tendon from the centreline (< radius)
   turns: 0.5                  # helix turns over the arm's length (helix only); they cross at L / (4 turns)
   phase_deg: 0.0              # angle of tendon 1 at the base, from d1 towards d2
+  start: 0.0                  # fraction of the length where the routing begins; above it the tendons run
+                              #   on the centreline (tension, no bending), so only the part below bends
+  split: 0.3                  # finger only: fraction where tendon 1's elbow ends and tendon 2's curl begins
   stiffness: 1.0e4            # N/m, tendon elasticity: T = k * max(stretch, 0) (range ok)
   slack: 0.001                # tendon length beyond the straight arm's path when the spool is at 0
   max_pull: 0.05              # spool travel at command +1 (command -1: released)

@@ -64,6 +64,8 @@ class TendonConfig:
     offset: float = 0.008
     turns: float = 0.5
     phase_deg: float = 0.0
+    start: float = 0.0
+    split: float = 0.3
     stiffness: float | Range = 1.0e4
     slack: float = 0.001
     max_pull: float = 0.05
@@ -205,7 +207,7 @@ RANDOMISABLE: dict[str, tuple[str, ...]] = {
     "object": ("radius", "height", "mass", "friction", "ground_friction"),
 }
 
-ROUTINGS = ("helix", "straight")
+ROUTINGS = ("helix", "straight", "finger")
 SHAPES = ("cylinder", "box", "bottle", "spheres", "capsule")
 
 # (lower bound, strictly greater?) per positive field; checked after parsing
@@ -293,6 +295,12 @@ def _validate(cfg: ArmEnvConfig) -> None:
         )
     if cfg.object.shape not in SHAPES:
         raise InputError(f"object.shape: {cfg.object.shape!r}; allowed: {', '.join(SHAPES)}")
+    if not 0.0 <= cfg.tendons.start < 1.0:
+        raise InputError(f"tendons.start: must be in [0, 1), got {cfg.tendons.start}")
+    if cfg.tendons.routing == "finger" and not cfg.tendons.start < cfg.tendons.split < 1.0:
+        raise InputError(
+            f"tendons.split: the finger routing needs start < split < 1, got {cfg.tendons.split}"
+        )
     if cfg.tendons.friction < 0.0:
         raise InputError(f"tendons.friction: must be >= 0, got {cfg.tendons.friction}")
     if cfg.tendons.offset >= cfg.arm.radius:

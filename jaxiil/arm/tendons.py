@@ -9,7 +9,15 @@ frame, as a function of arc length s. The default is two helices of opposite han
 which cross where theta_1 = theta_2 (mod 2 pi), at s = L (2 j + 1) / (4 N). Pulling one curls
 the arm one way round (a helix of one handedness), the other the other way. `straight` routes
 the two tendons at fixed, opposite offsets (theta = phi and phi + pi): antagonistic planar
-bending.
+bending. `start` (a fraction of L) moves where either routing begins: above it both tendons
+run on the centreline (r = 0), which carries their tension but puts no moment on the arm, so
+only the part below bends.
+
+`finger` splits the arm at two fractions start < split: tendon 1 runs at theta = phi over
+[start, split) (an elbow that bends the lower arm towards phi: pulled to a right angle, the
+part below is a horizontal finger), tendon 2 at theta = phi + pi / 2 over [split, L] (it curls
+the finger about the axis the elbow turned vertical, so the finger closes round a vertical
+object beside it like a hand's finger); each is on the centreline elsewhere.
 
 Loads (a discrete Cosserat-statics tendon model, Rucker & Webster, IEEE T-RO 27(6) 2011). The
 tendon is a polyline from its spool anchor on the base through one point per element,
@@ -55,34 +63,76 @@ from jaxiil.rod.types import RodState
 
 
 def routing_offsets(
-    routing: str, n_elem: int, length: float, offset: float, turns: float, phase_deg: float
+    routing: str,
+    n_elem: int,
+    length: float,
+    offset: float,
+    turns: float,
+    phase_deg: float,
+    start: float = 0.0,
+    split: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Material-frame offsets of the two tendons at the element centres and at the anchor.
 
     Args:
-      routing: "helix" or "straight".
+      routing: "helix", "straight" or "finger".
       n_elem: number of elements n.
       length: arm length L, metres.
       offset: distance rho of the tendon from the centreline, metres.
       turns: helix turns N over the length (helix only).
       phase_deg: angle phi of tendon 1 at the base, degrees from d1 towards d2.
+      start: fraction of L where the routing begins (the tendons on the centreline above it):
+        an element is routed when the arc length of its centre is at least start * L.
+      split: fraction of L where the finger routing's tendon 1 ends and tendon 2 begins
+        (finger only, and required there: a caller must forward tendons.split).
 
     Returns:
       (element offsets (2 tendons, 3, n), anchor offsets at s = 0 (2, 3)); third component 0.
     """
-    s = (np.arange(n_elem) + 0.5) * length / n_elem
+    if not 0.0 <= start < 1.0:
+        raise ValueError(f"routing start must be in [0, 1), got {start}")
+    frac = (np.arange(n_elem) + 0.5) / n_elem
+    s = frac * length
     phi = np.deg2rad(phase_deg)
     if routing == "helix":
         rate = 2.0 * np.pi * turns / length
         angles = np.stack([phi + rate * s, phi + np.pi - rate * s])
+        routed = np.stack([frac >= start] * 2)
     elif routing == "straight":
         angles = np.stack([np.full_like(s, phi), np.full_like(s, phi + np.pi)])
+        routed = np.stack([frac >= start] * 2)
+    elif routing == "finger":
+        if split is None or not start < split < 1.0:
+            raise ValueError(
+                f"the finger routing needs start < split < 1 (tendons.start, tendons.split), "
+                f"got start {start}, split {split}"
+            )
+        angles = np.stack([np.full_like(s, phi), np.full_like(s, phi + 0.5 * np.pi)])
+        routed = np.stack([(frac >= start) & (frac < split), frac >= split])
     else:
         raise ValueError(f"unknown tendon routing {routing!r}")
-    anchors = np.array([phi, phi + np.pi])
+    # the spool exit: the routing's angle at s = 0, or the centreline for a tendon whose
+    # routing begins below the base
+    anchors = np.array([phi, phi + (0.5 * np.pi if routing == "finger" else np.pi)])
     elem = offset * np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=1)
+    elem = elem * routed[:, None, :]
     anchor = offset * np.stack([np.cos(anchors), np.sin(anchors), np.zeros(2)], axis=1)
-    return elem, anchor
+    return elem, anchor * routed[:, :1]
+
+
+def routing_of(tendon_config, n_elem: int, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """`routing_offsets` of a `jaxiil.arm.config.TendonConfig` (every routing key forwarded)."""
+    td = tendon_config
+    return routing_offsets(
+        td.routing,
+        n_elem,
+        length,
+        td.offset,
+        td.turns,
+        td.phase_deg,
+        start=td.start,
+        split=td.split,
+    )
 
 
 def tendon_points(state: RodState, offsets: jax.Array) -> jax.Array:
