@@ -1,0 +1,193 @@
+"""A privileged scripted grasp: an oracle that probes whether the blind-grasp task is solvable.
+
+It reads the object's true position from the env state, which no learner ever observes, so it
+is a solvability probe of a task design (does some plain strategy lift the object?), never a
+learner's input or a baseline to compare a blind policy with.
+
+The strategy is written for the `finger` tendon routing (jaxiil.arm.tendons): tendon 1 bends an
+elbow, which at a right angle holds the lower arm out horizontally (the finger, pointing along
+the elbow's direction e in the world), and tendon 2 curls the finger round towards the side f
+(e turned a quarter turn, towards the tendon's offset). An episode, in control steps k:
+
+    k < approach_steps     tendons released, the base moves to the grasp point: the object at
+                           reach * e + side * f from the base (beside the finger's root); near
+                           the object the base slides round it (the hanging arm never walks
+                           through it) and it slows down on arrival, so the arm stops swinging
+    next elbow_steps       tendon 1 at `elbow`: the finger rises to horizontal, passing beside
+                           the object, and settles
+    next curl_steps        tendon 2 ramps from released to `curl`, closing the finger round the
+                           object; tendon 1 ramps to `elbow_final` meanwhile (tendon 2's
+                           tension shortens the arm's backbone, which would slacken tendon 1
+                           and drop the elbow)
+    then                   both held, through the env's lift test (its base commands ignored)
+
+Everything is a pure function of (step index, state): jit- and vmap-able.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxiil.errors import InputError
+
+
+@struct.dataclass
+class FingerGrasp:
+    """The oracle's plan (lengths in metres, commands in [-1, 1], times in control steps).
+
+    reach, side: the object's centre from the base along e and f at the grasp.
+    elbow, elbow_final: tendon 1's command while the finger rises and after the curl; it
+      follows the curl's ramp `elbow_lag` (a fraction of it) late, once tendon 2 has taken up
+      its slack and begins to shorten the backbone.
+    curl_from, curl: tendon 2's command at the start and the end of its ramp.
+    approach_steps, elbow_steps, curl_steps: the phases' lengths.
+    keep_out: the base stays this far from the object's centre on its way (m).
+    slow_radius: within this distance of the grasp point the base slows down linearly.
+    elbow_dir, curl_dir: e and f in the world's x, y, (2,) each (from the routing's phase).
+    """
+
+    reach: float = 0.02
+    side: float = 0.048
+    elbow: float = -0.05
+    elbow_final: float = 0.13
+    curl_from: float = -0.8
+    curl: float = 0.65
+    elbow_lag: float = 0.5
+    keep_out: float = 0.075
+    slow_radius: float = 0.04
+    elbow_dir: tuple = (1.0, 0.0)
+    curl_dir: tuple = (0.0, -1.0)
+    approach_steps: int = struct.field(pytree_node=False, default=18)
+    elbow_steps: int = struct.field(pytree_node=False, default=6)
+    curl_steps: int = struct.field(pytree_node=False, default=6)
+
+
+def finger_directions(env) -> tuple[tuple[float, float], tuple[float, float]]:
+    """World (x, y) of the elbow's direction e and the curl's side f for an env's routing.
+
+    The hanging arm's material frame (d1, d2) at the base turned by the routing's phase: the
+    elbow bends towards cos(phi) d1 + sin(phi) d2, the curl towards the quarter turn after.
+    """
+    td = env.config.tendons
+    if td.routing != "finger":
+        raise InputError(
+            f"the scripted finger grasp needs tendons.routing finger, got {td.routing}"
+        )
+    q = np.asarray(routed_params(env).base_directors)  # rows d1, d2, d3 (world)
+    phi = np.deg2rad(td.phase_deg)
+    e = np.cos(phi) * q[0] + np.sin(phi) * q[1]
+    f = -np.sin(phi) * q[0] + np.cos(phi) * q[1]
+    return (float(e[0]), float(e[1])), (float(f[0]), float(f[1]))
+
+
+def finger_grasp(env, **plan) -> FingerGrasp:
+    """The plan for an env (directions from its routing), any field overridden by `plan`."""
+    e, f = finger_directions(env)
+    return FingerGrasp(elbow_dir=e, curl_dir=f, **plan)
+
+
+def grasp_point(plan: FingerGrasp, object_xy: jax.Array) -> jax.Array:
+    """Where the base stands at the grasp: the object minus (reach e + side f), (..., 2)."""
+    e, f = jnp.asarray(plan.elbow_dir), jnp.asarray(plan.curl_dir)
+    return object_xy - plan.reach * e - plan.side * f
+
+
+def base_command(
+    plan: FingerGrasp, target: jax.Array, goal: jax.Array, obstacle: jax.Array, step_size
+) -> jax.Array:
+    """The base's velocity command towards `goal` that keeps out of the object's disc, (2,).
+
+    Args:
+      target: the base's current target x, y (what earlier commands moved), (2,).
+      goal, obstacle: the grasp point and the object's centre, (2,) each.
+      step_size: metres the target moves in a control step at command 1.
+    """
+    to_goal = goal - target
+    dist_goal = jnp.sqrt(jnp.sum(to_goal**2) + 1e-12)
+    direction = to_goal / dist_goal
+    away = target - obstacle
+    dist_obj = jnp.sqrt(jnp.sum(away**2) + 1e-12)
+    normal = away / dist_obj
+    # inside the keep-out disc (and not yet at the grasp point, which is inside it): drop the
+    # part of the motion heading into the object and slide round it on the goal's side
+    inward = jnp.minimum(jnp.dot(direction, normal), 0.0)
+    tangent = direction - inward * normal
+    push_out = jnp.clip((plan.keep_out - dist_obj) / plan.keep_out, 0.0, 1.0)
+    slide = tangent + push_out * normal
+    slide = slide / jnp.sqrt(jnp.sum(slide**2) + 1e-12)
+    guard = (dist_obj < plan.keep_out) & (dist_goal > plan.slow_radius)
+    heading = jnp.where(guard, slide, direction)
+    # full speed far away, slower within slow_radius (the arm hanging below stops swinging),
+    # and never past the goal in one step
+    speed = jnp.minimum(dist_goal / step_size, jnp.clip(dist_goal / plan.slow_radius, 0.1, 1.0))
+    return jnp.clip(speed * heading, -1.0, 1.0)
+
+
+def act(plan: FingerGrasp, step_size, step_index: jax.Array, state) -> jax.Array:
+    """The oracle's action at control step `step_index` of an episode, (4,) in [-1, 1].
+
+    Args:
+      plan: a FingerGrasp (see `finger_grasp`).
+      step_size: metres the base target moves in a control step at command 1
+        (env.config.base.speed * env.config.task.control_dt).
+      step_index: () int, control steps done in the episode (state.step).
+      state: one env's EnvState (privileged: its object position is read).
+    """
+    k = jnp.asarray(step_index)
+    obj_xy = state.obj.position[:2]
+    goal = grasp_point(plan, obj_xy)
+    v = base_command(plan, state.base.target[:2], goal, obj_xy, step_size)
+    k_elbow = plan.approach_steps
+    k_curl = k_elbow + plan.elbow_steps
+    ramp = jnp.clip((k - k_curl + 1) / plan.curl_steps, 0.0, 1.0)
+    lagged = jnp.clip((ramp - plan.elbow_lag) / jnp.maximum(1.0 - plan.elbow_lag, 1e-3), 0.0, 1.0)
+    t1 = jnp.where(k < k_elbow, -1.0, plan.elbow + (plan.elbow_final - plan.elbow) * lagged)
+    t2 = jnp.where(k < k_curl, -1.0, plan.curl_from + (plan.curl - plan.curl_from) * ramp)
+    v = jnp.where(k < k_elbow, v, 0.0)
+    return jnp.stack([t1, t2, v[0], v[1]]).astype(jnp.float32)
+
+
+def policy(env, **plan):
+    """The oracle as a policy `(key, step_index, state) -> action` for one env (vmap it for a
+    batch); the key is unused (the oracle is deterministic)."""
+    p = finger_grasp(env, **plan)
+    step_size = env.config.base.speed * env.config.task.control_dt
+
+    def run(key, step_index, state):
+        del key
+        return act(p, step_size, step_index, state)
+
+    return run
+
+
+def routed_params(env):
+    """The env's EnvParams with the tendons routed as its config says, start and split included.
+
+    env.py builds the routing with `tendons.routing_offsets(routing, n, L, offset, turns,
+    phase)`, which does not forward tendons.start and tendons.split (the finger routing refuses
+    to be built without split). Until it calls `tendons.routing_of(cfg.tendons, n, L)`, this
+    builds the params on a straight routing (nothing else depends on it: the rest state hangs
+    with slack tendons) and reroutes them; afterwards it equals env.default_params.
+    """
+    import dataclasses
+
+    from jaxiil.arm import tendons
+    from jaxiil.arm.env import make_env
+
+    cfg = env.config
+    plain = dataclasses.replace(cfg, tendons=dataclasses.replace(cfg.tendons, routing="straight"))
+    params = make_env(plain).default_params
+    offsets, anchors = tendons.routing_of(cfg.tendons, cfg.arm.n_elem, cfg.arm.length)
+    dtype = params.tendon_offsets.dtype
+    offsets, anchors = jnp.asarray(offsets, dtype), jnp.asarray(anchors, dtype)
+    lengths = tendons.path_lengths(
+        params.rest_rod, offsets, anchors, params.base_start, params.base_directors
+    )
+    return params.replace(
+        tendon_offsets=offsets,
+        tendon_anchors=anchors,
+        tendon_rest_length=(lengths + cfg.tendons.slack).astype(params.tendon_rest_length.dtype),
+    )
