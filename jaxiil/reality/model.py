@@ -218,19 +218,29 @@ class RealityEnv:
         states: RealityState,
         actions: jax.Array,
         params: RealityParams,
+        params_axis: int | None = None,
         kernel: str = "auto",
     ):
-        """`step` for a batch of envs (leading axis on every argument, params per env too).
+        """`step` for a batch of envs (a leading axis on keys, states and actions).
 
         The actuation and sensing effects run per env under vmap; the nominal env's step runs
         as `BlindGraspEnv.step_batch` (the rod batch-minor; `kernel` as there), which is where
-        the time goes. Same results as `jax.vmap(step)` to float round-off.
+        the time goes. Same results as `jax.vmap(step, in_axes=(0, 0, 0, params_axis))` to
+        float round-off.
+
+        Args:
+          params: RealityParams shared by every env (params_axis None: what the trainer
+            passes) or with a leading env axis (params_axis 0: effects drawn per trial).
         """
-        executed, act = jax.vmap(self._actuate)(states, actions, params)
-        _, env_states, reward, terminated, truncated, info = self.base_env.step_batch(
-            keys, states.env, executed, params.env, params_axis=0, kernel=kernel
+        if params_axis not in (None, 0):
+            raise ValueError(f"params_axis must be None or 0, got {params_axis!r}")
+        executed, act = jax.vmap(self._actuate, in_axes=(0, 0, params_axis))(
+            states, actions, params
         )
-        return jax.vmap(self._sense)(
+        _, env_states, reward, terminated, truncated, info = self.base_env.step_batch(
+            keys, states.env, executed, params.env, params_axis=params_axis, kernel=kernel
+        )
+        return jax.vmap(self._sense, in_axes=(0, 0, 0, 0, 0, 0, 0, 0, params_axis))(
             states, executed, act, env_states, reward, terminated, truncated, info, params
         )
 
@@ -399,7 +409,7 @@ def rollout_batch(
     r0 = jax.vmap(lambda st: imu.orientations(st.env.rod, env.imu_elements))(state)
 
     def step(st, a):
-        obs, st, _, _, _, info = env.step_batch(keys, st, a, params, kernel)
+        obs, st, _, _, _, info = env.step_batch(keys, st, a, params, 0, kernel)
         return st, _step_record(obs, info)
 
     _, out = jax.lax.scan(jax.checkpoint(step), state, jnp.swapaxes(actions, 0, 1))

@@ -218,3 +218,30 @@ def test_stepping_trials_together_equals_one_trial_at_a_time():
             )
         # the trials differ from each other: each got its own effects and actions
         assert np.max(np.abs(np.asarray(together["obs"][0] - together["obs"][1]))) > 1e-3
+
+
+def test_the_trainer_steps_the_reality_model_with_shared_params():
+    """The trainer (`train.step_envs`) passes one RealityParams for the whole batch (an effect
+    run trains in the reality model, `jaxiil gap adapt`); that must equal vmap(step) with the
+    params broadcast. (It once raised: step_batch assumed params per env.)"""
+    from jaxiil.agents import train
+
+    with jax.enable_x64(True):
+        cfg = trials.trial_config(seconds=0.4)  # 2 control steps
+        renv = model.nominal_env(BlindGraspEnv(cfg))
+        params = renv.make_params(
+            ep.resolve(parse_effects("stiffness=0.5,actuator_latency=100", seed=1)),
+            resettle=False,
+        )
+        n = 3
+        keys = jnp.stack([jax.random.PRNGKey(i) for i in range(n)])
+        _, states = jax.vmap(renv.reset, in_axes=(0, None))(keys, params)
+        actions = jnp.asarray(np.linspace(-0.8, 0.9, 4 * n).reshape(n, 4))
+        stepper = train.step_envs(renv, "xla")
+        assert stepper.func == renv.step_batch  # the batched path, not vmap(step)
+        together = jax.jit(stepper)(keys, states, actions, params)
+        alone = jax.jit(jax.vmap(renv.step, in_axes=(0, 0, 0, None)))(keys, states, actions, params)
+        for a, b in zip(jax.tree.leaves(together), jax.tree.leaves(alone), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-9)
+        with pytest.raises(ValueError, match="params_axis"):
+            renv.step_batch(keys, states, actions, params, params_axis=1)
