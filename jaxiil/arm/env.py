@@ -588,6 +588,12 @@ class BlindGraspEnv:
                 imu.orientations(rod_end, self.imu_elements),
             )
 
+        # in a batch the carried physics (rod, base, servos, object, sums) stay batch-minor
+        # from the first chunk to the last: the privileged samples between chunks read only
+        # the rod's positions and the object's height (the transposes of the rest are dead
+        # code), so the full layout change happens once a control step, not at every chunk
+        major = _to_major if batch else (lambda tree: tree)
+
         def run_chunk(carry, _):
             dyn, acc, visited, hold = carry
             rod_start, base_s, spool, tension, sigma, obj = dyn
@@ -600,29 +606,30 @@ class BlindGraspEnv:
                 obj=obj,
                 acc=acc,
             )
-            if batch:  # the chunk runs batch-minor (see `_chunk`)
-                rod_start_in, c0 = _to_minor(rod_start), _to_minor(c0)
-            else:
-                rod_start_in = rod_start
             with jax.named_scope("rod"):
-                rod_end, c = run(chunk_params, chunk_rod, held, rod_start_in, c0)
-            if batch:
-                rod_end, c = _to_major(rod_end), _to_major(c)
+                rod_end, c = run(chunk_params, chunk_rod, held, rod_start, c0)
             dyn = (rod_end, c.base, c.spool, c.tension, c.tendon_sigma, c.obj)
             st, visited = each(self._sample, (pa, 0, 0, 0, 0))(
-                params, rod_params, with_dyn(dyn, hold_min_rise=hold), in_hold, visited
+                params, rod_params, with_dyn(major(dyn), hold_min_rise=hold), in_hold, visited
             )
-            raw = each(chips, (pa, 0, 0))(params, rod_start, st.rod) if cfg.sensors.raw else None
+            raw = (
+                each(chips, (pa, 0, 0))(params, major(rod_start), major(rod_end))
+                if cfg.sensors.raw
+                else None
+            )
             return (dyn, c.acc, visited, st.hold_min_rise), raw
 
         zeros = jnp.zeros(state.visited.shape[:-1] + (self.n_elem,))
         lead = state.visited.shape[:-1]
         acc0 = _Acc(v_sum=jnp.zeros(lead + (3,)), v_sq=jnp.zeros(lead), f_sum=zeros, f_max=zeros)
         dyn0 = (state.rod, state.base, state.spool, state.tension, state.tendon_sigma, state.obj)
+        if batch:  # the chunks run batch-minor (see `_chunk`)
+            dyn0, acc0 = _to_minor(dyn0), _to_minor(acc0)
         carry0 = (dyn0, acc0, state.visited, state.hold_min_rise)
         (dyn, acc, visited, hold), raw = jax.lax.scan(
             run_chunk, carry0, None, length=task.samples_per_step
         )
+        dyn, acc = major(dyn), major(acc)
         if batch and raw is not None:
             raw = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), raw)  # env axis first
         # (each chunk ends with a Newton step back to orthonormal directors, so the
@@ -960,9 +967,7 @@ def _default_params(cfg: ArmEnvConfig) -> EnvParams:
         arm.n_elem, arm.length, arm.radius, arm.density, 1.0, ratio, base=start
     )
     rest = _settle(rod_nominal, straight, task.dt, int(round(task.settle_time / task.dt)))
-    offsets, anchors = tendons.routing_offsets(
-        td.routing, arm.n_elem, arm.length, td.offset, td.turns, td.phase_deg
-    )
+    offsets, anchors = tendons.routing_of(td, arm.n_elem, arm.length)  # every routing key
     offsets, anchors = jnp.asarray(offsets, jnp.float32), jnp.asarray(anchors, jnp.float32)
     directors = straight.Q[:, :, 0]
     rest_len = (
