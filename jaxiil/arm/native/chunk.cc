@@ -179,9 +179,8 @@ class Chunk {
     rb_.a[CYL_VEL].resize(3 * k_);
     rb_.a[CYL_OMEGA].resize(3 * k_);
     rb_.a[CYL_MU].resize(k_);
-    centre_.resize(3 * n);
-    arm_.resize(3 * n);
-    seg_.resize(3 * n);
+    arm_.resize(6 * n);
+    seg_.resize(6 * n);
     lever_.resize(3 * k_);
     for (auto* g : {&g_r_, &g_kw_, &g_cw_, &g_gamma_}) g->resize(n + 1);
   }
@@ -282,87 +281,104 @@ class Chunk {
   }
 
   // tendons.drive: both tendons' tensions, and the sum of their loads on the elements.
-  // Two passes over the elements per tendon: the path (the segments' directions and the
-  // length, which sets the tension), then each element's load from the tension entering and
-  // leaving it, pull_{i+1} - pull_i, written (first tendon) or added (second) in place.
+  // Two passes over the elements, both tendons in each (the rod's directors and positions
+  // are read once for the two, and a block's arrays outgrow the L1 cache, so loads count):
+  // the paths (each segment's direction; the lengths, which set the tensions), then each
+  // element's load from the tension entering and leaving it, pull_{i+1} - pull_i.
   void tendon_loads(const Base& pose) {
     const int64_t n = n_;
-    auto& x = rb_.a[X];
-    auto& q = rb_.a[Q];
+    const V* x = rb_.a[X].data();
+    const V* q = rb_.a[Q].data();
     V* F = rb_.a[ELEMENT_FORCES].data();
     V* M = rb_.a[ELEMENT_TORQUES].data();
     const V* off = e_[T_OFFSETS].data();
     const auto& anc = e_[T_ANCHORS];
-    V* arm = arm_.data();
-    V* dir = seg_.data();  // the segments' unit vectors
+    V* arm = arm_.data();  // (2, 3, n): p_j - c_j per tendon
+    V* dir = seg_.data();  // (2, 3, n): the segments' unit vectors per tendon
     const T eps2 = T(1e-12);  // tendons._TURN_EPS2
     const T eps = std::sqrt(eps2);
-    for (int c = 0; c < 3; ++c)
-      for (int64_t i = 0; i < n; ++i)
-        centre_[c * n + i] = T(0.5) * (x[c * (n + 1) + i + 1] + x[c * (n + 1) + i]);
+    V3<V> prev[2];
+    V length[2];
     for (int k = 0; k < 2; ++k) {
       // the spool's exit: base + Q_base^T r_anchor
-      V3<V> prev;
       for (int c = 0; c < 3; ++c)
-        prev[c] = pose.pos[c] + (dirs_[0 * 3 + c] * anc[k * 3 + 0] + dirs_[1 * 3 + c] * anc[k * 3 + 1] +
-                                 dirs_[2 * 3 + c] * anc[k * 3 + 2]);
-      V length = splat<T>(0);
-      for (int64_t i = 0; i < n; ++i) {
-        V3<V> point;
-        V3<V> sq;
+        prev[k][c] = pose.pos[c] + (dirs_[0 * 3 + c] * anc[k * 3 + 0] + dirs_[1 * 3 + c] * anc[k * 3 + 1] +
+                                    dirs_[2 * 3 + c] * anc[k * 3 + 2]);
+      length[k] = splat<T>(0);
+    }
+    V3<V> x_lo = {x[0], x[n + 1], x[2 * (n + 1)]};
+    for (int64_t i = 0; i < n; ++i) {
+      V3<V> x_hi = {x[i + 1], x[(n + 1) + i + 1], x[2 * (n + 1) + i + 1]};
+      V3<V> centre;
+      for (int c = 0; c < 3; ++c) centre[c] = T(0.5) * (x_hi[c] + x_lo[c]);
+      x_lo = x_hi;
+      V qi[9];
+      for (int r = 0; r < 9; ++r) qi[r] = q[r * n + i];
+      for (int k = 0; k < 2; ++k) {
+        V3<V> point, sq;
         for (int c = 0; c < 3; ++c) {
           // p_j - c_j = Q_j^T r_j
-          V a = q[(0 * 3 + c) * n + i] * off[(k * 3 + 0) * n + i] +
-                q[(1 * 3 + c) * n + i] * off[(k * 3 + 1) * n + i] +
-                q[(2 * 3 + c) * n + i] * off[(k * 3 + 2) * n + i];
-          arm[c * n + i] = a;
-          point[c] = centre_[c * n + i] + a;
-          sq[c] = point[c] - prev[c];
+          V a = qi[0 * 3 + c] * off[(k * 3 + 0) * n + i] + qi[1 * 3 + c] * off[(k * 3 + 1) * n + i] +
+                qi[2 * 3 + c] * off[(k * 3 + 2) * n + i];
+          arm[(k * 3 + c) * n + i] = a;
+          point[c] = centre[c] + a;
+          sq[c] = point[c] - prev[k][c];
         }
         V l, inv_len;
         norm_and_inverse<T>(dot(sq, sq), l, inv_len);
-        for (int c = 0; c < 3; ++c) dir[c * n + i] = sq[c] * inv_len;
-        length = length + l;
-        prev = point;
+        for (int c = 0; c < 3; ++c) dir[(k * 3 + c) * n + i] = sq[c] * inv_len;
+        length[k] = length[k] + l;
+        prev[k] = point;
       }
-      V tension = e(T_STIFFNESS, 0) * vmax(length - e(T_REST_LENGTH, k) + e(S_SPOOL, k), splat<T>(0));
-      e(S_TENSION, k) = tension;
-      V capstan = e(T_FRICTION, k) * e(S_SIGMA, k);
-      const bool frictionless = !any_lane(capstan != T(0));
-      V3<V> u_prev{}, pull_prev{};
-      V theta = splat<T>(0);
-      for (int64_t i = 0; i <= n; ++i) {
-        V3<V> pull = {splat<T>(0), splat<T>(0), splat<T>(0)};  // past the tip: nothing leaves
+    }
+    V tension[2], capstan[2];
+    bool frictionless[2];
+    for (int k = 0; k < 2; ++k) {
+      tension[k] = e(T_STIFFNESS, 0) * vmax(length[k] - e(T_REST_LENGTH, k) + e(S_SPOOL, k), splat<T>(0));
+      e(S_TENSION, k) = tension[k];
+      capstan[k] = e(T_FRICTION, k) * e(S_SIGMA, k);
+      frictionless[k] = !any_lane(capstan[k] != T(0));
+    }
+    const V3<V> none = {splat<T>(0), splat<T>(0), splat<T>(0)};
+    V3<V> u_prev[2] = {none, none}, pull_prev[2] = {none, none};
+    V theta[2] = {splat<T>(0), splat<T>(0)};
+    for (int64_t i = 0; i <= n; ++i) {
+      V3<V> f_sum, tq_sum;
+      for (int k = 0; k < 2; ++k) {
+        V3<V> pull = none;  // past the tip: nothing leaves
         if (i < n) {
-          V3<V> u = {dir[i], dir[n + i], dir[2 * n + i]};
-          V t_seg = tension;
-          if (!frictionless) {
+          V3<V> u = {dir[(k * 3 + 0) * n + i], dir[(k * 3 + 1) * n + i], dir[(k * 3 + 2) * n + i]};
+          V t_seg = tension[k];
+          if (!frictionless[k]) {
             // tendons.turning_angles: the accumulated chord turning before segment i
             if (i > 0) {
-              V3<V> du = u - u_prev;
-              theta = theta + (vsqrt<T>(du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + eps2) - eps);
+              V3<V> du = u - u_prev[k];
+              theta[k] = theta[k] + (vsqrt<T>(du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + eps2) - eps);
             }
-            V arg = -capstan * theta;
+            V arg = -capstan[k] * theta[k];
             V decay;
             for (int l = 0; l < W; ++l) decay[l] = std::exp(arg[l]);
-            t_seg = tension * decay;
+            t_seg = tension[k] * decay;
           }
           pull = t_seg * u;
-          u_prev = u;
+          u_prev[k] = u;
         }
         if (i > 0) {
-          // element i-1: pulled by the segment leaving it, less the one entering it
+          // element i-1: pulled by the segment leaving it, less the one entering it; the
+          // loads sum as 0 + first tendon's + second's (the first sum is the load itself)
           const int64_t j = i - 1;
-          V3<V> f = pull - pull_prev;
-          V3<V> tq = cross(V3<V>{arm[j], arm[n + j], arm[2 * n + j]}, f);
-          for (int c = 0; c < 3; ++c) {
-            // the first tendon's load is 0 + f: f itself, as written
-            F[c * n + j] = k == 0 ? f[c] : F[c * n + j] + f[c];
-            M[c * n + j] = k == 0 ? tq[c] : M[c * n + j] + tq[c];
-          }
+          V3<V> f = pull - pull_prev[k];
+          V3<V> tq = cross(V3<V>{arm[(k * 3 + 0) * n + j], arm[(k * 3 + 1) * n + j], arm[(k * 3 + 2) * n + j]}, f);
+          f_sum = k == 0 ? f : f_sum + f;
+          tq_sum = k == 0 ? tq : tq_sum + tq;
         }
-        pull_prev = pull;
+        pull_prev[k] = pull;
       }
+      if (i > 0)
+        for (int c = 0; c < 3; ++c) {
+          F[c * n + i - 1] = f_sum[c];
+          M[c * n + i - 1] = tq_sum[c];
+        }
     }
   }
 
@@ -570,7 +586,7 @@ class Chunk {
   Block<T> rb_;
   std::vector<V> e_[N_EARGS];
   V dirs_[9];
-  std::vector<V> centre_, arm_, seg_, lever_;
+  std::vector<V> arm_, seg_, lever_;
   std::vector<V> g_r_, g_kw_, g_cw_, g_gamma_;  // ground_constants
 };
 
