@@ -373,19 +373,20 @@ class Rod {
     }
     for (int64_t j = 0; j + 1 < n; ++j)
       b_.vd[j] = T(0.5) * (len[j + 1] + len[j]) / e(REST_VORONOI, j);
-    // gravity (loads.gravity) and held loads (loads.external): a held element force goes
-    // half to each of its nodes, node i summing m g, its own force, then half of element
-    // i-1's and half of element i's (the order of a pass over the elements after the nodes)
+    // gravity (loads.gravity) and held loads (loads.external)
     for (int c = 0; c < 3; ++c)
       for (int64_t i = 0; i <= n; ++i) {
         V fi = e(NODE_MASS, i) * b_.a[GRAVITY][c];
         if (p_.has_node_forces) fi = fi + x_of(NODE_FORCES, c, i);
-        if (p_.has_element_forces) {
-          if (i > 0) fi = fi + T(0.5) * e3(ELEMENT_FORCES, c, n, i - 1);
-          if (i < n) fi = fi + T(0.5) * e3(ELEMENT_FORCES, c, n, i);
-        }
         f[c * (n + 1) + i] = fi;
       }
+    if (p_.has_element_forces)
+      for (int c = 0; c < 3; ++c)
+        for (int64_t i = 0; i < n; ++i) {
+          V half = T(0.5) * e3(ELEMENT_FORCES, c, n, i);
+          f[c * (n + 1) + i] = f[c * (n + 1) + i] + half;
+          f[c * (n + 1) + i + 1] = f[c * (n + 1) + i + 1] + half;
+        }
     for (int64_t k = 0; k < 3 * n; ++k) tau[k] = splat<T>(0);
     // elastic.stretch_shear and elastic.rigid_body_couples, per element
     for (int64_t i = 0; i < n; ++i) {
