@@ -5,7 +5,16 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-TRAIN_CONFIGS = ["quick", "iil", "rsac", "mlp_sac", "toy_memory"]
+TRAIN_CONFIGS = [
+    "quick",
+    "iil",
+    "rsac",
+    "mlp_sac",
+    "toy_memory",
+    "cpu_grasp_iil",
+    "cpu_grasp_rsac",
+    "cpu_grasp_mlp_sac",
+]
 
 
 @pytest.mark.parametrize("name", TRAIN_CONFIGS)

@@ -3,7 +3,8 @@
 # core at low priority, into $RUNS/$SET_<name>-seed<S> (default /work/runs). With the env's fused
 # kernel the three cpu_*.yaml runs of a seed take about 4 min together on one core of the shared
 # 2-core box; SET=cpu_long picks the cpu_long_*.yaml configs (20x the budget, ~25 min a run).
-# Usage: [SET=cpu_long] [CORE=0] experiments/scripts/train_cpu.sh [SEED ...]
+# SET=cpu_grasp: the same on the graspable design (arm_graspable.yaml). NAMES picks the configs.
+# Usage: [SET=cpu_long] [CORE=0] [NAMES="iil rsac"] experiments/scripts/train_cpu.sh [SEED ...]
 # Run it in the background: nohup experiments/scripts/train_cpu.sh 0 > train_cpu.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -13,7 +14,7 @@ CORE=${CORE:-1}
 SET=${SET:-cpu}
 mkdir -p "$RUNS"
 for seed in "${@:-0}"; do
-  for name in iil rsac mlp_sac; do
+  for name in ${NAMES:-iil rsac mlp_sac}; do
     out="$RUNS/${SET}_${name}-seed${seed}"
     resume=()
     [ -d "$out" ] && resume=(--resume)
