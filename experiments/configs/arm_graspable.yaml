@@ -16,10 +16,10 @@ base:
   workspace_y: [-0.2, 0.2]
 object:
   shape: cylinder
-  radius: 0.025
-  height: 0.29                # above the finger (it rises to z ~ 0.26 at the elbow's right angle)
-  mass: 0.1
-  friction: 0.8
+  radius: [0.02, 0.03]        # a tall, light bottle or tube (drawn per episode)
+  height: [0.28, 0.32]        # above the finger (it rises to z ~ 0.26 at the elbow's right angle)
+  mass: [0.02, 0.15]          # kg; the finger's pinch holds these (of 0.2-0.3 kg it lifted ~20 %)
+  friction: [0.6, 0.9]        # silicone on plastic or glass
   ground_friction: 0.5
   region_x: [-0.15, 0.15]
   region_y: [-0.15, 0.15]

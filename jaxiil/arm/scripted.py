@@ -22,6 +22,12 @@ the elbow's direction e in the world), and tendon 2 curls the finger round towar
     then                   both held, through the env's lift test (its base commands ignored)
 
 Everything is a pure function of (step index, state): jit- and vmap-able.
+
+Where it works (experiments/configs/arm_graspable.yaml, n_elem 10, dt 2e-4): the finger rises
+to z ~ 0.25 m, so the object must be taller than that (below 0.25 m nothing was lifted), and
+its pinch holds light objects (20-150 g: ~97 % lifted; 200-300 g: ~20 %). The plan's defaults
+were found by random search on that design (E = 2 MPa); on a softer arm the same commands bend
+the elbow past a right angle.
 """
 
 from __future__ import annotations

@@ -84,6 +84,14 @@ def test_the_oracle_refuses_a_routing_it_was_not_written_for():
         scripted.policy(env)
 
 
+def test_routed_params_rebuild_the_env_params_exactly_where_the_env_routes_itself():
+    # a routing env.py builds in full (start 0): the stopgap must change nothing
+    env = blind_grasp(arm={"n_elem": 10}, task={"dt": 2e-4, "settle_time": 0.1})
+    ours, theirs = scripted.routed_params(env), env.default_params
+    for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(theirs), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_grasp_point_puts_the_object_beside_the_finger_root():
     plan = scripted.FingerGrasp(reach=0.02, side=0.05, elbow_dir=(0.0, 1.0), curl_dir=(1.0, 0.0))
     goal = scripted.grasp_point(plan, jnp.array([0.1, -0.1]))
