@@ -82,7 +82,7 @@ def finger_directions(env) -> tuple[tuple[float, float], tuple[float, float]]:
         raise InputError(
             f"the scripted finger grasp needs tendons.routing finger, got {td.routing}"
         )
-    q = np.asarray(routed_params(env).base_directors)  # rows d1, d2, d3 (world)
+    q = np.asarray(env.default_params.base_directors)  # rows d1, d2, d3 (world)
     phi = np.deg2rad(td.phase_deg)
     e = np.cos(phi) * q[0] + np.sin(phi) * q[1]
     f = -np.sin(phi) * q[0] + np.cos(phi) * q[1]
@@ -167,33 +167,3 @@ def policy(env, **plan):
         return act(p, step_size, step_index, state)
 
     return run
-
-
-def routed_params(env):
-    """The env's EnvParams with the tendons routed as its config says, start and split included.
-
-    env.py builds the routing with `tendons.routing_offsets(routing, n, L, offset, turns,
-    phase)`, which does not forward tendons.start and tendons.split (the finger routing refuses
-    to be built without split). Until it calls `tendons.routing_of(cfg.tendons, n, L)`, this
-    builds the params on a straight routing (nothing else depends on it: the rest state hangs
-    with slack tendons) and reroutes them; afterwards it equals env.default_params.
-    """
-    import dataclasses
-
-    from jaxiil.arm import tendons
-    from jaxiil.arm.env import make_env
-
-    cfg = env.config
-    plain = dataclasses.replace(cfg, tendons=dataclasses.replace(cfg.tendons, routing="straight"))
-    params = make_env(plain).default_params
-    offsets, anchors = tendons.routing_of(cfg.tendons, cfg.arm.n_elem, cfg.arm.length)
-    dtype = params.tendon_offsets.dtype
-    offsets, anchors = jnp.asarray(offsets, dtype), jnp.asarray(anchors, dtype)
-    lengths = tendons.path_lengths(
-        params.rest_rod, offsets, anchors, params.base_start, params.base_directors
-    )
-    return params.replace(
-        tendon_offsets=offsets,
-        tendon_anchors=anchors,
-        tendon_rest_length=(lengths + cfg.tendons.slack).astype(params.tendon_rest_length.dtype),
-    )

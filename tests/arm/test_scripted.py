@@ -26,7 +26,7 @@ FAR = (-0.4, 0.0)  # 0.2 m behind the base's farthest reach, the finger pointing
 @pytest.fixture(scope="module")
 def episode():
     env = blind_grasp(config=str(CONFIG))
-    params = scripted.routed_params(env)
+    params = env.default_params
     act = jax.vmap(scripted.policy(env), in_axes=(None, 0, 0))
     b = B_REACH + B_FAR
     keys = jax.random.split(jax.random.PRNGKey(2026), b)
@@ -82,14 +82,6 @@ def test_the_oracle_refuses_a_routing_it_was_not_written_for():
     env = blind_grasp(arm={"n_elem": 10}, task={"dt": 2e-4})  # the default helix routing
     with pytest.raises(InputError, match="finger"):
         scripted.policy(env)
-
-
-def test_routed_params_rebuild_the_env_params_exactly_where_the_env_routes_itself():
-    # a routing env.py builds in full (start 0): the stopgap must change nothing
-    env = blind_grasp(arm={"n_elem": 10}, task={"dt": 2e-4, "settle_time": 0.1})
-    ours, theirs = scripted.routed_params(env), env.default_params
-    for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(theirs), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_grasp_point_puts_the_object_beside_the_finger_root():
