@@ -160,6 +160,12 @@ def policy(env, **plan):
     """The oracle as a policy `(key, step_index, state) -> action` for one env (vmap it for a
     batch); the key is unused (the oracle is deterministic)."""
     p = finger_grasp(env, **plan)
+    phases = p.approach_steps + p.elbow_steps + p.curl_steps
+    if phases > env.config.task.task_steps:
+        raise InputError(
+            f"the scripted finger grasp takes {phases} control steps before the lift, "
+            f"more than the task's {env.config.task.task_steps} (task.task_time)"
+        )
     step_size = env.config.base.speed * env.config.task.control_dt
 
     def run(key, step_index, state):

@@ -84,6 +84,12 @@ def test_the_oracle_refuses_a_routing_it_was_not_written_for():
         scripted.policy(env)
 
 
+def test_the_oracle_refuses_a_task_too_short_for_its_phases():
+    env = blind_grasp(config=str(CONFIG), task={"task_time": 4.0})  # 20 steps before the lift
+    with pytest.raises(InputError, match="task_time"):
+        scripted.policy(env)
+
+
 def test_grasp_point_puts_the_object_beside_the_finger_root():
     plan = scripted.FingerGrasp(reach=0.02, side=0.05, elbow_dir=(0.0, 1.0), curl_dir=(1.0, 0.0))
     goal = scripted.grasp_point(plan, jnp.array([0.1, -0.1]))
