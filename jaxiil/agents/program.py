@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from jaxiil import __version__
-from jaxiil.agents import checkpoint, metrics
+from jaxiil.agents import checkpoint, env_files, metrics
 from jaxiil.agents.config import TrainConfig, config_to_dict
 from jaxiil.agents.envs import make_env
 from jaxiil.agents.train import STAGES, Context, TrainState, compiled, init_state
@@ -124,7 +124,9 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
                 f"{run_dir} was trained with another config: {', '.join(changed)} changed "
                 f"after its {what} {noun} started (use another --out)"
             )
+        env_files.check(run_dir)
     checkpoint.write_json_atomic(path, current)
+    env_files.record(cfg.env.kwargs, run_dir)
 
 
 def _shard(state: TrainState, cfg: TrainConfig) -> TrainState:

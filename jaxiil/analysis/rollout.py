@@ -430,6 +430,7 @@ def load_stage(run_dir: str | Path, stage: str = "iil", name: str | None = None)
     Raises:
       InputError: not a run folder, or the stage has no checkpoint.
     """
+    from jaxiil.agents import env_files
     from jaxiil.agents.config import config_from_dict
 
     run_dir = Path(run_dir)
@@ -439,6 +440,7 @@ def load_stage(run_dir: str | Path, stage: str = "iil", name: str | None = None)
     if not path.is_file():
         raise InputError(f"--run {run_dir}: no config.json (not a jaxiil train run folder)")
     cfg = config_from_dict(json.loads(path.read_text()))
+    env_files.check(run_dir)  # the task it trained on, not an edited file of the same name
     if cfg.env.name not in ("blind_grasp", "soft_arm"):
         raise InputError(f"--run {run_dir}: env {cfg.env.name!r} is not the blind-grasp task")
     ckpts = run_dir / stage / "checkpoints"

@@ -24,7 +24,7 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
-from jaxiil.agents import checkpoint, program
+from jaxiil.agents import checkpoint, env_files, program
 from jaxiil.agents.config import TrainConfig, config_from_dict, config_to_dict, replace
 from jaxiil.agents.envs import make_env
 from jaxiil.agents.train import LearnerState, init_learner, make_context
@@ -39,9 +39,11 @@ def load_run_config(run_dir: str | Path) -> TrainConfig:
     if not path.is_file():
         raise InputError(f"{run_dir}: no config.json (not a `jaxiil train` run directory)")
     try:
-        return config_from_dict(json.loads(path.read_text()))
+        cfg = config_from_dict(json.loads(path.read_text()))
     except json.JSONDecodeError as err:
         raise InputError(f"{path}: not valid JSON ({err.msg})") from None
+    env_files.check(Path(run_dir))
+    return cfg
 
 
 def pick_stage(run_dir: str | Path, stage: str | None = None) -> str:

@@ -1,0 +1,46 @@
+"""A run remembers the env config files it names, and a later change to one is an error."""
+
+from __future__ import annotations
+
+import pytest
+
+from jaxiil.agents import env_files, program
+from jaxiil.agents.config import config_from_dict
+from jaxiil.errors import InputError
+
+
+def test_referenced_files_are_found_in_nested_options(tmp_path):
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    a.write_text("arm: {}\n")
+    b.write_text("arm: {}\n")
+    options = {"config": str(a), "base": {"name": "x", "config": str(b)}, "other": [1, {}]}
+    assert env_files.referenced_files(options) == [str(a), str(b)]
+    assert env_files.referenced_files({"config": str(tmp_path / "missing.yaml")}) == []
+
+
+def test_a_changed_env_file_is_caught_on_resume_and_on_reading_the_run(tmp_path):
+    arm = tmp_path / "arm.yaml"
+    arm.write_text("object: {mass: 0.1}\n")
+    cfg = config_from_dict({"env": {"name": "blind_grasp", "config": str(arm)}})
+    run = tmp_path / "run"
+    program._check_run_config(cfg, run)  # the first invocation records the file
+    copy = next((run / env_files.COPIES).iterdir())
+    assert copy.read_text() == arm.read_text()
+    env_files.check(run)  # unchanged: fine
+    program._check_run_config(cfg, run)  # a resume with the same file: fine
+    arm.write_text("object: {mass: 0.5}\n")
+    with pytest.raises(InputError, match=r"arm.yaml changed since the run was trained"):
+        env_files.check(run)
+    with pytest.raises(InputError, match=r"arm.yaml changed"):
+        program._check_run_config(cfg, run)
+    arm.unlink()
+    with pytest.raises(InputError, match=r"arm.yaml it was trained with is missing"):
+        env_files.check(run)
+
+
+def test_a_run_without_a_record_or_without_files_passes(tmp_path):
+    env_files.check(tmp_path)  # a run from before the record
+    cfg = config_from_dict({"env": {"name": "point_mass"}})
+    program._check_run_config(cfg, tmp_path / "run")
+    env_files.check(tmp_path / "run")
+    assert (tmp_path / "run" / env_files.RECORD).read_text().strip() in ("{}",)
