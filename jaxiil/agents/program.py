@@ -112,10 +112,15 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
     if path.exists():
         old, new = _flat_dict(json.loads(path.read_text())), _flat_dict(current)
         started = started_stages(run_dir)
+        # a key added by a later version (absent from an older run's config.json) at its
+        # default value is what that run was trained with: not a change
+        defaults = _flat_dict(json.loads(json.dumps(config_to_dict(TrainConfig()))))
         changed = sorted(
             k
             for k in set(old) | set(new)
-            if old.get(k) != new.get(k) and not resume_changes(k, started)
+            if old.get(k) != new.get(k)
+            and not (k not in old and k in defaults and new.get(k) == defaults[k])
+            and not resume_changes(k, started)
         )
         if changed:
             what = " and ".join(s for s in STAGES if s in started)

@@ -44,3 +44,22 @@ def test_a_run_without_a_record_or_without_files_passes(tmp_path):
     program._check_run_config(cfg, tmp_path / "run")
     env_files.check(tmp_path / "run")
     assert (tmp_path / "run" / env_files.RECORD).read_text().strip() in ("{}",)
+
+
+def test_a_run_from_before_a_new_config_key_still_resumes(tmp_path):
+    """config.json of an older version lacks loop.env_kernel: at its default that is no change;
+    at another value it is (the run was trained with the default)."""
+    import json
+
+    cfg = config_from_dict({"env": {"name": "point_mass"}})
+    run = tmp_path / "run"
+    program._check_run_config(cfg, run)
+    old = json.loads((run / "config.json").read_text())
+    del old["loop"]["env_kernel"]
+    (run / "config.json").write_text(json.dumps(old))
+    (run / "exploration" / "checkpoints" / "5").mkdir(parents=True)  # a started stage
+    program._check_run_config(cfg, run)  # default value: fine
+    (run / "config.json").write_text(json.dumps(old))
+    other = config_from_dict({"env": {"name": "point_mass"}, "loop": {"env_kernel": "xla"}})
+    with pytest.raises(InputError, match="loop.env_kernel"):
+        program._check_run_config(other, run)
