@@ -28,7 +28,7 @@ import numpy as np
 
 from jaxiil import __version__
 from jaxiil.agents import checkpoint, env_files, metrics
-from jaxiil.agents.config import TrainConfig, config_to_dict
+from jaxiil.agents.config import TrainConfig, config_from_dict, config_to_dict
 from jaxiil.agents.envs import make_env
 from jaxiil.agents.train import STAGES, Context, TrainState, compiled, init_state
 from jaxiil.errors import InputError
@@ -102,6 +102,25 @@ def _has_checkpoint(stage_dir: Path) -> bool:
 def started_stages(run_dir: Path) -> set[str]:
     """The stages of `run_dir` that hold a complete checkpoint."""
     return {stage for stage in STAGES if _has_checkpoint(run_dir / stage)}
+
+
+def read_run_config(run_dir: str | Path) -> TrainConfig:
+    """The validated config a run was trained with (its config.json), checked against the env
+    config files it recorded (`env_files`): the one reader of a finished or running run.
+
+    Raises:
+      InputError: no config.json, invalid JSON or config, or a recorded env file changed.
+    """
+    run_dir = Path(run_dir)
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise InputError(f"{run_dir}: no config.json (not a `jaxiil train` run directory)")
+    try:
+        cfg = config_from_dict(json.loads(path.read_text()))
+    except json.JSONDecodeError as err:
+        raise InputError(f"{path}: not valid JSON ({err.msg})") from None
+    env_files.check(run_dir)  # the task it trained on, not an edited file of the same name
+    return cfg
 
 
 def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:

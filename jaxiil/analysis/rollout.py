@@ -24,7 +24,6 @@ cell is dropped (counted in meta), and a blown-up simulation ends its episode th
 from __future__ import annotations
 
 import inspect
-import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -430,8 +429,7 @@ def load_stage(run_dir: str | Path, stage: str = "iil", name: str | None = None)
     Raises:
       InputError: not a run folder, or the stage has no checkpoint.
     """
-    from jaxiil.agents import env_files
-    from jaxiil.agents.config import config_from_dict
+    from jaxiil.agents.program import read_run_config
 
     run_dir = Path(run_dir)
     if stage not in STAGES:
@@ -439,8 +437,7 @@ def load_stage(run_dir: str | Path, stage: str = "iil", name: str | None = None)
     path = run_dir / "config.json"
     if not path.is_file():
         raise InputError(f"--run {run_dir}: no config.json (not a jaxiil train run folder)")
-    cfg = config_from_dict(json.loads(path.read_text()))
-    env_files.check(run_dir)  # the task it trained on, not an edited file of the same name
+    cfg = read_run_config(run_dir)
     if cfg.env.name not in ("blind_grasp", "soft_arm"):
         raise InputError(f"--run {run_dir}: env {cfg.env.name!r} is not the blind-grasp task")
     ckpts = run_dir / stage / "checkpoints"

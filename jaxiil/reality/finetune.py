@@ -24,8 +24,8 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
-from jaxiil.agents import checkpoint, env_files, program
-from jaxiil.agents.config import TrainConfig, config_from_dict, config_to_dict, replace
+from jaxiil.agents import checkpoint, program
+from jaxiil.agents.config import TrainConfig, config_to_dict, replace
 from jaxiil.agents.envs import make_env
 from jaxiil.agents.train import LearnerState, init_learner, make_context
 from jaxiil.errors import InputError
@@ -34,16 +34,8 @@ FINETUNE_STAGE_DIR = "finetune"
 
 
 def load_run_config(run_dir: str | Path) -> TrainConfig:
-    """The validated config a run was trained with (its `config.json`)."""
-    path = Path(run_dir) / "config.json"
-    if not path.is_file():
-        raise InputError(f"{run_dir}: no config.json (not a `jaxiil train` run directory)")
-    try:
-        cfg = config_from_dict(json.loads(path.read_text()))
-    except json.JSONDecodeError as err:
-        raise InputError(f"{path}: not valid JSON ({err.msg})") from None
-    env_files.check(Path(run_dir))
-    return cfg
+    """The validated config a run was trained with (`program.read_run_config`)."""
+    return program.read_run_config(run_dir)
 
 
 def pick_stage(run_dir: str | Path, stage: str | None = None) -> str:
