@@ -23,6 +23,7 @@ Activation = Literal["relu", "tanh", "elu", "gelu"]
 Schedule = Literal["linear", "cosine", "constant"]
 StartState = Literal["stored", "zero"]
 EnvKernel = Literal["auto", "xla", "native"]
+GuidePolicy = Literal["none", "finger_oracle"]
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,25 @@ class IILConfig:
 
 
 @dataclass(frozen=True)
+class GuideConfig:
+    """A privileged teacher of the grasp phase, in the iil stage's collection only.
+
+    Beyond the paper (docs/training.md, "The grasp guide"): in the first `envs` share of the
+    training envs, once an episode has touched the object, `policy` acts instead of the IIP
+    (`finger_oracle`: jaxiil.arm.scripted's grasp, which reads the object's true position,
+    timed from the contact, its elbow rising `approach_steps` control steps after it). Its
+    transitions go to the replay like any other (SAC is off-policy), and an imitation term of
+    weight `imitation_weight` pulls the IIP's deterministic action towards the guide's on them.
+    Evaluation never runs the guide, and the training metrics leave the guided envs out.
+    """
+
+    policy: GuidePolicy = "none"
+    envs: float = 0.25
+    imitation_weight: float = 1.0
+    approach_steps: int = 12
+
+
+@dataclass(frozen=True)
 class LoopConfig:
     """The compiled loop: envs, steps and updates per iteration, evaluation and checkpoints."""
 
@@ -121,6 +141,7 @@ class TrainConfig:
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     iil: IILConfig = field(default_factory=IILConfig)
+    guide: GuideConfig = field(default_factory=GuideConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
 
     @property
@@ -138,6 +159,11 @@ class TrainConfig:
         """
         i = self.iil
         return i.init_from_reference or (i.exploration_weight > 0 and i.start > 0)
+
+    @property
+    def uses_guide(self) -> bool:
+        """Whether the iil stage's collection has a grasp guide (`guide` section)."""
+        return self.guide.policy != "none" and self.guide.envs > 0
 
     @property
     def stages(self) -> tuple[str, ...]:
@@ -163,6 +189,9 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "iil.decay_updates": _POSITIVE_INT,
     "iil.exploration_weight": ("must be >= 0", lambda v: v >= 0),
     "iil.grasp_weight": ("must be >= 0", lambda v: v >= 0),
+    "guide.envs": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
+    "guide.imitation_weight": ("must be >= 0", lambda v: v >= 0),
+    "guide.approach_steps": _POSITIVE_INT,
     "replay.capacity": _POSITIVE_INT,
     "replay.burn_in": _NONNEG_INT,
     "loop.num_envs": _POSITIVE_INT,

@@ -11,6 +11,10 @@ pass) and pure loss closures, each `(params, ..., batch, key) -> (loss, metrics)
   pi_bar_exp(h_exp)|^2 / N_a` (Eq. 2) and `<m l> = sum(m l) / max(sum m, 1)`.
 - `alpha_loss`: temperature regression towards the target entropy `-scale * act_dim`.
 
+With a grasp guide (`guide` section, jaxiil.agents.guide; beyond the paper) the actor loss
+gains `lambda_imit <m_guided l_imit>`, `l_imit = |pi_bar(h) - a_guide|^2 / N_a` on the
+transitions whose action the guide chose.
+
 The exploration stage is plain SAC (the actor loss is `l_grasp` alone, weight 1, on the
 exploration reward); the frozen reference runs only in an iil stage whose config uses it
 (`TrainConfig.uses_reference`: not in the SAC ablations, where no transition goes to Eq. 2).
@@ -56,6 +60,7 @@ class Batch:
         phase: (T, B) int32 interaction phase.
         valid: (T, B) 1 for real (non-padding) transitions.
         start: RecurrentState entering the window, leaves (B, ...).
+        guided: (T, B) 1 where a grasp guide chose the action (None: the run has none).
     """
 
     xs: jax.Array
@@ -67,6 +72,7 @@ class Batch:
     phase: jax.Array
     valid: jax.Array
     start: RecurrentState
+    guided: jax.Array | None = None
 
 
 def make_batch(
@@ -91,6 +97,7 @@ def make_batch(
         phase=tm.phase[burn:],
         valid=tm.valid[burn:],
         start=start,
+        guided=None if tm.guided is None else tm.guided[burn:],
     )
 
 
@@ -161,6 +168,7 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
     w_exp, w_grasp = (
         (cfg.iil.exploration_weight, cfg.iil.grasp_weight) if stage == "iil" else (0.0, 1.0)
     )
+    w_imit = cfg.guide.imitation_weight if (stage == "iil" and cfg.uses_guide) else 0.0
 
     def prepare(actor_params, critic_params, target_params, reference_params, batch: Batch):
         # one scan runs every network that needs no gradient (the burn-in of the trained ones
@@ -255,6 +263,13 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             exp = masked_mean(l_exp, m_exp)
             loss = loss + w_exp * exp
             metrics["actor_exploration_loss"] = exp
+        if w_imit > 0 and batch.guided is not None:
+            # imitation of the grasp guide where it acted (the stored action is its choice)
+            l_imit = jnp.mean(jnp.square(distributions.mode(mean) - batch.actions), axis=-1)
+            imit = masked_mean(l_imit, batch.valid * batch.guided)
+            loss = loss + w_imit * imit
+            metrics["actor_imitation_loss"] = imit
+            metrics["guided_share"] = masked_mean(batch.guided, batch.valid)
         metrics["actor_loss"] = loss
         return loss, (metrics, jax.lax.stop_gradient(logp))
 

@@ -37,6 +37,10 @@ UPDATE_COLUMNS = (
     "alpha_loss",
     "exploration_share",
     "exploration_assigned",
+    "actor_imitation_loss",  # grasp guide runs only (jaxiil.agents.guide)
+    "guided_share",
+    "guide_episodes",  # episodes of the envs the guide teaches, and their success rate
+    "guide_success",
 )
 EVAL_COLUMNS = tuple(f"eval_{k}" for k in EPISODE_COLUMNS)
 COLUMNS = BASE_COLUMNS + EPISODE_COLUMNS + UPDATE_COLUMNS + EVAL_COLUMNS

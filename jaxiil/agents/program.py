@@ -50,15 +50,15 @@ def resume_changes(key: str, started: set[str]) -> bool:
 
     - the display, the evaluation and checkpoint cadences and `loop.iil_iters`: always (no
       trained number depends on them; the CSV's eval rows follow the cadence in force);
-    - `loop.exploration_iters` and the `iil` section: until the iil stage starts (the
-      exploration stage never reads the iil section; its length fixes the reference);
+    - `loop.exploration_iters` and the `iil` and `guide` sections: until the iil stage starts
+      (the exploration stage never reads them; its length fixes the reference);
     - everything else (env, networks, replay, SAC, the other loop sizes, the seed): until a
       stage starts, since both stages read them and config.json must describe what was
       trained.
     """
     if key in _ALWAYS_RESUMABLE:
         return True
-    if key == "loop.exploration_iters" or key.startswith("iil."):
+    if key == "loop.exploration_iters" or key.startswith(("iil.", "guide.")):
         return "iil" not in started
     return not started
 

@@ -33,6 +33,8 @@ class Transition:
         reset: () bool, true where `obs` is the first observation of an episode.
         phase: () int32, 0 before the first contact, 1 from it on (privileged).
         valid: () float, 0 for the padding that fills the burn-in before an env's first data.
+        guided: () float, 1 where a grasp guide (jaxiil.agents.guide) chose the action; None
+            (no leaf: the buffer of a run without a guide keeps its old layout) without one.
     """
 
     obs: jax.Array
@@ -45,10 +47,14 @@ class Transition:
     reset: jax.Array
     phase: jax.Array
     valid: jax.Array
+    guided: jax.Array | None = None
 
 
-def empty_transitions(shape: tuple[int, ...], obs_dim: int, act_dim: int) -> Transition:
-    """Padding transitions of a given leading shape: invalid, each an episode start."""
+def empty_transitions(
+    shape: tuple[int, ...], obs_dim: int, act_dim: int, guided: bool = False
+) -> Transition:
+    """Padding transitions of a given leading shape: invalid, each an episode start (with a
+    `guided` leaf where the run has a grasp guide)."""
     f = lambda *s: jnp.zeros(shape + s, jnp.float32)  # noqa: E731
     return Transition(
         obs=f(obs_dim),
@@ -61,6 +67,7 @@ def empty_transitions(shape: tuple[int, ...], obs_dim: int, act_dim: int) -> Tra
         reset=jnp.ones(shape, bool),
         phase=jnp.zeros(shape, jnp.int32),
         valid=f(),
+        guided=f() if guided else None,
     )
 
 

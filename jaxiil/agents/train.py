@@ -27,7 +27,8 @@ import optax
 from flax import struct
 
 from jaxiil.agents import distributions, iil, replay
-from jaxiil.agents.config import IILConfig, LoopConfig, TrainConfig, config_to_dict
+from jaxiil.agents.config import GuideConfig, IILConfig, LoopConfig, TrainConfig, config_to_dict
+from jaxiil.agents.guide import Guide, make_guide
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
 from jaxiil.agents.networks import Networks, RecurrentState, reset_carry
 from jaxiil.agents.replay import SequenceBuffer, Transition
@@ -69,11 +70,14 @@ class EpisodeStats:
     length: jax.Array
     blowups: jax.Array  # env steps (not episodes) whose simulation blew up and was reset
     nan_actions: jax.Array  # non-finite action entries the envs replaced by zero
+    # the episodes of the envs a grasp guide teaches (left out of the sums above)
+    guide_episodes: jax.Array
+    guide_success: jax.Array
 
     @staticmethod
     def zero() -> EpisodeStats:
         z = jnp.zeros((), jnp.float32)
-        return EpisodeStats(z, z, z, z, z, z, z, z)
+        return EpisodeStats(z, z, z, z, z, z, z, z, z, z)
 
     def __add__(self, other: EpisodeStats) -> EpisodeStats:
         return jax.tree.map(jnp.add, self, other)
@@ -141,6 +145,7 @@ class Context:
     actor_tx: optax.GradientTransformation
     critic_tx: optax.GradientTransformation
     alpha_tx: optax.GradientTransformation
+    guide: Guide | None = None
 
     @property
     def uses_reference(self) -> bool:
@@ -168,6 +173,8 @@ def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
         actor_tx=tx(cfg.sac.actor_lr),
         critic_tx=tx(cfg.sac.critic_lr),
         alpha_tx=optax.adam(cfg.sac.alpha_lr),
+        # the grasp guide teaches the iil stage only (the reference's stage learns no grasp)
+        guide=make_guide(cfg.guide, env, cfg.loop.num_envs) if stage == "iil" else None,
     )
 
 
@@ -327,12 +334,17 @@ def _rollout(
             ctx, learner, reference_params, col.carry, col.obs, col.reset, k_act, mode,
             random_actions,
         )  # fmt: skip
+        f = lambda b: b.astype(jnp.float32)  # noqa: E731
+        guided, own = None, jnp.ones((n,), jnp.float32)
+        if ctx.guide is not None and mode != "deterministic":
+            action, guided, taught = ctx.guide.apply(col.env_state, action)
+            new_carry = new_carry.replace(prev_action=action)
+            guided, own = f(guided), 1.0 - f(taught)
         env_keys = jax.random.split(k_env, n)
         obs, env_state, _, terminated, truncated, info = step_envs(env, ctx.cfg.loop.env_kernel)(
             env_keys, col.env_state, action, params
         )
         done = terminated | truncated
-        f = lambda b: b.astype(jnp.float32)  # noqa: E731
         transition = Transition(
             obs=col.obs,
             next_obs=info["terminal_obs"],
@@ -344,10 +356,12 @@ def _rollout(
             reset=col.reset,
             phase=info["phase"].astype(jnp.int32),
             valid=jnp.ones((n,), jnp.float32),
+            guided=guided,
         )
         ret = col.episode_return + _stage_reward(ctx, info)
         length = col.episode_length + 1
-        d = f(done)
+        # the episodes of the envs a guide teaches are not the policy's: left out of the stats
+        d = f(done) * own
         step_stats = EpisodeStats(
             episodes=d.sum(),
             return_sum=(d * ret).sum(),
@@ -357,6 +371,8 @@ def _rollout(
             length=(d * length).sum(),
             blowups=f(info["blowup"]).sum(),
             nan_actions=info["nan_action"].astype(jnp.float32).sum(),
+            guide_episodes=(f(done) * (1.0 - own)).sum(),
+            guide_success=(f(done) * (1.0 - own) * f(info["success"])).sum(),
         )
         # selects, not adds of zero: each part's sum is the one its own collection makes
         pick = lambda c, a, b: jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)  # noqa: E731
@@ -485,10 +501,19 @@ def sgd_step(ctx: Context, learner: LearnerState, reference_params: Any, batch, 
     return learner, metrics
 
 
-def _episode_metrics(stats: EpisodeStats) -> Metrics:
+def _episode_metrics(stats: EpisodeStats, guide: bool = False) -> Metrics:
+    """Per-episode means of the policy's episodes (NaN where none ended); with `guide`, also
+    the number and success rate of the episodes of the envs the guide teaches."""
     n = jnp.maximum(stats.episodes, 1.0)
     nan_if_none = lambda x: jnp.where(stats.episodes > 0, x / n, jnp.nan)  # noqa: E731
-    return {
+    extra = {}
+    if guide:
+        g = stats.guide_episodes
+        extra = {
+            "guide_episodes": g,
+            "guide_success": jnp.where(g > 0, stats.guide_success / jnp.maximum(g, 1.0), jnp.nan),
+        }
+    return extra | {
         "episodes": stats.episodes,
         "return": nan_if_none(stats.return_sum),
         "success": nan_if_none(stats.success),
@@ -529,7 +554,7 @@ def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
     state, stats = collect_sequences(ctx, state, k_collect, "sample")
     learner, metrics = update_many(ctx, state, k_update)
     state = state.replace(learner=learner, key=key, iteration=state.iteration + 1)
-    return state, {**metrics, **_episode_metrics(stats)}
+    return state, {**metrics, **_episode_metrics(stats, ctx.guide is not None)}
 
 
 def warmup_step(
@@ -540,7 +565,7 @@ def warmup_step(
     key, k_collect = jax.random.split(state.key)
     state, stats = collect_sequences(ctx, state, k_collect, mode)
     state = state.replace(key=key, iteration=state.iteration + 1)
-    return state, _episode_metrics(stats)
+    return state, _episode_metrics(stats, ctx.guide is not None)
 
 
 def iterate(
@@ -575,7 +600,7 @@ def iterate(
 
     learner, metrics = jax.lax.cond(learn, partial(update_many, ctx), no_update, state, k_update)
     state = state.replace(learner=learner, key=key, iteration=state.iteration + 1)
-    return state, {**metrics, **_episode_metrics(stats)}
+    return state, {**metrics, **_episode_metrics(stats, ctx.guide is not None)}
 
 
 def _reset_envs(ctx: Context, key: jax.Array, n: int):
@@ -592,7 +617,9 @@ def init_collector(ctx: Context, key: jax.Array, n: int) -> CollectorState:
         obs=obs,
         reset=jnp.ones((n,), bool),
         carry=zero,
-        tail=replay.empty_transitions((n, ctx.cfg.replay.burn_in), nets.obs_dim, nets.act_dim),
+        tail=replay.empty_transitions(
+            (n, ctx.cfg.replay.burn_in), nets.obs_dim, nets.act_dim, ctx.guide is not None
+        ),
         tail_state=zero,
         episode_return=jnp.zeros((n,)),
         episode_length=jnp.zeros((n,)),
@@ -637,7 +664,9 @@ def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> Tr
         reference_params = learner.actor_params
     n = ctx.cfg.loop.num_envs
     collector = init_collector(ctx, k_env, n)
-    example = replay.empty_transitions((ctx.cfg.seq_len,), ctx.nets.obs_dim, ctx.nets.act_dim)
+    example = replay.empty_transitions(
+        (ctx.cfg.seq_len,), ctx.nets.obs_dim, ctx.nets.act_dim, ctx.guide is not None
+    )
     buffer = replay.init(example, ctx.nets.zero_state(), ctx.cfg.replay.capacity)
     return TrainState(
         learner=learner,
@@ -772,8 +801,8 @@ def compiled(cfg: TrainConfig, env: Any, stage: str) -> tuple[Context, dict[str,
     Runs that differ only in seed, length, evaluation or checkpoint cadence reuse the compiled
     functions (a resumed stage, a second seed, the test suite), which saves the compile time.
     """
-    if stage == "exploration":  # the exploration stage reads nothing of the iil section
-        cfg_key = dataclasses.replace(cfg, iil=IILConfig())
+    if stage == "exploration":  # the exploration stage reads nothing of the iil or guide sections
+        cfg_key = dataclasses.replace(cfg, iil=IILConfig(), guide=GuideConfig())
     else:
         cfg_key = cfg
     key = _cache_key(cfg_key, env, stage, USE_STEP_BATCH)

@@ -173,3 +173,44 @@ def policy(env, **plan):
         return act(p, step_size, step_index, state)
 
     return run
+
+
+def after_contact(plan: FingerGrasp, step_size, control_dt, task_steps: int, state):
+    """The oracle's grasp timed from an episode's first contact, for one env (a teacher).
+
+    Before the contact it has nothing to say (`active` false: whoever searches keeps acting).
+    From it on, the plan runs with its approach starting at the contact, so the elbow rises
+    `plan.approach_steps` control steps later, or earlier where the lift test would otherwise
+    begin before the curl is done (a late contact: a shorter approach, or none).
+
+    Args:
+      plan, step_size: as in `act` (plan.approach_steps: steps from the contact to the elbow).
+      control_dt: s per control step; task_steps: control steps before the lift.
+      state: one env's EnvState (privileged: its object position and contact time are read).
+
+    Returns:
+      action (4,) in [-1, 1] and active () bool (the episode has touched the object).
+    """
+    # encounter_time is the end of the contact's control step: the steps done by then
+    touched_at = jnp.round(state.encounter_time / control_dt).astype(jnp.int32)
+    latest = task_steps - plan.elbow_steps - plan.curl_steps
+    elbow_at = jnp.minimum(touched_at + plan.approach_steps, latest)
+    since = state.step - (elbow_at - plan.approach_steps)
+    return act(plan, step_size, since, state), state.encounter
+
+
+def contact_teacher(env, approach_steps: int = 12):
+    """`after_contact` for an env as `(state) -> (action, active)` for one env (vmap it)."""
+    p = finger_grasp(env, approach_steps=approach_steps)
+    cfg = env.config
+    if p.elbow_steps + p.curl_steps > cfg.task.task_steps:
+        raise InputError(
+            f"the scripted finger grasp needs {p.elbow_steps + p.curl_steps} control steps "
+            f"before the lift, more than the task's {cfg.task.task_steps} (task.task_time)"
+        )
+    step_size = cfg.base.speed * cfg.task.control_dt
+
+    def teach(state):
+        return after_contact(p, step_size, cfg.task.control_dt, cfg.task.task_steps, state)
+
+    return teach

@@ -69,7 +69,10 @@ def measure(
     # architecture in the same env object share one compiled function (the actor is an argument)
     sig = (id(env), cfg.network, stage, n_envs, steps)
     if sig not in _COMPILED:
-        cfg = replace(cfg, loop={"eval_envs": n_envs, "eval_steps": steps})
+        # evaluation never runs a grasp guide (nor builds one for an env it was not made for)
+        cfg = replace(
+            cfg, loop={"eval_envs": n_envs, "eval_steps": steps}, guide={"policy": "none"}
+        )
         _COMPILED[sig] = (env, jax.jit(partial(evaluate, make_context(cfg, env, stage))))
     t = time.perf_counter()
     out = jax.device_get(_COMPILED[sig][1](actor_params, key))

@@ -117,7 +117,9 @@ def restore_learner(
 def finetune_config(cfg: TrainConfig, env: dict[str, Any], loop: dict[str, Any]) -> TrainConfig:
     """The run's config with another env section and loop keys overridden (validated).
 
-    The network, SAC and IIL sections are the run's: the architecture is unchanged.
+    The network, SAC and IIL sections are the run's: the architecture is unchanged. A grasp
+    guide (`guide` section) is dropped: it reads the simulator's privileged state, which the
+    real arm (and the reality model standing in for it) does not offer.
     """
     allowed = {
         "num_envs", "steps_per_iter", "updates_per_iter", "warmup_iters", "eval_every",
@@ -131,7 +133,7 @@ def finetune_config(cfg: TrainConfig, env: dict[str, Any], loop: dict[str, Any])
     # the stage that continues is named by the checkpoint; both iteration counts are set so
     # whichever it is runs `iters` iterations
     loop.update(exploration_iters=iters, iil_iters=iters)
-    return replace(cfg, env=env, loop=loop)
+    return replace(cfg, env=env, loop=loop, guide={"policy": "none"})
 
 
 def finetune(

@@ -51,6 +51,9 @@ def test_resume_may_change_the_iil_section_until_the_iil_stage_starts(tmp_path):
     assert program.resume_changes("loop.iil_iters", {"exploration", "iil"})
     assert program.resume_changes("sac.gamma", set())
     assert not program.resume_changes("seed", {"exploration"})
+    # the grasp guide teaches the iil stage only: like the iil section
+    assert program.resume_changes("guide.envs", {"exploration"})
+    assert not program.resume_changes("guide.envs", {"exploration", "iil"})
 
 
 class _Spy:

@@ -1,0 +1,179 @@
+"""The grasp guide (jaxiil.agents.guide): who acts, what is stored, what is counted, and the
+imitation term of the actor loss."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from jaxiil.agents import distributions, replay
+from jaxiil.agents.envs import make_env
+from jaxiil.agents.guide import Guide, make_guide
+from jaxiil.agents.losses import make_batch, make_losses, unroll_window
+from jaxiil.agents.networks import Networks
+from jaxiil.agents.train import collect_sequences, compiled, init_state
+from jaxiil.errors import InputError
+
+from .conftest import make_cfg
+
+
+@pytest.mark.parametrize(
+    "section, message",
+    [
+        ({"policy": "teleop"}, "guide.policy"),
+        ({"envs": 1.5}, "guide.envs"),
+        ({"imitation_weight": -1.0}, "guide.imitation_weight"),
+        ({"approach_steps": 0}, "guide.approach_steps"),
+        ({"share": 0.5}, "unknown key guide.share"),
+    ],
+)
+def test_a_bad_guide_section_is_named(section, message):
+    with pytest.raises(InputError, match=message):
+        make_cfg(guide=section)
+
+
+def test_no_guide_unless_asked_and_none_for_the_memory_task():
+    cfg = make_cfg()
+    assert not cfg.uses_guide and make_guide(cfg.guide, None, 16) is None
+    assert (
+        make_guide(make_cfg(guide={"policy": "finger_oracle", "envs": 0.0}).guide, None, 16) is None
+    )
+    env = make_env("memory", {"length": 4})
+    with pytest.raises(InputError, match="blind_grasp"):
+        make_guide(make_cfg(guide={"policy": "finger_oracle"}).guide, env, 16)
+
+
+def test_the_guide_acts_only_in_its_envs_and_only_where_its_teacher_is_active():
+    teacher_action = jnp.array([0.5, -0.5])
+    # a teacher active in the envs whose state says so (here: odd envs)
+    guide = Guide(envs=3, teach=lambda s: (teacher_action, s % 2 == 1))
+    policy = jnp.zeros((6, 2))
+    actions, guided, taught = guide.apply(jnp.arange(6), policy)
+    np.testing.assert_array_equal(np.asarray(taught), [1, 1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(np.asarray(guided), [0, 1, 0, 0, 0, 0])
+    np.testing.assert_array_equal(np.asarray(actions[1]), [0.5, -0.5])
+    np.testing.assert_array_equal(np.asarray(actions)[[0, 2, 3, 4, 5]], np.zeros((5, 2)))
+
+
+def test_guided_collection_stores_the_teachers_actions_and_counts_only_the_policys_episodes():
+    """On the memory task with a teacher that always acts: the first envs store its action and
+    the guided flag, the others their own sampled actions; their episodes are not counted."""
+    cfg = make_cfg(iil={"start": 0.0, "floor": 0.0})  # the SAC ablation's iil stage: no reference
+    env = make_env(cfg.env.name, cfg.env.kwargs)
+    base, _ = compiled(cfg, env, "iil")
+    n, taught = cfg.loop.num_envs, 4
+    action = jnp.full((base.nets.act_dim,), 0.25)
+    ctx = dataclasses.replace(base, guide=Guide(taught, lambda s: (action, jnp.asarray(True))))
+    plain = init_state(base, jax.random.key(0), reference_params=None)
+    state = init_state(ctx, jax.random.key(0), reference_params=None)
+    assert plain.buffer.data.guided is None and state.buffer.data.guided is not None
+    collect = jax.jit(collect_sequences, static_argnums=(0, 3))
+    state, stats = collect(ctx, state, jax.random.key(1), "sample")
+    _, plain_stats = collect(base, plain, jax.random.key(1), "sample")
+    data = jax.tree.map(lambda x: x[:n, cfg.replay.burn_in :], state.buffer.data)
+    guided = np.asarray(data.guided)
+    assert np.all(guided[:taught] == 1.0) and np.all(guided[taught:] == 0.0)
+    np.testing.assert_allclose(np.asarray(data.action[:taught]), 0.25)
+    assert not np.any(np.isclose(np.asarray(data.action[taught:]), 0.25))
+    # the memory task's episodes are shorter than an iteration: every env finished some
+    episodes_per_env = float(plain_stats.episodes) / n
+    assert episodes_per_env >= 1
+    np.testing.assert_allclose(float(stats.episodes), episodes_per_env * (n - taught))
+    np.testing.assert_allclose(float(stats.guide_episodes), episodes_per_env * taught)
+
+
+def _guided_batch(nets, cfg, key, target, b=16):
+    """Random windows from episode starts; the guide acted on the second half of each window
+    (its actions: `target`'s deterministic actions along the same observations), the policy on
+    the first half (random actions there)."""
+    length = cfg.seq_len
+    ks = jax.random.split(key, 3)
+    seq = replay.empty_transitions((b, length), nets.obs_dim, nets.act_dim, guided=True)
+    seq = seq.replace(
+        obs=jax.random.normal(ks[0], (b, length, nets.obs_dim)),
+        next_obs=jax.random.normal(ks[1], (b, length, nets.obs_dim)),
+        reset=jnp.zeros((b, length), bool).at[:, 0].set(True),
+        valid=jnp.ones((b, length)),
+        phase=jnp.ones((b, length), jnp.int32),
+    )
+    batch = make_batch(nets, cfg, "iil", seq, nets.zero_state((b,)))
+    _, (mean, _) = unroll_window(nets.actor_step, target, batch.start.actor, batch, 0)
+    t = batch.actions.shape[0]
+    guided = (jnp.arange(t) >= t // 2).astype(jnp.float32)[:, None] * jnp.ones((t, b))
+    noise = jax.random.uniform(ks[2], batch.actions.shape, minval=-1, maxval=1)
+    actions = jnp.where(guided[..., None] > 0, distributions.mode(mean), noise)
+    return batch.replace(actions=actions, guided=guided)
+
+
+def test_the_imitation_term_alone_makes_the_iip_reproduce_the_guides_actions():
+    """Grasp and exploration weights 0: the IIP's deterministic actions converge to the guide's
+    on the guided steps of unseen windows, and the policy's own (random) actions elsewhere in
+    the windows do not pull it."""
+    cfg = make_cfg(
+        replay={"burn_in": 0},
+        iil={"grasp_weight": 0.0, "exploration_weight": 0.0},
+        guide={"policy": "finger_oracle", "imitation_weight": 1.0},
+    )
+    nets = Networks(obs_dim=3, act_dim=2, cfg=cfg.network)
+    target = nets.init_actor(jax.random.key(10))
+    target = jax.tree_util.tree_map_with_path(
+        lambda p, x: 4.0 * x if "mean" in jax.tree_util.keystr(p) else x, target
+    )
+    iip = nets.init_actor(jax.random.key(11))
+    critic = nets.init_critics(jax.random.key(1))
+    prepare, _, actor_loss, _ = make_losses(nets, cfg, "iil")
+    tx = optax.adam(1e-2)
+
+    def errors(params, batch):
+        _, (m, _) = unroll_window(nets.actor_step, params, batch.start.actor, batch, 0)
+        err = jnp.mean((distributions.mode(m) - batch.actions) ** 2, axis=-1)
+        g = batch.guided
+        return jnp.sum(err * g) / jnp.sum(g), jnp.sum(err * (1 - g)) / jnp.sum(1 - g)
+
+    @jax.jit
+    def train(params, key):
+        def step(carry, k):
+            params, opt = carry
+            k_batch, k_loss = jax.random.split(k)
+            batch = _guided_batch(nets, cfg, k_batch, target)
+            pre = prepare(params, critic, critic, params, batch)
+            zero = jnp.zeros_like(batch.valid)
+            grads, (metrics, _) = jax.grad(actor_loss, has_aux=True)(
+                params, critic, pre, jnp.log(0.1), batch, (zero, batch.valid), k_loss
+            )
+            upd, opt = tx.update(grads, opt, params)
+            return (optax.apply_updates(params, upd), opt), metrics["actor_imitation_loss"]
+
+        (params, _), losses = jax.lax.scan(
+            step, (params, tx.init(params)), jax.random.split(key, 800)
+        )
+        return params, losses
+
+    held_out = _guided_batch(nets, cfg, jax.random.key(99), target, b=64)
+    before, _ = errors(iip, held_out)
+    trained, losses = train(iip, jax.random.key(5))
+    after, unguided = errors(trained, held_out)
+    assert float(losses[-50:].mean()) < 0.1 * float(losses[0])
+    assert float(after) < 0.05 * float(before), (before, after)
+    # the random actions of the unguided steps stay as far off as random actions are
+    assert float(unguided) > 0.2
+
+
+def test_without_guided_steps_the_imitation_term_is_zero():
+    cfg = make_cfg(replay={"burn_in": 0}, guide={"policy": "finger_oracle"})
+    nets = Networks(obs_dim=3, act_dim=2, cfg=cfg.network)
+    actor, critic = nets.init_actor(jax.random.key(0)), nets.init_critics(jax.random.key(1))
+    batch = _guided_batch(nets, cfg, jax.random.key(2), actor, b=4)
+    batch = batch.replace(guided=jnp.zeros_like(batch.guided))
+    prepare, _, actor_loss, _ = make_losses(nets, cfg, "iil")
+    pre = prepare(actor, critic, critic, actor, batch)
+    zero = jnp.zeros_like(batch.valid)
+    _, (metrics, _) = actor_loss(
+        actor, critic, pre, jnp.log(0.1), batch, (zero, batch.valid), jax.random.key(3)
+    )
+    assert float(metrics["actor_imitation_loss"]) == 0.0
