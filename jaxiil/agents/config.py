@@ -24,6 +24,7 @@ Schedule = Literal["linear", "cosine", "constant"]
 StartState = Literal["stored", "zero"]
 EnvKernel = Literal["auto", "xla", "native"]
 GuidePolicy = Literal["none", "finger_oracle"]
+GuideImitate = Literal["guided", "all"]
 
 
 @dataclass(frozen=True)
@@ -99,13 +100,16 @@ class GuideConfig:
     (`finger_oracle`: jaxiil.arm.scripted's grasp, which reads the object's true position,
     timed from the contact, its elbow rising `approach_steps` control steps after it). Its
     transitions go to the replay like any other (SAC is off-policy), and an imitation term of
-    weight `imitation_weight` pulls the IIP's deterministic action towards the guide's on them.
+    weight `imitation_weight` pulls the IIP's deterministic action towards the teacher's: on
+    the steps it chose (`imitate: guided`), or on every step after a contact in every env,
+    the IIP's own labelled with the teacher's action (`imitate: all`, DAgger).
     Evaluation never runs the guide, and the training metrics leave the guided envs out.
     """
 
     policy: GuidePolicy = "none"
     envs: float = 0.25
     imitation_weight: float = 1.0
+    imitate: GuideImitate = "guided"
     approach_steps: int = 12
 
 

@@ -7,10 +7,14 @@ The guide supplies some. In a fixed share of the training envs (the first `guide
 after an episode's first contact, a scripted grasp that reads the object's true position acts
 instead of the IIP; before the contact the IIP searches there as everywhere. SAC is off-policy,
 so those transitions train the critics like any other (the Bellman target uses the IIP's own
-next action), and `losses.actor_loss` adds an imitation term on them: |pi_bar(h) - a_guide|^2 /
-N_a, a behaviour-cloning regulariser in the manner of TD3+BC (Fujimoto & Gu 2021) and of
-demonstrations in the replay (Vecerik et al. 2017). The IIP is blind, so it can only learn the
-part of the teacher's grasp that its observation history predicts.
+next action), and `losses.actor_loss` adds an imitation term |pi_bar(h) - a_teacher|^2 / N_a, a
+behaviour-cloning regulariser in the manner of TD3+BC (Fujimoto & Gu 2021) and of
+demonstrations in the replay (Vecerik et al. 2017). With `guide.imitate: guided` it applies on
+the steps the teacher chose; with `all`, also on the IIP's own steps after a contact in every
+env, labelled with what the teacher would have done there (DAgger's relabelling, Ross et al.
+2011; a privileged teacher as in Chen et al. 2019, "Learning by Cheating"), so that the IIP
+also learns to recover from the states its own mistakes lead to. The IIP is blind, so it can
+only learn the part of the teacher's grasp that its observation history predicts.
 
 The guide never runs in evaluation, and the training metrics leave the guided envs out (their
 successes are the teacher's).
@@ -24,9 +28,30 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from jaxiil.agents.config import GuideConfig
 from jaxiil.errors import InputError
+
+
+@struct.dataclass
+class GuidedStep:
+    """One control step of N envs under a guide.
+
+    Attributes:
+      actions: (N, act_dim) what the envs run.
+      guided: (N,) bool, true where the teacher chose this step's action.
+      taught: (N,) bool, the envs the guide teaches (whatever the step).
+      teacher_action: (N, act_dim) the teacher's action in every env (a label where the
+        policy acted: DAgger's relabelling, `guide.imitate: all`).
+      teacher_active: (N,) bool, where the teacher has an action (after the contact).
+    """
+
+    actions: jax.Array
+    guided: jax.Array
+    taught: jax.Array
+    teacher_action: jax.Array
+    teacher_active: jax.Array
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,22 +66,25 @@ class Guide:
     envs: int
     teach: Callable[[Any], tuple[jax.Array, jax.Array]]
 
-    def apply(self, env_states: Any, actions: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """The actions the envs run and who chose them.
+    def apply(self, env_states: Any, actions: jax.Array) -> GuidedStep:
+        """The actions the envs run, who chose them, and the teacher's view of every env.
 
         Args:
           env_states: the envs' states before the step, leaves (N, ...).
           actions: (N, act_dim) the policy's actions.
-
-        Returns:
-          actions (N, act_dim); guided (N,) bool, true where the teacher chose this step's
-          action; taught (N,) bool, the envs it guides (whatever the step).
         """
         n = actions.shape[0]
         taught = jnp.arange(n) < self.envs
         teacher, active = jax.vmap(self.teach)(env_states)
+        teacher = teacher.astype(actions.dtype)
         guided = taught & active
-        return jnp.where(guided[:, None], teacher.astype(actions.dtype), actions), guided, taught
+        return GuidedStep(
+            actions=jnp.where(guided[:, None], teacher, actions),
+            guided=guided,
+            taught=taught,
+            teacher_action=teacher,
+            teacher_active=active,
+        )
 
 
 def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:

@@ -12,8 +12,9 @@ pass) and pure loss closures, each `(params, ..., batch, key) -> (loss, metrics)
 - `alpha_loss`: temperature regression towards the target entropy `-scale * act_dim`.
 
 With a grasp guide (`guide` section, jaxiil.agents.guide; beyond the paper) the actor loss
-gains `lambda_imit <m_guided l_imit>`, `l_imit = |pi_bar(h) - a_guide|^2 / N_a` on the
-transitions whose action the guide chose.
+gains `lambda_imit <m_imit l_imit>`, `l_imit = |pi_bar(h) - a_teacher|^2 / N_a`, with m_imit the
+transitions whose action the guide chose (`guide.imitate: guided`) or all those after a contact
+(`all`: the IIP's own too, labelled with the teacher's action, DAgger).
 
 The exploration stage is plain SAC (the actor loss is `l_grasp` alone, weight 1, on the
 exploration reward); the frozen reference runs only in an iil stage whose config uses it
@@ -60,7 +61,9 @@ class Batch:
         phase: (T, B) int32 interaction phase.
         valid: (T, B) 1 for real (non-padding) transitions.
         start: RecurrentState entering the window, leaves (B, ...).
-        guided: (T, B) 1 where a grasp guide chose the action (None: the run has none).
+        imitate: (T, B) 1 where the imitation term applies (the guide's steps, or every step
+            the teacher had an action for; None: the run has no guide).
+        teacher_actions: (T, B, act_dim) the teacher's actions (None: no guide).
     """
 
     xs: jax.Array
@@ -72,7 +75,8 @@ class Batch:
     phase: jax.Array
     valid: jax.Array
     start: RecurrentState
-    guided: jax.Array | None = None
+    imitate: jax.Array | None = None
+    teacher_actions: jax.Array | None = None
 
 
 def make_batch(
@@ -97,8 +101,16 @@ def make_batch(
         phase=tm.phase[burn:],
         valid=tm.valid[burn:],
         start=start,
-        guided=None if tm.guided is None else tm.guided[burn:],
+        **_imitation(cfg, tm, burn),
     )
+
+
+def _imitation(cfg: TrainConfig, tm: Transition, burn: int) -> dict[str, jax.Array]:
+    """The Batch's imitation mask and targets (`guide.imitate`), nothing without a guide."""
+    if tm.guided is None:
+        return {}
+    mask = tm.guided if cfg.guide.imitate == "guided" else tm.teacher_active
+    return {"imitate": mask[burn:], "teacher_actions": tm.teacher_action[burn:]}
 
 
 def masked_mean(err: jax.Array, mask: jax.Array) -> jax.Array:
@@ -263,13 +275,14 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             exp = masked_mean(l_exp, m_exp)
             loss = loss + w_exp * exp
             metrics["actor_exploration_loss"] = exp
-        if w_imit > 0 and batch.guided is not None:
-            # imitation of the grasp guide where it acted (the stored action is its choice)
-            l_imit = jnp.mean(jnp.square(distributions.mode(mean) - batch.actions), axis=-1)
-            imit = masked_mean(l_imit, batch.valid * batch.guided)
+        if w_imit > 0 and batch.imitate is not None:
+            # imitation of the grasp guide's teacher (guide.imitate: where it acted, or all)
+            err = distributions.mode(mean) - batch.teacher_actions
+            l_imit = jnp.mean(jnp.square(err), axis=-1)
+            imit = masked_mean(l_imit, batch.valid * batch.imitate)
             loss = loss + w_imit * imit
             metrics["actor_imitation_loss"] = imit
-            metrics["guided_share"] = masked_mean(batch.guided, batch.valid)
+            metrics["imitated_share"] = masked_mean(batch.imitate, batch.valid)
         metrics["actor_loss"] = loss
         return loss, (metrics, jax.lax.stop_gradient(logp))
 

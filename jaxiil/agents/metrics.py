@@ -38,7 +38,7 @@ UPDATE_COLUMNS = (
     "exploration_share",
     "exploration_assigned",
     "actor_imitation_loss",  # grasp guide runs only (jaxiil.agents.guide)
-    "guided_share",
+    "imitated_share",
     "guide_episodes",  # episodes of the envs the guide teaches, and their success rate
     "guide_success",
 )

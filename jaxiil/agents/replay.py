@@ -33,8 +33,11 @@ class Transition:
         reset: () bool, true where `obs` is the first observation of an episode.
         phase: () int32, 0 before the first contact, 1 from it on (privileged).
         valid: () float, 0 for the padding that fills the burn-in before an env's first data.
-        guided: () float, 1 where a grasp guide (jaxiil.agents.guide) chose the action; None
-            (no leaf: the buffer of a run without a guide keeps its old layout) without one.
+        guided: () float, 1 where a grasp guide (jaxiil.agents.guide) chose the action.
+        teacher_action: (act_dim,) the guide's teacher's action for this step, in every env.
+        teacher_active: () float, 1 where the teacher had an action (after the contact).
+      The last three are None (no leaves: the buffer of a run without a guide keeps its old
+      layout) without a guide.
     """
 
     obs: jax.Array
@@ -48,13 +51,15 @@ class Transition:
     phase: jax.Array
     valid: jax.Array
     guided: jax.Array | None = None
+    teacher_action: jax.Array | None = None
+    teacher_active: jax.Array | None = None
 
 
 def empty_transitions(
     shape: tuple[int, ...], obs_dim: int, act_dim: int, guided: bool = False
 ) -> Transition:
     """Padding transitions of a given leading shape: invalid, each an episode start (with a
-    `guided` leaf where the run has a grasp guide)."""
+    guide's leaves where the run has a grasp guide)."""
     f = lambda *s: jnp.zeros(shape + s, jnp.float32)  # noqa: E731
     return Transition(
         obs=f(obs_dim),
@@ -68,6 +73,8 @@ def empty_transitions(
         phase=jnp.zeros(shape, jnp.int32),
         valid=f(),
         guided=f() if guided else None,
+        teacher_action=f(act_dim) if guided else None,
+        teacher_active=f() if guided else None,
     )
 
 

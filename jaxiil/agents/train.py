@@ -335,11 +335,17 @@ def _rollout(
             random_actions,
         )  # fmt: skip
         f = lambda b: b.astype(jnp.float32)  # noqa: E731
-        guided, own = None, jnp.ones((n,), jnp.float32)
+        guide_leaves, own = {}, jnp.ones((n,), jnp.float32)
         if ctx.guide is not None and mode != "deterministic":
-            action, guided, taught = ctx.guide.apply(col.env_state, action)
+            g = ctx.guide.apply(col.env_state, action)
+            action = g.actions
             new_carry = new_carry.replace(prev_action=action)
-            guided, own = f(guided), 1.0 - f(taught)
+            own = 1.0 - f(g.taught)
+            guide_leaves = dict(
+                guided=f(g.guided),
+                teacher_action=g.teacher_action,
+                teacher_active=f(g.teacher_active),
+            )
         env_keys = jax.random.split(k_env, n)
         obs, env_state, _, terminated, truncated, info = step_envs(env, ctx.cfg.loop.env_kernel)(
             env_keys, col.env_state, action, params
@@ -356,7 +362,7 @@ def _rollout(
             reset=col.reset,
             phase=info["phase"].astype(jnp.int32),
             valid=jnp.ones((n,), jnp.float32),
-            guided=guided,
+            **guide_leaves,
         )
         ret = col.episode_return + _stage_reward(ctx, info)
         length = col.episode_length + 1

@@ -53,11 +53,14 @@ def test_the_guide_acts_only_in_its_envs_and_only_where_its_teacher_is_active():
     # a teacher active in the envs whose state says so (here: odd envs)
     guide = Guide(envs=3, teach=lambda s: (teacher_action, s % 2 == 1))
     policy = jnp.zeros((6, 2))
-    actions, guided, taught = guide.apply(jnp.arange(6), policy)
-    np.testing.assert_array_equal(np.asarray(taught), [1, 1, 1, 0, 0, 0])
-    np.testing.assert_array_equal(np.asarray(guided), [0, 1, 0, 0, 0, 0])
-    np.testing.assert_array_equal(np.asarray(actions[1]), [0.5, -0.5])
-    np.testing.assert_array_equal(np.asarray(actions)[[0, 2, 3, 4, 5]], np.zeros((5, 2)))
+    step = guide.apply(jnp.arange(6), policy)
+    np.testing.assert_array_equal(np.asarray(step.taught), [1, 1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(np.asarray(step.guided), [0, 1, 0, 0, 0, 0])
+    np.testing.assert_array_equal(np.asarray(step.actions[1]), [0.5, -0.5])
+    np.testing.assert_array_equal(np.asarray(step.actions)[[0, 2, 3, 4, 5]], np.zeros((5, 2)))
+    # the teacher's view of every env, taught or not: DAgger's labels
+    np.testing.assert_array_equal(np.asarray(step.teacher_active), [0, 1, 0, 1, 0, 1])
+    np.testing.assert_array_equal(np.asarray(step.teacher_action), np.tile([0.5, -0.5], (6, 1)))
 
 
 def test_guided_collection_stores_the_teachers_actions_and_counts_only_the_policys_episodes():
@@ -80,6 +83,9 @@ def test_guided_collection_stores_the_teachers_actions_and_counts_only_the_polic
     assert np.all(guided[:taught] == 1.0) and np.all(guided[taught:] == 0.0)
     np.testing.assert_allclose(np.asarray(data.action[:taught]), 0.25)
     assert not np.any(np.isclose(np.asarray(data.action[taught:]), 0.25))
+    # the teacher's view is stored in every env: DAgger's labels where the policy acted
+    np.testing.assert_allclose(np.asarray(data.teacher_action), 0.25)
+    assert np.all(np.asarray(data.teacher_active) == 1.0)
     # the memory task's episodes are shorter than an iteration: every env finished some
     episodes_per_env = float(plain_stats.episodes) / n
     assert episodes_per_env >= 1
@@ -88,9 +94,9 @@ def test_guided_collection_stores_the_teachers_actions_and_counts_only_the_polic
 
 
 def _guided_batch(nets, cfg, key, target, b=16):
-    """Random windows from episode starts; the guide acted on the second half of each window
-    (its actions: `target`'s deterministic actions along the same observations), the policy on
-    the first half (random actions there)."""
+    """Random windows from episode starts, imitated on the second half of each window (the
+    teacher's actions there: `target`'s deterministic actions along the same observations),
+    random labels on the first half, which the imitation mask leaves out."""
     length = cfg.seq_len
     ks = jax.random.split(key, 3)
     seq = replay.empty_transitions((b, length), nets.obs_dim, nets.act_dim, guided=True)
@@ -104,10 +110,10 @@ def _guided_batch(nets, cfg, key, target, b=16):
     batch = make_batch(nets, cfg, "iil", seq, nets.zero_state((b,)))
     _, (mean, _) = unroll_window(nets.actor_step, target, batch.start.actor, batch, 0)
     t = batch.actions.shape[0]
-    guided = (jnp.arange(t) >= t // 2).astype(jnp.float32)[:, None] * jnp.ones((t, b))
+    imitate = (jnp.arange(t) >= t // 2).astype(jnp.float32)[:, None] * jnp.ones((t, b))
     noise = jax.random.uniform(ks[2], batch.actions.shape, minval=-1, maxval=1)
-    actions = jnp.where(guided[..., None] > 0, distributions.mode(mean), noise)
-    return batch.replace(actions=actions, guided=guided)
+    teacher = jnp.where(imitate[..., None] > 0, distributions.mode(mean), noise)
+    return batch.replace(imitate=imitate, teacher_actions=teacher)
 
 
 def test_the_imitation_term_alone_makes_the_iip_reproduce_the_guides_actions():
@@ -131,8 +137,8 @@ def test_the_imitation_term_alone_makes_the_iip_reproduce_the_guides_actions():
 
     def errors(params, batch):
         _, (m, _) = unroll_window(nets.actor_step, params, batch.start.actor, batch, 0)
-        err = jnp.mean((distributions.mode(m) - batch.actions) ** 2, axis=-1)
-        g = batch.guided
+        err = jnp.mean((distributions.mode(m) - batch.teacher_actions) ** 2, axis=-1)
+        g = batch.imitate
         return jnp.sum(err * g) / jnp.sum(g), jnp.sum(err * (1 - g)) / jnp.sum(1 - g)
 
     @jax.jit
@@ -169,7 +175,7 @@ def test_without_guided_steps_the_imitation_term_is_zero():
     nets = Networks(obs_dim=3, act_dim=2, cfg=cfg.network)
     actor, critic = nets.init_actor(jax.random.key(0)), nets.init_critics(jax.random.key(1))
     batch = _guided_batch(nets, cfg, jax.random.key(2), actor, b=4)
-    batch = batch.replace(guided=jnp.zeros_like(batch.guided))
+    batch = batch.replace(imitate=jnp.zeros_like(batch.imitate))
     prepare, _, actor_loss, _ = make_losses(nets, cfg, "iil")
     pre = prepare(actor, critic, critic, actor, batch)
     zero = jnp.zeros_like(batch.valid)
@@ -177,3 +183,25 @@ def test_without_guided_steps_the_imitation_term_is_zero():
         actor, critic, pre, jnp.log(0.1), batch, (zero, batch.valid), jax.random.key(3)
     )
     assert float(metrics["actor_imitation_loss"]) == 0.0
+
+
+@pytest.mark.parametrize("imitate", ["guided", "all"])
+def test_the_imitation_mask_is_the_guides_steps_or_every_step_the_teacher_labels(imitate):
+    cfg = make_cfg(replay={"burn_in": 2}, guide={"policy": "finger_oracle", "imitate": imitate})
+    nets = Networks(obs_dim=3, act_dim=2, cfg=cfg.network)
+    length = cfg.seq_len
+    seq = replay.empty_transitions((1, length), 3, 2, guided=True)
+    active = (jnp.arange(length) >= 3).astype(jnp.float32)[None]  # contact after step 3
+    guided = active * (jnp.arange(length) % 2 == 0)[None]  # the guide acted on some of them
+    seq = seq.replace(
+        guided=guided,
+        teacher_active=active,
+        teacher_action=jnp.arange(2 * length, dtype=jnp.float32).reshape(1, length, 2),
+        valid=jnp.ones((1, length)),
+    )
+    batch = make_batch(nets, cfg, "iil", seq, nets.zero_state((1,)))
+    want = (guided if imitate == "guided" else active)[0, 2:]
+    np.testing.assert_array_equal(np.asarray(batch.imitate[:, 0]), np.asarray(want))
+    np.testing.assert_array_equal(
+        np.asarray(batch.teacher_actions[:, 0]), np.asarray(seq.teacher_action[0, 2:])
+    )
