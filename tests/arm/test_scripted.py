@@ -94,3 +94,32 @@ def test_grasp_point_puts_the_object_beside_the_finger_root():
     plan = scripted.FingerGrasp(reach=0.02, side=0.05, elbow_dir=(0.0, 1.0), curl_dir=(1.0, 0.0))
     goal = scripted.grasp_point(plan, jnp.array([0.1, -0.1]))
     np.testing.assert_allclose(np.asarray(goal), [0.1 - 0.05, -0.1 - 0.02], atol=1e-7)
+
+
+def test_the_contact_teacher_times_its_plan_from_the_first_contact():
+    """The teacher says nothing before a contact; after one its elbow rises approach_steps
+    later, and after a late contact early enough that the curl ends before the lift."""
+    env = blind_grasp(config=str(CONFIG))
+    cfg = env.config
+    dt, task_steps = cfg.task.control_dt, cfg.task.task_steps
+    teach = jax.jit(scripted.contact_teacher(env, approach_steps=10))
+    plan = scripted.finger_grasp(env)
+    _, state = env.reset(jax.random.PRNGKey(0), env.default_params)
+
+    def at(step, touched_at=None):
+        s = state.replace(step=jnp.asarray(step, jnp.int32))
+        if touched_at is not None:
+            s = s.replace(encounter=jnp.asarray(True), encounter_time=jnp.asarray(touched_at * dt))
+        action, active = teach(s)
+        return np.asarray(action), bool(active)
+
+    assert not at(7)[1]  # no contact yet: the searcher keeps acting
+    action, active = at(5 + 9, touched_at=5)
+    assert active and action[0] == -1.0 and action[1] == -1.0  # still approaching, released
+    action, _ = at(5 + 10, touched_at=5)
+    np.testing.assert_allclose(action[:2], [plan.elbow, -1.0], atol=1e-6)  # the elbow rises
+    np.testing.assert_array_equal(action[2:], [0.0, 0.0])  # and the base stops
+    # a contact 2 steps before the lift: the plan is pulled forward so the curl is complete
+    late = task_steps - 2
+    action, _ = at(task_steps, touched_at=late)
+    np.testing.assert_allclose(action[:2], [plan.elbow_final, plan.curl], atol=1e-6)
