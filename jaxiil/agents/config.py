@@ -23,7 +23,7 @@ Activation = Literal["relu", "tanh", "elu", "gelu"]
 Schedule = Literal["linear", "cosine", "constant"]
 StartState = Literal["stored", "zero"]
 EnvKernel = Literal["auto", "xla", "native"]
-GuidePolicy = Literal["none", "finger_oracle"]
+GuidePolicy = Literal["none", "finger_oracle", "finger_blind"]
 GuideImitate = Literal["guided", "all"]
 
 
@@ -98,7 +98,9 @@ class GuideConfig:
     Beyond the paper (docs/training.md, "The grasp guide"): in the first `envs` share of the
     training envs, once an episode has touched the object, `policy` acts instead of the IIP
     (`finger_oracle`: jaxiil.arm.scripted's grasp, which reads the object's true position,
-    timed from the contact, its elbow rising `approach_steps` control steps after it). Its
+    timed from the contact, its elbow rising `approach_steps` control steps after it;
+    `finger_blind`: the same grasp on an estimate of the object's place that the IIP's own
+    history determines, jaxiil.arm.scripted.blind_contact_teacher). Its
     transitions go to the replay like any other (SAC is off-policy), and an imitation term of
     weight `imitation_weight` pulls the IIP's deterministic action towards the teacher's: on
     the steps it chose (`imitate: guided`), or on every step after a contact in every env,

@@ -45,6 +45,7 @@ class GuidedStep:
       teacher_action: (N, act_dim) the teacher's action in every env (a label where the
         policy acted: DAgger's relabelling, `guide.imitate: all`).
       teacher_active: (N,) bool, where the teacher has an action (after the contact).
+      memory: the teacher's memory after the step, leaves (N, ...).
     """
 
     actions: jax.Array
@@ -52,6 +53,7 @@ class GuidedStep:
     taught: jax.Array
     teacher_action: jax.Array
     teacher_active: jax.Array
+    memory: Any = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,22 +62,38 @@ class Guide:
 
     Attributes:
       envs: how many envs (the first ones) it guides.
-      teach: `(state) -> (action (act_dim,), active ())` for one env's state.
+      teach: `(state, memory, prev_action, reset) -> (action (act_dim,), active (), memory)`
+        for one env: its state before the step, the teacher's memory of the episode, the
+        action of the previous step and whether this step starts an episode.
+      memory: the teacher's memory of one env at an episode start (a pytree; () for none).
     """
 
     envs: int
-    teach: Callable[[Any], tuple[jax.Array, jax.Array]]
+    teach: Callable[..., tuple[jax.Array, jax.Array, Any]]
+    memory: Any = ()
 
-    def apply(self, env_states: Any, actions: jax.Array) -> GuidedStep:
+    def initial_memory(self, n: int) -> Any:
+        """The memory of n envs at their episode starts, leaves (n, ...)."""
+        return jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), self.memory)
+
+    def apply(
+        self, env_states: Any, actions: jax.Array, memory: Any = (), prev_actions=None, reset=None
+    ) -> GuidedStep:
         """The actions the envs run, who chose them, and the teacher's view of every env.
 
         Args:
           env_states: the envs' states before the step, leaves (N, ...).
           actions: (N, act_dim) the policy's actions.
+          memory: the teacher's memory, leaves (N, ...) (`initial_memory`).
+          prev_actions: (N, act_dim) the actions of the previous step; reset: (N,) bool.
         """
         n = actions.shape[0]
         taught = jnp.arange(n) < self.envs
-        teacher, active = jax.vmap(self.teach)(env_states)
+        if prev_actions is None:
+            prev_actions = jnp.zeros_like(actions)
+        if reset is None:
+            reset = jnp.zeros((n,), bool)
+        teacher, active, memory = jax.vmap(self.teach)(env_states, memory, prev_actions, reset)
         teacher = teacher.astype(actions.dtype)
         guided = taught & active
         return GuidedStep(
@@ -84,6 +102,7 @@ class Guide:
             taught=taught,
             teacher_action=teacher,
             teacher_active=active,
+            memory=memory,
         )
 
 
@@ -97,5 +116,13 @@ def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
 
         if not hasattr(env, "config") or not hasattr(env.config, "tendons"):
             raise InputError("guide.policy finger_oracle needs the blind_grasp env")
-        return Guide(envs, scripted.contact_teacher(env, cfg.approach_steps))
+        teach = scripted.contact_teacher(env, cfg.approach_steps)
+        return Guide(envs, lambda state, memory, prev, reset: (*teach(state), memory))
+    if cfg.policy == "finger_blind":
+        from jaxiil.arm import scripted
+
+        if not hasattr(env, "config") or not hasattr(env.config, "tendons"):
+            raise InputError("guide.policy finger_blind needs the blind_grasp env")
+        teach = scripted.blind_contact_teacher(env, cfg.approach_steps)
+        return Guide(envs, teach, scripted.BlindMemory.empty())
     raise InputError(f"guide.policy: unknown {cfg.policy!r}")  # config.py lists the choices

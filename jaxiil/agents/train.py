@@ -96,6 +96,8 @@ class CollectorState:
         tail_state: RecurrentState entering `tail`'s first step, leaves (N, ...).
         episode_return: (N,) running return of the stage's reward.
         episode_length: (N,) running episode length.
+        guide_memory: a grasp guide's memory of each env's episode, leaves (N, ...) (None
+            without a guide).
     """
 
     env_state: Any
@@ -106,6 +108,7 @@ class CollectorState:
     tail_state: RecurrentState
     episode_return: jax.Array
     episode_length: jax.Array
+    guide_memory: Any = None
 
 
 @struct.dataclass
@@ -337,8 +340,11 @@ def _rollout(
         f = lambda b: b.astype(jnp.float32)  # noqa: E731
         guide_leaves, own = {}, jnp.ones((n,), jnp.float32)
         if ctx.guide is not None and mode != "deterministic":
-            g = ctx.guide.apply(col.env_state, action)
+            g = ctx.guide.apply(
+                col.env_state, action, col.guide_memory, col.carry.prev_action, col.reset
+            )
             action = g.actions
+            col = col.replace(guide_memory=g.memory)
             new_carry = new_carry.replace(prev_action=action)
             own = 1.0 - f(g.taught)
             guide_leaves = dict(
@@ -629,6 +635,7 @@ def init_collector(ctx: Context, key: jax.Array, n: int) -> CollectorState:
         tail_state=zero,
         episode_return=jnp.zeros((n,)),
         episode_length=jnp.zeros((n,)),
+        guide_memory=None if ctx.guide is None else ctx.guide.initial_memory(n),
     )
 
 

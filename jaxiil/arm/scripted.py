@@ -214,3 +214,65 @@ def contact_teacher(env, approach_steps: int = 12):
         return after_contact(p, step_size, cfg.task.control_dt, cfg.task.task_steps, state)
 
     return teach
+
+
+# Where the object's centre lies from the base target at the end of the first contact's control
+# step, along the direction the base was moving: the median of 105 first contacts of a raster
+# sweep on the graspable design (2.5 cm, spread 1.1 cm; across it, spread 2.1 cm about 0).
+CONTACT_AHEAD = 0.025
+
+
+@struct.dataclass
+class BlindMemory:
+    """What the blind teacher remembers of an episode (one env).
+
+    Attributes:
+      estimate: (2,) its estimate of the object's x, y, fixed at the first contact.
+      fixed: () bool, the estimate has been made.
+    """
+
+    estimate: jax.Array
+    fixed: jax.Array
+
+    @staticmethod
+    def empty() -> BlindMemory:
+        return BlindMemory(jnp.zeros(2, jnp.float32), jnp.zeros((), bool))
+
+
+def blind_contact_teacher(env, approach_steps: int = 12, ahead: float = CONTACT_AHEAD):
+    """The contact teacher acting on what a blind policy could know: `(state, memory,
+    prev_action, reset) -> (action, active, memory)` for one env (vmap it).
+
+    At the first step after the contact it fixes its estimate of the object, `ahead` metres
+    beyond the base target along the direction of the previous base command (the one that
+    made the contact), and from then on runs `after_contact` on that estimate instead of the
+    object's true position. The estimate depends only on the base's own commands and the
+    moment of the contact, both of which the IIP's history carries (its actions; the IMUs feel
+    the touch), so the teacher is a function of the IIP's own information: its actions can be
+    imitated exactly, with none of the averaging over unseen object positions that imitating
+    the privileged teacher forces. It pays for that in precision: in a probe (raster search,
+    contact in the first 16 control steps) it lifted 28 % of objects, the privileged teacher
+    63 % (/work/scratch/s6/blind.py, session 6).
+
+    It still reads privileged state for its timing (the contact's moment and the base target,
+    which the policy knows only through its own commands): those are what a blind policy can
+    infer, not what it observes directly.
+    """
+    privileged = contact_teacher(env, approach_steps)
+
+    def teach(state, memory: BlindMemory, prev_action, reset):
+        memory = jax.tree.map(lambda m, e: jnp.where(reset, e, m), memory, BlindMemory.empty())
+        heading = prev_action[2:] / (jnp.sqrt(jnp.sum(prev_action[2:] ** 2)) + 1e-6)
+        guess = state.base.target[:2] + ahead * heading
+        fix = state.encounter & ~memory.fixed
+        memory = BlindMemory(
+            estimate=jnp.where(fix, guess, memory.estimate).astype(jnp.float32),
+            fixed=memory.fixed | state.encounter,
+        )
+        seen = state.replace(
+            obj=state.obj.replace(position=state.obj.position.at[:2].set(memory.estimate))
+        )
+        action, active = privileged(seen)
+        return action, active, memory
+
+    return teach

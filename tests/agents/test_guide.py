@@ -51,7 +51,7 @@ def test_no_guide_unless_asked_and_none_for_the_memory_task():
 def test_the_guide_acts_only_in_its_envs_and_only_where_its_teacher_is_active():
     teacher_action = jnp.array([0.5, -0.5])
     # a teacher active in the envs whose state says so (here: odd envs)
-    guide = Guide(envs=3, teach=lambda s: (teacher_action, s % 2 == 1))
+    guide = Guide(envs=3, teach=lambda s, m, p, r: (teacher_action, s % 2 == 1, m))
     policy = jnp.zeros((6, 2))
     step = guide.apply(jnp.arange(6), policy)
     np.testing.assert_array_equal(np.asarray(step.taught), [1, 1, 1, 0, 0, 0])
@@ -71,7 +71,8 @@ def test_guided_collection_stores_the_teachers_actions_and_counts_only_the_polic
     base, _ = compiled(cfg, env, "iil")
     n, taught = cfg.loop.num_envs, 4
     action = jnp.full((base.nets.act_dim,), 0.25)
-    ctx = dataclasses.replace(base, guide=Guide(taught, lambda s: (action, jnp.asarray(True))))
+    teacher = Guide(taught, lambda s, m, p, r: (action, jnp.asarray(True), m))
+    ctx = dataclasses.replace(base, guide=teacher)
     plain = init_state(base, jax.random.key(0), reference_params=None)
     state = init_state(ctx, jax.random.key(0), reference_params=None)
     assert plain.buffer.data.guided is None and state.buffer.data.guided is not None

@@ -123,3 +123,40 @@ def test_the_contact_teacher_times_its_plan_from_the_first_contact():
     late = task_steps - 2
     action, _ = at(task_steps, touched_at=late)
     np.testing.assert_allclose(action[:2], [plan.elbow_final, plan.curl], atol=1e-6)
+
+
+def test_the_blind_teacher_fixes_its_estimate_at_the_contact_and_forgets_it_at_a_reset():
+    """Its estimate is the base target plus CONTACT_AHEAD along the command that made the
+    contact, kept while the base moves on; with the object really there it acts as the
+    privileged teacher does; a new episode clears it."""
+    env = blind_grasp(config=str(CONFIG))
+    dt = env.config.task.control_dt
+    blind = jax.jit(scripted.blind_contact_teacher(env, approach_steps=10))
+    oracle = jax.jit(scripted.contact_teacher(env, approach_steps=10))
+    _, state = env.reset(jax.random.PRNGKey(0), env.default_params)
+    touched = state.replace(
+        step=jnp.asarray(6, jnp.int32),
+        encounter=jnp.asarray(True),
+        encounter_time=jnp.asarray(6 * dt),
+        base=state.base.replace(target=state.base.target.at[:2].set(jnp.array([0.05, -0.02]))),
+    )
+    memory = scripted.BlindMemory.empty()
+    no = jnp.asarray(False)
+    _, active, memory = blind(state, memory, jnp.array([0.0, 0.0, 1.0, 0.0]), no)
+    assert not active and not memory.fixed  # nothing before the contact
+    command = jnp.array([-1.0, -1.0, 0.6, 0.8])  # moving along (0.6, 0.8) into the object
+    _, active, memory = blind(touched, memory, command, no)
+    want = np.array([0.05, -0.02]) + scripted.CONTACT_AHEAD * np.array([0.6, 0.8])
+    assert active and bool(memory.fixed)
+    np.testing.assert_allclose(np.asarray(memory.estimate), want, atol=1e-6)
+    # later steps, other commands: the estimate stays
+    later = touched.replace(step=jnp.asarray(9, jnp.int32))
+    action, _, memory = blind(later, memory, jnp.array([0.0, 0.0, -1.0, 0.0]), no)
+    np.testing.assert_allclose(np.asarray(memory.estimate), want, atol=1e-6)
+    # had the object stood at the estimate, the privileged teacher would do the same
+    there = later.replace(
+        obj=later.obj.replace(position=later.obj.position.at[:2].set(jnp.asarray(want)))
+    )
+    np.testing.assert_allclose(np.asarray(action), np.asarray(oracle(there)[0]), atol=1e-6)
+    _, _, memory = blind(state, memory, command, jnp.asarray(True))
+    assert not memory.fixed
