@@ -250,9 +250,9 @@ def blind_contact_teacher(env, approach_steps: int = 12, ahead: float = CONTACT_
     moment of the contact, both of which the IIP's history carries (its actions; the IMUs feel
     the touch), so the teacher is a function of the IIP's own information: its actions can be
     imitated exactly, with none of the averaging over unseen object positions that imitating
-    the privileged teacher forces. It pays for that in precision: in a probe (raster search,
-    contact in the first 16 control steps) it lifted 28 % of objects, the privileged teacher
-    63 % (/work/scratch/s6/blind.py, session 6).
+    the privileged teacher forces. It pays for that in precision: after a raster search with a
+    contact in the first 16 control steps it lifted 35 % of the objects, the privileged
+    teacher 63 % (experiments/scripts/teacher_probe.py).
 
     It still reads privileged state for its timing (the contact's moment and the base target,
     which the policy knows only through its own commands): those are what a blind policy can

@@ -1,0 +1,99 @@
+"""How well do the grasp guide's teachers grasp after a search? (docs/training.md, "The grasp guide")
+
+A raster scan (jaxiil.arm.baselines, tendons released) searches until the first contact; from
+then on a teacher of jaxiil.arm.scripted acts: `oracle` (contact_teacher: the object's true
+position) or `blind` (blind_contact_teacher: an estimate from the base's own motion). Prints,
+per teacher, the success rate over all episodes and over those whose contact came early enough
+for the whole plan (the elbow `approach_steps` after it, the curl done before the lift).
+
+    python experiments/scripts/teacher_probe.py [--envs 256] [--approach 12] [--seed 7] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxiil.arm import baselines, scripted
+from jaxiil.arm.register import blind_grasp
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "arm_graspable.yaml"
+
+
+def probe(env, teacher: str, n_envs: int, approach: int, seed: int) -> dict:
+    params, cfg = env.default_params, env.config
+    search = jnp.asarray(
+        baselines.raster_actions(cfg, 0.08, n_steps=cfg.task.episode_steps), jnp.float32
+    )
+    if teacher == "oracle":
+        oracle = scripted.contact_teacher(env, approach)
+
+        def teach(state, memory, prev, reset):
+            return (*oracle(state), memory)
+
+        memory = ()
+    else:
+        teach = scripted.blind_contact_teacher(env, approach)
+        memory = jax.tree.map(
+            lambda x: jnp.broadcast_to(x, (n_envs,) + x.shape), scripted.BlindMemory.empty()
+        )
+    keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
+    _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    no_reset = jnp.zeros((n_envs,), bool)
+
+    @jax.jit
+    def step(state, memory, prev):
+        a_teach, active, memory = jax.vmap(teach)(state, memory, prev, no_reset)
+        a_search = search[jnp.minimum(state.step, search.shape[0] - 1)]
+        action = jnp.where(active[:, None], a_teach, a_search)
+        _, state, _, _, _, info = env.step_batch(keys, state, action, params, kernel="auto")
+        return state, memory, action, info
+
+    prev = jnp.zeros((n_envs, 4))
+    first = np.full(n_envs, -1)
+    for k in range(cfg.task.episode_steps):  # one episode: the envs end together
+        state, memory, prev, info = step(state, memory, prev)
+        touched = np.asarray(info["encounter"])
+        first[(first < 0) & touched] = k
+    success = np.asarray(info["success"])
+    latest = cfg.task.task_steps - approach - 12  # elbow 6 + curl 6 steps (FingerGrasp)
+    early = (first >= 0) & (first <= latest)
+    return {
+        "teacher": teacher,
+        "episodes": n_envs,
+        "encounter": float(np.mean(first >= 0)),
+        "success": float(success.mean()),
+        "early_contacts": int(early.sum()),
+        "success_given_early": float(success[early].mean()) if early.any() else float("nan"),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--envs", type=int, default=256)
+    ap.add_argument("--approach", type=int, default=12, help="guide.approach_steps")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--config", default=str(CONFIG), help="the env's YAML (finger routing)")
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    args = ap.parse_args()
+    env = blind_grasp(config=args.config)
+    rows = [probe(env, t, args.envs, args.approach, args.seed) for t in ("oracle", "blind")]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return
+    print("| teacher | episodes | encounter | success | early contacts | success given early |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        print(
+            f"| {r['teacher']} | {r['episodes']} | {r['encounter']:.3f} | {r['success']:.3f} "
+            f"| {r['early_contacts']} | {r['success_given_early']:.3f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
