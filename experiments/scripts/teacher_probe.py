@@ -1,4 +1,4 @@
-"""How well do the grasp guide's teachers grasp after a search? (docs/training.md, "The grasp guide")
+"""How well do the grasp guide's teachers grasp after a search? (docs/training.md: the guide)
 
 A raster scan (jaxiil.arm.baselines, tendons released) searches until the first contact; from
 then on a teacher of jaxiil.arm.scripted acts: `oracle` (contact_teacher: the object's true
