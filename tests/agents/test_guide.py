@@ -44,8 +44,9 @@ def test_no_guide_unless_asked_and_none_for_the_memory_task():
         make_guide(make_cfg(guide={"policy": "finger_oracle", "envs": 0.0}).guide, None, 16) is None
     )
     env = make_env("memory", {"length": 4})
-    with pytest.raises(InputError, match="blind_grasp"):
-        make_guide(make_cfg(guide={"policy": "finger_oracle"}).guide, env, 16)
+    for policy in ("finger_oracle", "finger_blind"):
+        with pytest.raises(InputError, match=f"{policy} needs the blind_grasp env"):
+            make_guide(make_cfg(guide={"policy": policy}).guide, env, 16)
 
 
 def test_the_guide_acts_only_in_its_envs_and_only_where_its_teacher_is_active():
