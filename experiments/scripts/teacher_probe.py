@@ -19,7 +19,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxiil.arm import baselines, scripted
+from jaxiil.agents.config import GuideConfig
+from jaxiil.agents.guide import make_guide
+from jaxiil.arm import baselines
 from jaxiil.arm.register import blind_grasp
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "arm_graspable.yaml"
@@ -30,29 +32,19 @@ def probe(env, teacher: str, n_envs: int, approach: int, seed: int) -> dict:
     search = jnp.asarray(
         baselines.raster_actions(cfg, 0.08, n_steps=cfg.task.episode_steps), jnp.float32
     )
-    if teacher == "oracle":
-        oracle = scripted.contact_teacher(env, approach)
-
-        def teach(state, memory, prev, reset):
-            return (*oracle(state), memory)
-
-        memory = ()
-    else:
-        teach = scripted.blind_contact_teacher(env, approach)
-        memory = jax.tree.map(
-            lambda x: jnp.broadcast_to(x, (n_envs,) + x.shape), scripted.BlindMemory.empty()
-        )
+    policy = {"oracle": "finger_oracle", "blind": "finger_blind"}[teacher]
+    guide = make_guide(GuideConfig(policy=policy, envs=1.0, approach_steps=approach), env, n_envs)
+    memory = guide.initial_memory(n_envs)
     keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
     _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     no_reset = jnp.zeros((n_envs,), bool)
 
     @jax.jit
     def step(state, memory, prev):
-        a_teach, active, memory = jax.vmap(teach)(state, memory, prev, no_reset)
         a_search = search[jnp.minimum(state.step, search.shape[0] - 1)]
-        action = jnp.where(active[:, None], a_teach, a_search)
-        _, state, _, _, _, info = env.step_batch(keys, state, action, params, kernel="auto")
-        return state, memory, action, info
+        g = guide.apply(state, a_search, memory, prev, no_reset)  # the teacher, once touched
+        _, state, _, _, _, info = env.step_batch(keys, state, g.actions, params, kernel="auto")
+        return state, g.memory, g.actions, info
 
     prev = jnp.zeros((n_envs, 4))
     first = np.full(n_envs, -1)

@@ -111,18 +111,14 @@ def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
     envs = int(round(cfg.envs * num_envs))
     if cfg.policy == "none" or envs == 0:
         return None
-    if cfg.policy == "finger_oracle":
-        from jaxiil.arm import scripted  # the agents know no env: imported only when asked
+    if cfg.policy not in ("finger_oracle", "finger_blind"):  # config.py lists the choices
+        raise InputError(f"guide.policy: unknown {cfg.policy!r}")
+    if not hasattr(env, "config") or not hasattr(env.config, "tendons"):
+        raise InputError(f"guide.policy {cfg.policy} needs the blind_grasp env")
+    from jaxiil.arm import scripted  # the agents know no env: imported only when asked
 
-        if not hasattr(env, "config") or not hasattr(env.config, "tendons"):
-            raise InputError("guide.policy finger_oracle needs the blind_grasp env")
-        teach = scripted.contact_teacher(env, cfg.approach_steps)
-        return Guide(envs, lambda state, memory, prev, reset: (*teach(state), memory))
     if cfg.policy == "finger_blind":
-        from jaxiil.arm import scripted
-
-        if not hasattr(env, "config") or not hasattr(env.config, "tendons"):
-            raise InputError("guide.policy finger_blind needs the blind_grasp env")
         teach = scripted.blind_contact_teacher(env, cfg.approach_steps)
         return Guide(envs, teach, scripted.BlindMemory.empty())
-    raise InputError(f"guide.policy: unknown {cfg.policy!r}")  # config.py lists the choices
+    oracle = scripted.contact_teacher(env, cfg.approach_steps)
+    return Guide(envs, lambda state, memory, prev, reset: (*oracle(state), memory))
