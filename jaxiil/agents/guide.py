@@ -117,8 +117,14 @@ def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
         raise InputError(f"guide.policy {cfg.policy} needs the blind_grasp env")
     from jaxiil.arm import scripted  # the agents know no env: imported only when asked
 
+    # an env that wraps the arm (the reality model, a mapped env) names its arm env and where
+    # its arm state is: the teachers plan on the arm's design and read the simulated arm,
+    # whatever the wrapper adds to it
+    arm_state = getattr(env, "arm_state", lambda state: state)
+    env = getattr(env, "arm_env", env)
     if cfg.policy == "finger_blind":
-        teach = scripted.blind_contact_teacher(env, cfg.approach_steps)
+        blind = scripted.blind_contact_teacher(env, cfg.approach_steps)
+        teach = lambda state, *rest: blind(arm_state(state), *rest)  # noqa: E731
         return Guide(envs, teach, scripted.BlindMemory.empty())
     oracle = scripted.contact_teacher(env, cfg.approach_steps)
-    return Guide(envs, lambda state, memory, prev, reset: (*oracle(state), memory))
+    return Guide(envs, lambda state, memory, prev, reset: (*oracle(arm_state(state)), memory))

@@ -59,6 +59,11 @@ class MappedEnv:
             raise AttributeError(name)
         return getattr(self.inner, name)
 
+    def arm_state(self, state: MappedState) -> Any:
+        """The simulated arm's EnvState (privileged; see `RealityEnv.arm_state`)."""
+        inner = getattr(self.inner, "arm_state", None)
+        return state.inner if inner is None else inner(state.inner)
+
     def _map(self, carry: tuple, obs: jax.Array) -> tuple[tuple, jax.Array]:
         return mp.step(self.spec, self.params, carry, obs)
 

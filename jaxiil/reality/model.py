@@ -143,6 +143,17 @@ class RealityEnv:
     def delay_length(self) -> int:
         return actuation.delay_length(self.control_dt)
 
+    @property
+    def arm_env(self) -> BlindGraspEnv:
+        """The nominal arm env inside (its design and params: what a scripted teacher plans
+        with)."""
+        return self.base_env
+
+    def arm_state(self, state: RealityState) -> EnvState:
+        """The simulated arm's EnvState inside a reality-model state (privileged: for a
+        training-time teacher, `jaxiil.agents.guide`, never for the policy)."""
+        return state.env
+
     # ---- params ----------------------------------------------------------------------------------
     def make_params(
         self,

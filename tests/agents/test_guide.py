@@ -4,6 +4,7 @@ imitation term of the actor loss."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -207,3 +208,39 @@ def test_the_imitation_mask_is_the_guides_steps_or_every_step_the_teacher_labels
     np.testing.assert_array_equal(
         np.asarray(batch.teacher_actions[:, 0]), np.asarray(seq.teacher_action[0, 2:])
     )
+
+
+GRASPABLE = Path(__file__).resolve().parents[2] / "experiments" / "configs" / "arm_graspable.yaml"
+
+
+def test_the_guide_in_the_reality_model_reads_the_simulated_arm_inside_it():
+    """A policy trained with effects in its simulator (`jaxiil gap adapt --diagnosis`) keeps its
+    run's guide: the teacher then reads the arm inside the reality-model state (and inside a
+    mapped env's state), and acts there exactly as on that arm in the nominal simulator."""
+    from jaxiil.arm.register import blind_grasp
+    from jaxiil.reality import mapper as mp
+    from jaxiil.reality.adapt_env import MappedEnv
+    from jaxiil.reality.model import RealityEnv
+
+    nominal = blind_grasp(config=str(GRASPABLE))
+    real = RealityEnv(nominal, "imu_misalignment=5", seed=0)  # a sensing effect: same arm
+    spec = mp.MapperSpec(real.observation_size, (8,))
+    mapped = MappedEnv(real, spec, mp.init_params(spec, jax.random.key(1)))
+    _, state = real.reset(jax.random.key(0), real.default_params)
+    dt = nominal.config.task.control_dt
+    arm = state.env.replace(
+        step=jnp.asarray(9, jnp.int32), encounter=jnp.asarray(True), encounter_time=jnp.asarray(dt)
+    )
+    touched = state.replace(env=arm)
+    section = make_cfg(guide={"policy": "finger_oracle"}).guide
+    want = make_guide(section, nominal, 4).apply(
+        jax.tree.map(lambda x: x[None], arm), jnp.zeros((1, 4))
+    )
+    assert bool(want.teacher_active[0])  # after the contact: the teacher has a plan
+    batch = lambda s: jax.tree.map(lambda x: x[None], s)  # noqa: E731
+    for env, s in ((real, touched), (mapped, dataclasses.replace(
+        mapped.reset(jax.random.key(0), mapped.default_params)[1], inner=touched
+    ))):  # fmt: skip
+        got = make_guide(section, env, 4).apply(batch(s), jnp.zeros((1, 4)))
+        np.testing.assert_array_equal(np.asarray(got.teacher_action), want.teacher_action)
+        assert bool(got.guided[0])
