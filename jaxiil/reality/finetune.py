@@ -84,7 +84,9 @@ def restore_learner(
     if not net_path.is_file():
         raise InputError(f"{net_path} is missing: not a jaxiil run directory")
     network = json.loads(net_path.read_text())
-    ctx = make_context(cfg, _Sizes(int(network["obs_dim"]), int(network["act_dim"])), stage)
+    # the shapes only: a grasp guide (which needs the arm env, not its sizes) shapes nothing
+    shapes = replace(cfg, guide={"policy": "none"})
+    ctx = make_context(shapes, _Sizes(int(network["obs_dim"]), int(network["act_dim"])), stage)
     key = jax.random.key(0)
     like = jax.eval_shape(lambda: (init_learner(ctx, key), ctx.nets.init_actor(key)))
     leaves, treedef = jax.tree.flatten(like)

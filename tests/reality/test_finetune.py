@@ -88,6 +88,21 @@ def test_restore_learner_is_the_checkpoint(trained_run):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_restore_learner_of_a_guided_run(trained_run, tmp_path):
+    """A run trained with a grasp guide (the guide needs the arm env) restores its learner
+    from the sizes alone, as any run: the guide shapes no network."""
+    run = tmp_path / "guided"
+    shutil.copytree(trained_run, run)
+    cfg = json.loads((run / "config.json").read_text())
+    cfg["guide"] = {**cfg.get("guide", {}), "policy": "finger_oracle"}
+    (run / "config.json").write_text(json.dumps(cfg))
+    got, _, learner, _, _ = ft.restore_learner(run)
+    assert got.guide.policy == "finger_oracle"
+    actor, _ = restore_actor(trained_run / "iil/checkpoints")
+    for a, b in zip(jax.tree.leaves(actor), jax.tree.leaves(learner.actor_params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_mapped_env_maps_every_observation_and_resets_the_mapper():
     inner = make_env("memory", {"length": 4})
     spec = mp.MapperSpec(2, (4,), residual=True, project_rotations=False)
