@@ -49,6 +49,7 @@ class NetworkConfig:
     critic_mlp_hidden: tuple[int, ...] = (256,)
     activation: Activation = "relu"
     prev_action: bool = False
+    critic_privileged: bool = False
     log_std_min: float = -5.0
     log_std_max: float = 2.0
 

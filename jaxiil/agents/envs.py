@@ -91,7 +91,10 @@ def _point_mass(**kwargs: Any) -> Any:
 
 # signatures of the lazy factories, so that option names are checked without importing jax
 _memory.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
-    [inspect.Parameter("length", inspect.Parameter.KEYWORD_ONLY)]
+    [
+        inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY)
+        for n in ("length", "hidden_cue", "privileged")
+    ]
 )
 _point_mass.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
     [

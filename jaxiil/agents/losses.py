@@ -16,6 +16,10 @@ gains `lambda_imit <m_imit l_imit>`, `l_imit = |pi_bar(h) - a_teacher|^2 / N_a`,
 transitions whose action the guide chose (`guide.imitate: guided`) or all those after a contact
 (`all`: the IIP's own too, labelled with the teacher's action, DAgger).
 
+With `network.critic_privileged` (beyond the paper; jaxiil.arm.privileged) every Q head also
+takes the true state's features: Q(h_t, s_t, a_t) in the regression and the actor loss, and
+Q'(h'_{t+1}, s_{t+1}, a') in the target, s_{t+1} the state after the step (before an auto-reset).
+
 The exploration stage is plain SAC (the actor loss is `l_grasp` alone, weight 1, on the
 exploration reward); the frozen reference runs only in an iil stage whose config uses it
 (`TrainConfig.uses_reference`: not in the SAC ablations, where no transition goes to Eq. 2).
@@ -64,6 +68,8 @@ class Batch:
         imitate: (T, B) 1 where the imitation term applies (the guide's steps, or every step
             the teacher had an action for; None: the run has no guide).
         teacher_actions: (T, B, act_dim) the teacher's actions (None: no guide).
+        privileged, next_privileged: (T, B, P) the critics' privileged features before and
+            after each step (None: the critics take none, `network.critic_privileged`).
     """
 
     xs: jax.Array
@@ -77,6 +83,8 @@ class Batch:
     start: RecurrentState
     imitate: jax.Array | None = None
     teacher_actions: jax.Array | None = None
+    privileged: jax.Array | None = None
+    next_privileged: jax.Array | None = None
 
 
 def make_batch(
@@ -102,7 +110,15 @@ def make_batch(
         valid=tm.valid[burn:],
         start=start,
         **_imitation(cfg, tm, burn),
+        **_privileged(tm, burn),
     )
+
+
+def _privileged(tm: Transition, burn: int) -> dict[str, jax.Array]:
+    """The Batch's privileged features of the trained steps, nothing where none are stored."""
+    if tm.privileged is None:
+        return {}
+    return {"privileged": tm.privileged[burn:], "next_privileged": tm.next_privileged[burn:]}
 
 
 def _imitation(cfg: TrainConfig, tm: Transition, burn: int) -> dict[str, jax.Array]:
@@ -233,10 +249,13 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
     def critic_loss(critic_params, target_params, pre: Precomputed, log_alpha, batch: Batch, key):
         alpha = jnp.exp(log_alpha)
         feature = trained_unroll(nets.critic_encode, critic_params, pre.critic_in, batch)
-        q = nets.critic_q(critic_params, feature, batch.actions)  # (T, B, 2)
+        q = nets.critic_q(critic_params, feature, batch.actions, batch.privileged)  # (T, B, 2)
         next_action, next_logp = distributions.sample(key, pre.next_mean, pre.next_log_std)
         next_q = jnp.min(
-            nets.critic_q(target_params, pre.next_target_feature, next_action), axis=-1
+            nets.critic_q(
+                target_params, pre.next_target_feature, next_action, batch.next_privileged
+            ),
+            axis=-1,
         )
         target = batch.rewards + gamma * (1.0 - batch.terminated) * (next_q - alpha * next_logp)
         target = jax.lax.stop_gradient(target)
@@ -262,8 +281,9 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         mean, log_std = trained_unroll(nets.actor_step, actor_params, pre.actor_in, batch)
         action, logp = distributions.sample(key, mean, log_std)
         # the critics as they were before this update (their encodings come from `prepare`)
+        frozen_critics = jax.lax.stop_gradient(critic_params)
         q = jnp.min(
-            nets.critic_q(jax.lax.stop_gradient(critic_params), pre.critic_feature, action), axis=-1
+            nets.critic_q(frozen_critics, pre.critic_feature, action, batch.privileged), axis=-1
         )
         l_grasp = alpha * logp - q  # Eq. 3
         grasp = masked_mean(l_grasp, m_grasp)

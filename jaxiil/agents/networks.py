@@ -104,7 +104,9 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """One critic: a recurrent encoder (`encode`) and a Q head on (encoding, action) (`q`)."""
+    """One critic: a recurrent encoder (`encode`) and a Q head on (encoding, action) (`q`),
+    or on (encoding, privileged features, action) for an asymmetric critic
+    (`network.critic_privileged`, jaxiil.arm.privileged)."""
 
     gru_sizes: Sequence[int]
     mlp_hidden: Sequence[int]
@@ -122,16 +124,17 @@ class Critic(nn.Module):
             new_carry.append(h)
         return tuple(new_carry), x
 
-    def q(self, feature: jax.Array, action: jax.Array) -> jax.Array:
-        x = jnp.concatenate([feature, action], axis=-1)
+    def q(self, feature: jax.Array, action: jax.Array, privileged=None) -> jax.Array:
+        parts = [feature, action] if privileged is None else [feature, privileged, action]
+        x = jnp.concatenate(parts, axis=-1)
         act = _ACTIVATIONS[self.activation]
         for layer in self.layers:
             x = act(layer(x))
         return self.out(x)[..., 0]
 
-    def __call__(self, carry: Carry, x: jax.Array, action: jax.Array) -> jax.Array:
+    def __call__(self, carry: Carry, x: jax.Array, action: jax.Array, privileged=None):
         _, feature = self.encode(carry, x)
-        return self.q(feature, action)
+        return self.q(feature, action, privileged)
 
 
 @struct.dataclass
@@ -153,11 +156,16 @@ class RecurrentState:
 
 @dataclass(frozen=True)
 class Networks:
-    """The static description of the networks: modules, sizes and input layout."""
+    """The static description of the networks: modules, sizes and input layout.
+
+    `privileged_dim` > 0: the critics' Q heads also take that many privileged features of the
+    true state (the env's info["privileged"]); the actor never does.
+    """
 
     obs_dim: int
     act_dim: int
     cfg: NetworkConfig
+    privileged_dim: int = 0
 
     @property
     def actor(self) -> Actor:
@@ -198,7 +206,8 @@ class Networks:
         """Twin critic parameters stacked on a leading axis of 2."""
         carry = tuple(jnp.zeros((h,)) for h in self.cfg.critic_gru_sizes)
         x, a = jnp.zeros((self.input_dim,)), jnp.zeros((self.act_dim,))
-        return jax.vmap(lambda k: self.critic.init(k, carry, x, a))(jax.random.split(key, 2))
+        p = jnp.zeros((self.privileged_dim,)) if self.privileged_dim else None
+        return jax.vmap(lambda k: self.critic.init(k, carry, x, a, p))(jax.random.split(key, 2))
 
     # one control step -------------------------------------------------------------------------
 
@@ -218,11 +227,19 @@ class Networks:
             feature = jnp.broadcast_to(x, (2,) + x.shape)
         return tuple(jnp.moveaxis(h, 0, -2) for h in new), jnp.moveaxis(feature, 0, -2)
 
-    def critic_q(self, params: Any, feature: jax.Array, action: jax.Array) -> jax.Array:
-        """Both Q heads: feature (..., 2, F), action (..., act_dim) -> q (..., 2)."""
+    def critic_q(
+        self, params: Any, feature: jax.Array, action: jax.Array, privileged=None
+    ) -> jax.Array:
+        """Both Q heads: feature (..., 2, F), action (..., act_dim), privileged (..., P) when
+        `privileged_dim` > 0 (else None) -> q (..., 2)."""
+        if (privileged is None) != (self.privileged_dim == 0):
+            raise ValueError(
+                f"critic_q: the critics take {self.privileged_dim} privileged features, "
+                f"got {None if privileged is None else privileged.shape}"
+            )
 
         def one(p, f):
-            return self.critic.apply(p, f, action, method=Critic.q)
+            return self.critic.apply(p, f, action, privileged, method=Critic.q)
 
         q = jax.vmap(one)(params, jnp.moveaxis(feature, -2, 0))
         return jnp.moveaxis(q, 0, -1)

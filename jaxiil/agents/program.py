@@ -75,6 +75,8 @@ def network_config(ctx: Context) -> dict[str, Any]:
         "critic_mlp_hidden": list(c.critic_mlp_hidden),
         "activation": c.activation,
         "prev_action": c.prev_action,
+        # the critics' privileged inputs (0: none): shapes the critics a restore expects
+        "critic_privileged_dim": ctx.nets.privileged_dim,
         "log_std_min": c.log_std_min,
         "log_std_max": c.log_std_max,
         "control_hz": float(getattr(ctx.env, "control_hz", 1.0)),

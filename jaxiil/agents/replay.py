@@ -38,6 +38,9 @@ class Transition:
         teacher_active: () float, 1 where the teacher had an action (after the contact).
       The last three are None (no leaves: the buffer of a run without a guide keeps its old
       layout) without a guide.
+        privileged, next_privileged: (P,) the critics' privileged features of the true state
+            before and after the step (info["privileged"], info["next_privileged"]; None
+            unless `network.critic_privileged`).
     """
 
     obs: jax.Array
@@ -53,13 +56,20 @@ class Transition:
     guided: jax.Array | None = None
     teacher_action: jax.Array | None = None
     teacher_active: jax.Array | None = None
+    privileged: jax.Array | None = None
+    next_privileged: jax.Array | None = None
 
 
 def empty_transitions(
-    shape: tuple[int, ...], obs_dim: int, act_dim: int, guided: bool = False
+    shape: tuple[int, ...],
+    obs_dim: int,
+    act_dim: int,
+    guided: bool = False,
+    privileged_dim: int = 0,
 ) -> Transition:
     """Padding transitions of a given leading shape: invalid, each an episode start (with a
-    guide's leaves where the run has a grasp guide)."""
+    guide's leaves where the run has a grasp guide, privileged features where its critics
+    take them)."""
     f = lambda *s: jnp.zeros(shape + s, jnp.float32)  # noqa: E731
     return Transition(
         obs=f(obs_dim),
@@ -75,6 +85,8 @@ def empty_transitions(
         guided=f() if guided else None,
         teacher_action=f(act_dim) if guided else None,
         teacher_active=f() if guided else None,
+        privileged=f(privileged_dim) if privileged_dim else None,
+        next_privileged=f(privileged_dim) if privileged_dim else None,
     )
 
 

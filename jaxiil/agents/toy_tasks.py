@@ -51,13 +51,25 @@ class MemoryState:
 
 @dataclass(frozen=True)
 class MemoryTask:
-    """Remember a sign shown at step 0 and output it at step `length - 1`."""
+    """Remember a sign shown at step 0 and output it at step `length - 1`.
+
+    `hidden_cue`: the cue is never shown (the observation carries 0 in its place), so no policy
+    can do better than chance; `privileged`: the info carries the cue as the critics'
+    privileged state (info["privileged"], info["next_privileged"], (1,)). Together they check an
+    asymmetric critic: only a critic that takes the privileged cue can value the last action.
+    """
 
     length: int = 4
+    hidden_cue: bool = False
+    privileged: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.length, int) or self.length < 2:
             raise ValueError("length must be an integer >= 2")
+
+    @property
+    def privileged_size(self) -> int:
+        return 1 if self.privileged else 0
 
     @property
     def observation_size(self) -> int:
@@ -72,7 +84,7 @@ class MemoryTask:
         return MemoryParams()
 
     def _obs(self, state: MemoryState) -> jax.Array:
-        cue_seen = jnp.where(state.t == 0, state.cue, 0.0)
+        cue_seen = jnp.where((state.t == 0) & (not self.hidden_cue), state.cue, 0.0)
         return jnp.stack([cue_seen, state.t / (self.length - 1)]).astype(jnp.float32)
 
     def reset(self, key: jax.Array, params: MemoryParams) -> tuple[jax.Array, MemoryState]:
@@ -98,6 +110,9 @@ class MemoryTask:
             "blowup": jnp.zeros((), bool),
             "nan_action": n_bad,
         }
+        if self.privileged:  # the cue of the step's state and of the state after it
+            info["privileged"] = state.cue[None]
+            info["next_privileged"] = nxt.cue[None]
         return obs, new_state, reward, last, jnp.zeros((), bool), info
 
 

@@ -32,6 +32,7 @@ from jaxiil.agents.guide import Guide, make_guide
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
 from jaxiil.agents.networks import Networks, RecurrentState, reset_carry
 from jaxiil.agents.replay import SequenceBuffer, Transition
+from jaxiil.errors import InputError
 from jaxiil.xla_options import fast_jit
 
 STAGES = ("exploration", "iil")
@@ -161,7 +162,9 @@ def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
     """Networks, losses and optimisers of one stage for an env."""
     if stage not in STAGES:
         raise ValueError(f"unknown stage {stage!r}")
-    nets = Networks(int(env.observation_size), int(env.action_size), cfg.network)
+    nets = Networks(
+        int(env.observation_size), int(env.action_size), cfg.network, privileged_size(cfg, env)
+    )
 
     def tx(lr: float) -> optax.GradientTransformation:
         return optax.chain(optax.clip_by_global_norm(cfg.sac.max_grad_norm), optax.adam(lr))
@@ -179,6 +182,19 @@ def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
         # the grasp guide teaches the iil stage only (the reference's stage learns no grasp)
         guide=make_guide(cfg.guide, env, cfg.loop.num_envs) if stage == "iil" else None,
     )
+
+
+def privileged_size(cfg: TrainConfig, env: Any) -> int:
+    """How many privileged features the critics take (`network.critic_privileged`), 0 without."""
+    if not cfg.network.critic_privileged:
+        return 0
+    size = getattr(env, "privileged_size", None)
+    if not size:
+        raise InputError(
+            "network.critic_privileged: the env reports no privileged state "
+            f"({type(env).__name__} has no privileged_size; the blind_grasp arm env has)"
+        )
+    return int(size)
 
 
 def _stage_reward(ctx: Context, info: dict[str, jax.Array]) -> jax.Array:
@@ -369,6 +385,11 @@ def _rollout(
             phase=info["phase"].astype(jnp.int32),
             valid=jnp.ones((n,), jnp.float32),
             **guide_leaves,
+            **(
+                dict(privileged=info["privileged"], next_privileged=info["next_privileged"])
+                if ctx.nets.privileged_dim
+                else {}
+            ),
         )
         ret = col.episode_return + _stage_reward(ctx, info)
         length = col.episode_length + 1
@@ -630,7 +651,11 @@ def init_collector(ctx: Context, key: jax.Array, n: int) -> CollectorState:
         reset=jnp.ones((n,), bool),
         carry=zero,
         tail=replay.empty_transitions(
-            (n, ctx.cfg.replay.burn_in), nets.obs_dim, nets.act_dim, ctx.guide is not None
+            (n, ctx.cfg.replay.burn_in),
+            nets.obs_dim,
+            nets.act_dim,
+            ctx.guide is not None,
+            nets.privileged_dim,
         ),
         tail_state=zero,
         episode_return=jnp.zeros((n,)),
@@ -677,10 +702,11 @@ def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> Tr
         reference_params = learner.actor_params
     n = ctx.cfg.loop.num_envs
     collector = init_collector(ctx, k_env, n)
+    nets = ctx.nets
     example = replay.empty_transitions(
-        (ctx.cfg.seq_len,), ctx.nets.obs_dim, ctx.nets.act_dim, ctx.guide is not None
+        (ctx.cfg.seq_len,), nets.obs_dim, nets.act_dim, ctx.guide is not None, nets.privileged_dim
     )
-    buffer = replay.init(example, ctx.nets.zero_state(), ctx.cfg.replay.capacity)
+    buffer = replay.init(example, nets.zero_state(), ctx.cfg.replay.capacity)
     return TrainState(
         learner=learner,
         reference_params=reference_params,

@@ -50,6 +50,7 @@ from jaxiil import rod
 from jaxiil.arm import base as base_mod
 from jaxiil.arm import coverage, imu, interaction, objects, rewards, tendons
 from jaxiil.arm.config import ArmEnvConfig, _as_range
+from jaxiil.arm.privileged import PRIVILEGED_SIZE, privileged_features
 from jaxiil.rod import contact as rod_contact
 from jaxiil.rod import math as rm
 from jaxiil.rod.types import RodParams, RodState
@@ -284,6 +285,11 @@ class BlindGraspEnv:
     @property
     def action_size(self) -> int:
         return 4
+
+    @property
+    def privileged_size(self) -> int:
+        """Length of info["privileged"]: the critics' view of the true state."""
+        return PRIVILEGED_SIZE
 
     @property
     def n_elem(self) -> int:
@@ -815,6 +821,9 @@ class BlindGraspEnv:
             "base_position": new.base.position.astype(jnp.float32),
             "object_position": new.obj.position.astype(jnp.float32),
             "episode_step": new.step,
+            # the critics' privileged features before and after the step (jaxiil.arm.privileged)
+            "privileged": privileged_features(prev, task.episode_steps, params.lift_height),
+            "next_privileged": privileged_features(new, task.episode_steps, params.lift_height),
         }
         if raw is not None:
             # the IMU chips at every sample of the step (sensors.raw): times from the episode's

@@ -55,6 +55,7 @@ class _Sizes:
     observation_size: int
     action_size: int
     default_params: Any = None
+    privileged_size: int = 0  # the critics' privileged inputs (network.critic_privileged)
 
 
 def restore_learner(
@@ -86,7 +87,12 @@ def restore_learner(
     network = json.loads(net_path.read_text())
     # the shapes only: a grasp guide (which needs the arm env, not its sizes) shapes nothing
     shapes = replace(cfg, guide={"policy": "none"})
-    ctx = make_context(shapes, _Sizes(int(network["obs_dim"]), int(network["act_dim"])), stage)
+    sizes = _Sizes(
+        int(network["obs_dim"]),
+        int(network["act_dim"]),
+        privileged_size=int(network.get("critic_privileged_dim", 0)),  # older runs: none
+    )
+    ctx = make_context(shapes, sizes, stage)
     key = jax.random.key(0)
     like = jax.eval_shape(lambda: (init_learner(ctx, key), ctx.nets.init_actor(key)))
     leaves, treedef = jax.tree.flatten(like)

@@ -120,6 +120,10 @@ class RealityEnv:
         return self.base_env.action_size
 
     @property
+    def privileged_size(self) -> int:
+        return self.base_env.privileged_size
+
+    @property
     def n_elem(self) -> int:
         return self.base_env.n_elem
 

@@ -234,3 +234,31 @@ def test_the_crossed_helical_tendons_curl_the_arm_clockwise_and_counter_clockwis
         tips.append(x[:, -1])
     assert np.degrees(sweeps[0]) < -60.0 and np.degrees(sweeps[1]) > 60.0
     np.testing.assert_allclose(tips[1], tips[0] * np.array([-1.0, 1.0, 1.0]), atol=2e-3)
+
+
+def test_the_critics_privileged_state_is_the_true_state_before_and_after_each_step(arm):
+    """info["privileged"] is the state the step starts from, info["next_privileged"] the state
+    it ends in (before an auto-reset): the object relative to the base, the base, the time."""
+    from jaxiil.arm.privileged import PRIVILEGED_SIZE
+
+    assert arm.env.privileged_size == PRIVILEGED_SIZE
+    key = jax.random.PRNGKey(11)
+    _, s = arm.reset(key, arm.params)
+    rel0 = (np.asarray(s.obj.position) - np.asarray(s.base.position))[:2] / 0.1
+    steps = arm.cfg.task.episode_steps
+    before, after = [], []
+    for _ in range(steps + 1):  # one step into the next episode
+        _, s, _, _, _, info = arm.step(key, s, PULL, arm.params)
+        before.append(np.asarray(info["privileged"]))
+        after.append(np.asarray(info["next_privileged"]))
+        # after the step: the object and base the info reports, in 10 cm
+        rel = (np.asarray(info["object_position"]) - np.asarray(info["base_position"]))[:2]
+        np.testing.assert_allclose(after[-1][:2], rel / 0.1, atol=1e-5)
+        np.testing.assert_allclose(after[-1][2:4], np.asarray(info["base_position"])[:2] / 0.1)
+        assert after[-1][7] == pytest.approx(int(info["episode_step"]) / steps)
+    np.testing.assert_allclose(before[0][:2], rel0, atol=1e-6)
+    assert before[0][7] == 0.0 and before[0][5] == 0.0  # first step: time 0, not touched
+    for k in range(steps - 1):  # within the episode one step's end is the next one's start
+        np.testing.assert_array_equal(before[k + 1], after[k])
+    assert after[steps - 1][7] == 1.0  # the last step ends the episode ...
+    assert before[steps][7] == 0.0  # ... and the next one starts a fresh episode
