@@ -76,10 +76,23 @@ class MappedEnv:
     def step(self, key: jax.Array, state: MappedState, action: jax.Array, params: Any):
         """The inner step; `obs` and `info["terminal_obs"]` mapped, `info["raw_obs"]` the
         inner env's observation (post-reset where the episode ended)."""
-        obs, inner, reward, terminated, truncated, info = self.inner.step(
-            key, state.inner, action, params
-        )
-        carry, mapped_end = self._map(state.carry, info["terminal_obs"])
+        out = self.inner.step(key, state.inner, action, params)
+        return self._mapped_step(state.carry, *out)
+
+    def step_batch(self, keys, states: MappedState, actions, params: Any, kernel: str = "auto"):
+        """`step` over a batch of envs (leading axis; params shared): the inner env's own
+        `step_batch` where it has one (the reality model's: the rod batch-minor, the native
+        kernel: 22 times faster than vmap(step) for 32 envs of the graspable arm, 9.7 against
+        216 ms a step on one core), then the mapper per env."""
+        inner_batch = getattr(self.inner, "step_batch", None)
+        if inner_batch is None:
+            return jax.vmap(self.step, in_axes=(0, 0, 0, None))(keys, states, actions, params)
+        out = inner_batch(keys, states.inner, actions, params, kernel=kernel)
+        return jax.vmap(self._mapped_step)(states.carry, *out)
+
+    def _mapped_step(self, carry, obs, inner, reward, terminated, truncated, info):
+        """Map one env's step of the inner env (the mapper's carry restarts at an episode end)."""
+        carry, mapped_end = self._map(carry, info["terminal_obs"])
         # an ended episode: the next observation starts a new trial, mapped from zero
         fresh_carry, mapped_fresh = self._map(mp.zero_carry(self.spec), obs)
         end = terminated | truncated

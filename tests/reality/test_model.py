@@ -245,3 +245,41 @@ def test_the_trainer_steps_the_reality_model_with_shared_params():
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-9)
         with pytest.raises(ValueError, match="params_axis"):
             renv.step_batch(keys, states, actions, params, params_axis=1)
+
+
+def test_the_trainer_steps_a_mapped_reality_model_batched():
+    """Fine-tuning steps the reality model behind a mapper (`MappedEnv`): the trainer takes
+    its `step_batch` (the reality model's batched rod, then the mapper per env), which must
+    equal vmap(step), the mapper's restart at an episode end included."""
+    from jaxiil.agents import train
+    from jaxiil.reality import mapper as mp
+    from jaxiil.reality.adapt_env import MappedEnv
+
+    with jax.enable_x64(True):
+        # 1 task step and a 1-step lift, no hold: the second step ends the episode
+        short = {"task": {"lift_time": 0.2, "hold_time": 0.0}}
+        cfg = trials.trial_config(short, seconds=0.2)
+        assert cfg.task.episode_steps == 2
+        renv = model.nominal_env(BlindGraspEnv(cfg))
+        spec = mp.MapperSpec(renv.observation_size, (8,))
+        mparams = jax.tree.map(lambda x: x + 0.05, mp.init_params(spec, jax.random.key(2)))
+        env = MappedEnv(renv, spec, mparams)
+        params = renv.make_params(
+            ep.resolve(parse_effects("imu_misalignment=5,actuator_latency=100", seed=1)),
+            resettle=False,
+        )
+        n = 3
+        keys = jnp.stack([jax.random.PRNGKey(i) for i in range(n)])
+        _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+        actions = jnp.asarray(np.linspace(-0.8, 0.9, 4 * n).reshape(n, 4))
+        stepper = train.step_envs(env, "xla")
+        assert stepper.func == env.step_batch  # the batched path, not vmap(step)
+        batched = jax.jit(stepper)
+        single = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+        s_b, s_1 = states, states
+        for _ in range(2):
+            out_b, out_1 = batched(keys, s_b, actions, params), single(keys, s_1, actions, params)
+            for a, b in zip(jax.tree.leaves(out_b), jax.tree.leaves(out_1), strict=True):
+                np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-9)
+            s_b, s_1 = out_b[1], out_1[1]
+        assert bool(jnp.all(out_b[3]))  # the episode ended: the mapper restarted
