@@ -30,10 +30,12 @@ _LENGTH_SCALE = 0.1  # m
 
 
 def privileged_features(state, episode_steps: int, lift_height: jax.Array) -> jax.Array:
-    """The features of one env's state (an arm EnvState), (PRIVILEGED_SIZE,) float32."""
+    """The features of one env's state (an arm EnvState), (PRIVILEGED_SIZE,) float32; 0 for
+    what is not finite (the object of an env that blew up in this step: the step is truncated,
+    and one NaN in the replay would reach every critic through the batch statistics)."""
     base_xy = state.base.position[:2]
     rise = state.obj.position[2] - state.obj.height0
-    return jnp.concatenate(
+    features = jnp.concatenate(
         [
             (state.obj.position[:2] - base_xy) / _LENGTH_SCALE,
             base_xy / _LENGTH_SCALE,
@@ -48,3 +50,4 @@ def privileged_features(state, episode_steps: int, lift_height: jax.Array) -> ja
             ),
         ]
     ).astype(jnp.float32)
+    return jnp.where(jnp.isfinite(features), features, 0.0)

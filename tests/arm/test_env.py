@@ -176,6 +176,11 @@ def test_a_blown_up_env_is_marked_reset_and_not_passed_on(arm):
     reset_obs, reset_state = arm.reset(reset_key(KEY), arm.params)
     np.testing.assert_array_equal(np.asarray(s2.obj.position), np.asarray(reset_state.obj.position))
     np.testing.assert_array_equal(np.asarray(obs), np.asarray(reset_obs))
+    assert np.all(np.isfinite(np.asarray(info["terminal_obs"])))
+    # the critics' privileged view of the blown-up step is finite too (its object is not)
+    assert not np.all(np.isfinite(np.asarray(info["object_position"])))
+    assert np.all(np.isfinite(np.asarray(info["privileged"])))
+    assert np.all(np.isfinite(np.asarray(info["next_privileged"])))
     # a healthy step is not marked
     _, _, _, _, _, ok = arm.step(KEY, s, PULL, arm.params)
     assert not bool(ok["blowup"])
