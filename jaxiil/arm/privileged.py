@@ -32,7 +32,7 @@ _LENGTH_SCALE = 0.1  # m
 def privileged_features(state, episode_steps: int, lift_height: jax.Array) -> jax.Array:
     """The features of one env's state (an arm EnvState), (PRIVILEGED_SIZE,) float32; 0 for
     what is not finite (the object of an env that blew up in this step: the step is truncated,
-    and one NaN in the replay would reach every critic through the batch statistics)."""
+    and one NaN in a sampled batch would make the critics' gradient, so every weight, NaN)."""
     base_xy = state.base.position[:2]
     rise = state.obj.position[2] - state.obj.height0
     features = jnp.concatenate(
