@@ -59,7 +59,7 @@ GRIDS: dict[str, tuple[float, ...]] = {
 }
 LATENCY_GRID_MS = tuple(float(v) for v in np.arange(0.0, 401.0, 10.0))
 MIN_GAIN = 0.1  # a combination grows only when the held-out gap falls by 10 % more
-MAX_COMBINED = 3
+MAX_COMBINED = 3  # default: a diagnosis names at most three effects (`--max-combined`)
 POOL_GAIN = 0.05  # a candidate for the combination explains at least 5 % of the gap alone
 REFINE_TOP = 2  # a finer sweep (and gradient steps) on this many best-ranked candidates
 BOOTSTRAP = 200
@@ -635,6 +635,7 @@ def diagnose(
     grad_steps: int = 0,
     candidates: tuple[str, ...] = NAMES,
     progress=None,
+    max_combined: int = MAX_COMBINED,
 ) -> tuple[dict, dict]:
     """The whole diagnosis (module docstring).
 
@@ -673,7 +674,7 @@ def diagnose(
         selected.append(fits[0])
         current_gap, current = fits[0].gap_after_deg, fits[0].params
         pool = [f.effect for f in fits[1:] if f.gap_after_deg < (1 - POOL_GAIN) * gap_nominal]
-        while len(selected) < MAX_COMBINED and pool:
+        while len(selected) < max_combined and pool:
             progress(f"combine {'+'.join(f.effect for f in selected)} with {', '.join(pool[:2])}")
             tries = diag.fit_many(pool[:2], current)
             best = min(tries, key=lambda f: f.gap_after_deg)
@@ -715,6 +716,7 @@ def diagnose(
         "sources": sorted(set(trials.sources)),
         "notes": trials.notes,
         "grad_steps": grad_steps,
+        "max_combined": max_combined,
         "gradient_fits": diag.grad_traces,
         "simulated_trials": sim.runs,
         "seconds": time.time() - t0,

@@ -75,6 +75,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "second; 4 steps cut a planted stiffness's residual gap from 0.25 to 0.01 deg "
         "(docs/reality.md)",
     )
+    p.add_argument(
+        "--max-combined",
+        type=int,
+        default=3,
+        help="most effects the greedy combination names (default 3; each more costs a round of "
+        "two candidate fits)",
+    )
     p.set_defaults(_gap=_diagnose)
 
     p = sub.add_parser(
@@ -124,13 +131,19 @@ def _diagnose(args) -> int:
 
     if args.grad_steps < 0:
         raise InputError(f"--grad-steps: must be >= 0, got {args.grad_steps}")
+    if args.max_combined < 1:
+        raise InputError(f"--max-combined: must be >= 1, got {args.max_combined}")
     candidates = NAMES
     if args.effects:
         candidates = tuple(c.strip() for c in args.effects.split(",") if c.strip())
     trials = replay.load_trials(args.logs)
     print(f"jaxiil gap diagnose: {trials.n} trials from {args.logs}", flush=True)
     rep, extras = diagnose.diagnose(
-        trials, grad_steps=args.grad_steps, candidates=candidates, progress=_progress()
+        trials,
+        grad_steps=args.grad_steps,
+        candidates=candidates,
+        progress=_progress(),
+        max_combined=args.max_combined,
     )
     paths = report.write_report(args.out, rep, extras, trials)
     print(rep["selected"]["verdict"])

@@ -23,6 +23,9 @@ def test_unknown_effect_and_range_are_exit_code_2(tmp_path, capsys):
     assert "imu_mass: magnitude 99 g is outside its allowed range [0, 50] g" in (
         capsys.readouterr().err
     )
+    args = ["gap", "diagnose", "--logs", str(tmp_path), "--out", str(tmp_path / "r")]
+    assert main([*args, "--max-combined", "0"]) == 2
+    assert "--max-combined: must be >= 1, got 0" in capsys.readouterr().err
 
 
 def test_a_malformed_log_is_named(tmp_path):
@@ -68,8 +71,9 @@ def test_simulate_then_diagnose_recovers_a_planted_stiffness(tmp_path):
     assert len(list(logs.glob("*.npz"))) == 4
     cands = "imu_misalignment,sensor_latency,stiffness,damping"
     args = ["gap", "diagnose", "--logs", str(logs), "--out", str(out), "--effects", cands]
-    assert main([*args, "--grad-steps", "0"]) == 0
+    assert main([*args, "--grad-steps", "0", "--max-combined", "1"]) == 0
     rep = json.loads((out / "report.json").read_text())
+    assert rep["max_combined"] == 1 and len(rep["selected"]["effects"]) == 1
     for key in ("gap_nominal_deg", "where", "ranking", "selected"):
         assert key in rep
     for r in rep["ranking"]:
