@@ -36,11 +36,11 @@ class Transition:
         guided: () float, 1 where a grasp guide (jaxiil.agents.guide) chose the action.
         teacher_action: (act_dim,) the guide's teacher's action for this step, in every env.
         teacher_active: () float, 1 where the teacher had an action (after the contact).
-      The last three are None (no leaves: the buffer of a run without a guide keeps its old
-      layout) without a guide.
         privileged, next_privileged: (P,) the critics' privileged features of the true state
-            before and after the step (info["privileged"], info["next_privileged"]; None
-            unless `network.critic_privileged`).
+            before and after the step (info["privileged"], info["next_privileged"]).
+      The guide's three are None without a guide, the privileged two unless
+      `network.critic_privileged` (no leaves: the buffer of a run without them keeps its old
+      layout).
     """
 
     obs: jax.Array
