@@ -220,6 +220,16 @@ def test_stepping_trials_together_equals_one_trial_at_a_time():
         assert np.max(np.abs(np.asarray(together["obs"][0] - together["obs"][1]))) > 1e-3
 
 
+def _three_envs(env, renv, effects: str, n: int = 3):
+    """Shared RealityParams of `effects` (no re-settling), and n reset envs of `env` (the
+    reality model `renv` or a wrapper of it) with distinct actions."""
+    params = renv.make_params(ep.resolve(parse_effects(effects, seed=1)), resettle=False)
+    keys = jnp.stack([jax.random.PRNGKey(i) for i in range(n)])
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    actions = jnp.asarray(np.linspace(-0.8, 0.9, 4 * n).reshape(n, 4))
+    return params, keys, states, actions
+
+
 def test_the_trainer_steps_the_reality_model_with_shared_params():
     """The trainer (`train.step_envs`) passes one RealityParams for the whole batch (an effect
     run trains in the reality model, `jaxiil gap adapt`); that must equal vmap(step) with the
@@ -229,14 +239,9 @@ def test_the_trainer_steps_the_reality_model_with_shared_params():
     with jax.enable_x64(True):
         cfg = trials.trial_config(seconds=0.4)  # 2 control steps
         renv = model.nominal_env(BlindGraspEnv(cfg))
-        params = renv.make_params(
-            ep.resolve(parse_effects("stiffness=0.5,actuator_latency=100", seed=1)),
-            resettle=False,
+        params, keys, states, actions = _three_envs(
+            renv, renv, "stiffness=0.5,actuator_latency=100"
         )
-        n = 3
-        keys = jnp.stack([jax.random.PRNGKey(i) for i in range(n)])
-        _, states = jax.vmap(renv.reset, in_axes=(0, None))(keys, params)
-        actions = jnp.asarray(np.linspace(-0.8, 0.9, 4 * n).reshape(n, 4))
         stepper = train.step_envs(renv, "xla")
         assert stepper.func == renv.step_batch  # the batched path, not vmap(step)
         together = jax.jit(stepper)(keys, states, actions, params)
@@ -264,14 +269,9 @@ def test_the_trainer_steps_a_mapped_reality_model_batched():
         spec = mp.MapperSpec(renv.observation_size, (8,))
         mparams = jax.tree.map(lambda x: x + 0.05, mp.init_params(spec, jax.random.key(2)))
         env = MappedEnv(renv, spec, mparams)
-        params = renv.make_params(
-            ep.resolve(parse_effects("imu_misalignment=5,actuator_latency=100", seed=1)),
-            resettle=False,
+        params, keys, states, actions = _three_envs(
+            env, renv, "imu_misalignment=5,actuator_latency=100"
         )
-        n = 3
-        keys = jnp.stack([jax.random.PRNGKey(i) for i in range(n)])
-        _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-        actions = jnp.asarray(np.linspace(-0.8, 0.9, 4 * n).reshape(n, 4))
         stepper = train.step_envs(env, "xla")
         assert stepper.func == env.step_batch  # the batched path, not vmap(step)
         batched = jax.jit(stepper)
