@@ -78,9 +78,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-combined",
         type=int,
-        default=3,
-        help="most effects the greedy combination names (default 3; each more costs a round of "
-        "two candidate fits)",
+        default=None,
+        help="most effects the greedy combination names (default: diagnose.MAX_COMBINED, 3; "
+        "each more costs a round of two candidate fits)",
     )
     p.set_defaults(_gap=_diagnose)
 
@@ -131,7 +131,7 @@ def _diagnose(args) -> int:
 
     if args.grad_steps < 0:
         raise InputError(f"--grad-steps: must be >= 0, got {args.grad_steps}")
-    if args.max_combined < 1:
+    if args.max_combined is not None and args.max_combined < 1:
         raise InputError(f"--max-combined: must be >= 1, got {args.max_combined}")
     candidates = NAMES
     if args.effects:
@@ -143,7 +143,7 @@ def _diagnose(args) -> int:
         grad_steps=args.grad_steps,
         candidates=candidates,
         progress=_progress(),
-        max_combined=args.max_combined,
+        max_combined=args.max_combined or diagnose.MAX_COMBINED,
     )
     paths = report.write_report(args.out, rep, extras, trials)
     print(rep["selected"]["verdict"])
