@@ -100,7 +100,12 @@ def _parts(env, params, substeps, samples):
     def tendon_part(state):
         def body(acc, _):
             # what the env runs each substep, on the rod's midpoint configuration
-            _, f, t = tendons.drive(
+            friction = tendons.Friction(
+                mu=params.tendon_friction,
+                length=params.tendon_friction_length,
+                channel=state.channel,
+            )
+            _, f, t, _ = tendons.drive(
                 state.rod,
                 params.tendon_offsets,
                 params.tendon_anchors,
@@ -109,7 +114,8 @@ def _parts(env, params, substeps, samples):
                 params.tendon_rest_length,
                 acc,
                 state.drawn.tendon_stiffness,
-                params.tendon_friction * acc,
+                friction,
+                params.tendon_stall_tension,
             )
             return acc + 1e-9 * (jnp.sum(f, axis=(0, 1)) + jnp.sum(t, axis=(0, 1))), None
 

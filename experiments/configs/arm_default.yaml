@@ -25,7 +25,8 @@ tendons:
   max_pull: 0.05              # spool travel at command +1 (command -1: released)
   speed: 0.05                 # m/s, servo speed limit of the spool
   friction: 0.0               # capstan coefficient mu of the tendon in its channel (0: frictionless)
-  friction_length: 5.0e-4     # m of spool travel over which the friction reverses (hysteresis width)
+  friction_length: 5.0e-4     # m of the tendon's sliding over which its friction reverses (hysteresis width)
+  stall_tension: 0.0          # N the servo's torque holds at most (torque / spool radius); 0: no limit
 base:
   workspace_x: [-0.15, 0.15]  # bounds of the base target in x
   workspace_y: [-0.15, 0.15]  # bounds of the base target in y

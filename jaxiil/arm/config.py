@@ -72,6 +72,7 @@ class TendonConfig:
     speed: float = 0.05
     friction: float = 0.0
     friction_length: float = 5.0e-4
+    stall_tension: float = 0.0  # N; the most a servo's torque pulls (0: no limit)
 
 
 @dataclass(frozen=True)
@@ -295,6 +296,10 @@ def _validate(cfg: ArmEnvConfig) -> None:
         )
     if cfg.object.shape not in SHAPES:
         raise InputError(f"object.shape: {cfg.object.shape!r}; allowed: {', '.join(SHAPES)}")
+    if cfg.tendons.stall_tension < 0.0:
+        raise InputError(
+            f"tendons.stall_tension: must be >= 0 (0: no limit), got {cfg.tendons.stall_tension}"
+        )
     if not 0.0 <= cfg.tendons.start < 1.0:
         raise InputError(f"tendons.start: must be in [0, 1), got {cfg.tendons.start}")
     if cfg.tendons.routing == "finger" and not cfg.tendons.start < cfg.tendons.split < 1.0:

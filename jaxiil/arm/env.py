@@ -93,6 +93,7 @@ class EnvParams:
       tendon_friction: capstan coefficient mu of each tendon's channel, (2,) (0: frictionless);
         tendon_friction_length: spool travel that reverses the friction, () m (tendons.py).
       max_pull, spool_speed: servo range (m) and speed (m/s), ().
+      tendon_stall_tension: the most tension a servo's torque holds, () N (inf: no limit).
       kp, ki, kd: base PID gains, ().
       workspace_lo, workspace_hi: base x, y bounds, (2,) each; base_speed: m/s at |a| = 1.
       base_start: (3,) start position of the base; base_directors: (3, 3) its frame.
@@ -113,6 +114,7 @@ class EnvParams:
     tendon_friction_length: jax.Array
     max_pull: jax.Array
     spool_speed: jax.Array
+    tendon_stall_tension: jax.Array
     kp: jax.Array
     ki: jax.Array
     kd: jax.Array
@@ -147,7 +149,8 @@ class EnvState:
     Attributes:
       rod: the arm; base: base and PID; spool: reeled-in tendon lengths (2,) m;
       spool_target: (2,) m; tension: last tendon tensions (2,) N (servo end).
-      tendon_sigma: sliding direction of each tendon in its channel, (2,) in [-1, 1].
+      channel: how each tendon slides in its channel (`tendons.ChannelState`: sigma and slide
+        (2, n), hold (2,)), the state of channel friction.
       obj: the object's pose and velocity; body: its sampled geometry and mass.
       drawn: the episode's randomised physics.
       step: control steps done in this episode, () int32.
@@ -165,7 +168,7 @@ class EnvState:
     spool: jax.Array
     spool_target: jax.Array
     tension: jax.Array
-    tendon_sigma: jax.Array
+    channel: tendons.ChannelState
     obj: objects.ObjectState
     body: objects.ObjectBody
     drawn: Drawn
@@ -197,7 +200,7 @@ class _Coupled(struct.PyTreeNode):
     """What steps along with the rod inside a chunk (`rod.advance_coupled`'s aux).
 
     base: the base at the substep's start; base_next: the PID's output for the substep (its
-    velocity moves the clamp over it); spool, tension, tendon_sigma: as in EnvState; obj: the
+    velocity moves the clamp over it); spool, tension, channel: as in EnvState; obj: the
     object (at its midpoint pose between couple and react); acc: the running sums.
     """
 
@@ -205,7 +208,7 @@ class _Coupled(struct.PyTreeNode):
     base_next: base_mod.BaseState
     spool: jax.Array
     tension: jax.Array
-    tendon_sigma: jax.Array
+    channel: tendons.ChannelState
     obj: objects.ObjectState
     acc: _Acc
 
@@ -355,7 +358,16 @@ class BlindGraspEnv:
             spool=jnp.zeros(2),
             spool_target=jnp.zeros(2),
             tension=jnp.zeros(2),
-            tendon_sigma=jnp.zeros(2),
+            channel=tendons.fresh_channel(
+                rod_state,
+                params.tendon_offsets,
+                params.tendon_anchors,
+                b.position,
+                params.base_directors,
+                jnp.zeros(2),
+                params.tendon_rest_length,
+                d["tendon_stiffness"],
+            ),
             obj=obj,
             body=body,
             drawn=Drawn(
@@ -415,13 +427,10 @@ class BlindGraspEnv:
             return pose_at(b_old.position + half * b_new.velocity, b_new.velocity)
 
         def servo(c: _Coupled):
-            """The clamp's midpoint pose, the spools and the friction state of a substep."""
+            """The clamp's midpoint pose and the spools of a substep."""
             pose = pose_mid(c.base, c.base_next)
             spool = tendons.servo_step(c.spool, held.spool_target, params.spool_speed, dt)
-            sigma = tendons.friction_direction(
-                c.tendon_sigma, spool - c.spool, params.tendon_friction_length
-            )
-            return pose, spool, sigma
+            return pose, spool
 
         def object_mid(c: _Coupled):
             """The object at its midpoint pose, and its parts as the rod's cylinders."""
@@ -429,13 +438,13 @@ class BlindGraspEnv:
             return obj_mid, _cylinders(held.body, obj_mid)
 
         def couple(mid: RodState, c: _Coupled):
-            pose, spool, sigma = servo(c)
-            tension, f, tq, ground = _arm_loads(
-                params, rod_params, held.tendon_stiffness, mid, pose, spool, sigma, dt
+            pose, spool = servo(c)
+            tension, channel, f, tq, ground = _arm_loads(
+                params, rod_params, held.tendon_stiffness, mid, pose, spool, c.channel, dt
             )
             obj_mid, cylinders = object_mid(c)
             scene = _scene(rod_params, dt, pose, ground, f, tq, cylinders, params.contact)
-            return scene, c.replace(spool=spool, tension=tension, tendon_sigma=sigma, obj=obj_mid)
+            return scene, c.replace(spool=spool, tension=tension, channel=channel, obj=obj_mid)
 
         def react(c: _Coupled, kicked: RodState, info):
             obj_mid = c.obj
@@ -575,13 +584,13 @@ class BlindGraspEnv:
         # object's geometry, the drawn physics, the targets) are loop constants, which keeps
         # the per-iteration copies small
         def with_dyn(dyn, **extra):
-            rod_s, base_s, spool, tension, sigma, obj = dyn
+            rod_s, base_s, spool, tension, channel, obj = dyn
             return state.replace(
                 rod=rod_s,
                 base=base_s,
                 spool=spool,
                 tension=tension,
-                tendon_sigma=sigma,
+                channel=channel,
                 obj=obj,
                 **extra,
             )
@@ -602,19 +611,19 @@ class BlindGraspEnv:
 
         def run_chunk(carry, _):
             dyn, acc, visited, hold = carry
-            rod_start, base_s, spool, tension, sigma, obj = dyn
+            rod_start, base_s, spool, tension, channel, obj = dyn
             c0 = _Coupled(
                 base=base_s,
                 base_next=base_s,  # set below, from the PID
                 spool=spool,
                 tension=tension,
-                tendon_sigma=sigma,
+                channel=channel,
                 obj=obj,
                 acc=acc,
             )
             with jax.named_scope("rod"):
                 rod_end, c = run(chunk_params, chunk_rod, held, rod_start, c0)
-            dyn = (rod_end, c.base, c.spool, c.tension, c.tendon_sigma, c.obj)
+            dyn = (rod_end, c.base, c.spool, c.tension, c.channel, c.obj)
             st, visited = each(self._sample, (pa, 0, 0, 0, 0))(
                 params, rod_params, with_dyn(major(dyn), hold_min_rise=hold), in_hold, visited
             )
@@ -628,7 +637,7 @@ class BlindGraspEnv:
         zeros = jnp.zeros(state.visited.shape[:-1] + (self.n_elem,))
         lead = state.visited.shape[:-1]
         acc0 = _Acc(v_sum=jnp.zeros(lead + (3,)), v_sq=jnp.zeros(lead), f_sum=zeros, f_max=zeros)
-        dyn0 = (state.rod, state.base, state.spool, state.tension, state.tendon_sigma, state.obj)
+        dyn0 = (state.rod, state.base, state.spool, state.tension, state.channel, state.obj)
         if batch:  # the chunks run batch-minor (see `_chunk`)
             dyn0, acc0 = _to_minor(dyn0), _to_minor(acc0)
         carry0 = (dyn0, acc0, state.visited, state.hold_min_rise)
@@ -836,17 +845,20 @@ class BlindGraspEnv:
         return obs, out_state, reward.astype(jnp.float32), terminated, truncated, info
 
 
-def _arm_loads(params: EnvParams, rod_params: RodParams, stiffness, mid, pose, spool, sigma, dt):
-    """The tendons' tensions and loads and the ground's push on the rod at `mid`.
+def _arm_loads(params: EnvParams, rod_params: RodParams, stiffness, mid, pose, spool, channel, dt):
+    """The tendons' tensions, channel state and loads and the ground's push on the rod at `mid`.
 
     Written on the rod's layout, so one env (arrays as in EnvParams) and a batch (every array
     with a trailing env axis, or one of size 1 that broadcasts) run the same code.
 
-    Returns (tensions (2, *B) N, element forces (3, n, *B), element torques (3, n, *B), the
-    ground's ContactResult).
+    Returns (tensions (2, *B) N, the channel after the substep (`tendons.ChannelState`), element
+    forces (3, n, *B), element torques (3, n, *B), the ground's ContactResult).
     """
     with jax.named_scope("tendons"):
-        tension, f, tq = tendons.drive(
+        friction = tendons.Friction(
+            mu=params.tendon_friction, length=params.tendon_friction_length, channel=channel
+        )
+        tension, f, tq, channel = tendons.drive(
             mid,
             params.tendon_offsets,
             params.tendon_anchors,
@@ -855,7 +867,8 @@ def _arm_loads(params: EnvParams, rod_params: RodParams, stiffness, mid, pose, s
             params.tendon_rest_length,
             spool,
             stiffness,
-            params.tendon_friction * sigma,
+            friction,
+            params.tendon_stall_tension,
         )
     with jax.named_scope("ground"):
         # the ground's push on the arm, passed as a load: the rod's contact_forces then hold
@@ -864,7 +877,7 @@ def _arm_loads(params: EnvParams, rod_params: RodParams, stiffness, mid, pose, s
         if mid.x.ndim > 2:  # a batch-minor batch: the plane broadcasts over it
             ground = _shared_minor(ground)
         ground = rod_contact.plane_contact(rod_params, mid, ground, params.contact, dt)
-    return tension, f, tq, ground
+    return tension, channel, f, tq, ground
 
 
 def _scene(rod_params, dt, pose, ground, forces, torques, cylinders, contact) -> rod.Scene:
@@ -1006,6 +1019,7 @@ def _default_params(cfg: ArmEnvConfig) -> EnvParams:
         tendon_friction_length=f32(td.friction_length),
         max_pull=f32(td.max_pull),
         spool_speed=f32(td.speed),
+        tendon_stall_tension=f32(td.stall_tension if td.stall_tension > 0 else np.inf),
         kp=f32(gains.kp),
         ki=f32(gains.ki),
         kd=f32(gains.kd),

@@ -37,19 +37,32 @@ Servos. Each tendon is wound on a position-controlled spool: the command sets a 
 delta* in [0, max_pull]; the spool moves towards it no faster than `speed`. The tendon is
 elastic with stiffness k (N/m) and natural length ell_0 - delta when the spool has reeled in
 delta, so T = k max(ell - ell_0 + delta, 0) with ell the current path length: zero when slack.
+A servo's torque limit caps it (`tendons.stall_tension`, default off): T <= T_stall.
 
 Friction in the channel (default off). A tendon sliding in its channel loses tension by the
-capstan law, T(theta) = T_servo exp(-mu sigma theta), with theta the path's accumulated turning
-angle from the spool to that segment and sigma the sliding direction: +1 while the spool reels in
-(tension falls towards the tip, the arm bends less than frictionless) and -1 while it pays out
-(tension rises towards the tip, the arm stays bent): a hysteresis loop between pulling and
-releasing. sigma is a Dahl-like state: it moves by the spool's travel over `friction_length`
-(the pre-sliding displacement) and saturates at +-1, so a reversal needs that much travel and a
-held spool keeps the last direction. theta is the current path's, so bending adds wrap. The
-elastic tension k (stretch) is taken as the servo-end value T_servo. Every segment's tension
-enters the loads; their differences are the friction the channel passes to the arm. The load
-depends on the path's shape (a follower load); mu up to 0.4 is covered by the tests, and a mu of
-0.8 on a fully curled arm (T_tip / T_servo ~ 0.1) was seen to blow up at dt = 2e-4 s.
+capstan law, dT/dtheta = -mu sigma T along the path's turning angle theta, with sigma the
+direction in which the tendon slides through the channel there: +1 towards the spool (tension
+falls towards the tip, the arm bends less than frictionless), -1 towards the tip (tension rises
+towards the tip, the arm stays bent): a hysteresis loop between pulling and releasing. Segment j
+carries T_j = T_servo exp(-sum_{i<=j} mu sigma_i dtheta_i), dtheta_i the turning where segment
+i begins and sigma_i the direction there (`ChannelState`). The tendon at that point slides by
+the spool's travel plus the change of the path length between the spool and the point, so
+sigma follows the arm's own motion as well as the spool's: friction always opposes the local
+sliding and takes energy out of the arm. (A single direction set by the spool alone, as this
+module first had, does not: with the spool held, an oscillating arm met the same
+configuration-dependent follower load on the way out and back, and the graspable arm fluttered
+and blew up at mu = 0.15, docs/adaptation.md.) sigma is a Dahl-like state: it moves by the local
+sliding over `friction_length` (the pre-sliding displacement) and saturates at +-1, so a
+reversal needs that much travel and a still tendon keeps the last direction. The elastic tension
+k (stretch) is taken as the servo-end value T_servo. Every segment's tension enters the loads;
+their differences are the friction the channel passes to the arm.
+
+Friction holds tension; it cannot make it. While paying out, the capstan law alone lets the
+distal tendon carry up to T_servo exp(mu theta), more than the servo may ever have applied. So
+each segment's tension is also bounded by the tendon's hold H, the largest servo-end tension it
+carried since the servo end last slid inwards: H = T_servo while sigma_0 = +1 and H = max(H,
+T_servo) otherwise (`holding_tension`). On the reeling-in branch the bound never binds and
+without friction it is exactly T_servo. mu up to 0.5 is covered by the tests.
 """
 
 from __future__ import annotations
@@ -58,8 +71,34 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from flax import struct
+
 from jaxiil.rod import math as rm
 from jaxiil.rod.types import RodState
+
+
+class ChannelState(struct.PyTreeNode):
+    """Where and how each tendon slides in its channel (channel friction's state).
+
+    Attributes:
+      sigma: sliding direction at the start of each segment, (2, n, *B) in [-1, 1] (+1:
+        towards the spool).
+      slide: the spool's reeled-in length plus the path length from the spool's exit to each
+        segment's start, (2, n, *B) m: its change is the tendon's sliding there.
+      hold: the largest tension each channel holds while paying out, (2, *B) N.
+    """
+
+    sigma: jax.Array
+    slide: jax.Array
+    hold: jax.Array
+
+
+class Friction(struct.PyTreeNode):
+    """Channel friction's inputs to `drive`: mu (2, *B), friction_length (*B) m, the state."""
+
+    mu: jax.Array
+    length: jax.Array
+    channel: ChannelState
 
 
 def routing_offsets(
@@ -164,10 +203,21 @@ def path_length(points: jax.Array, anchor: jax.Array) -> jax.Array:
 
 
 def tension(
-    length: jax.Array, rest_length: jax.Array, spool: jax.Array, stiffness: jax.Array
+    length: jax.Array,
+    rest_length: jax.Array,
+    spool: jax.Array,
+    stiffness: jax.Array,
+    stall_tension: jax.Array | None = None,
 ) -> jax.Array:
-    """Tendon tension T = k max(ell - ell_0 + delta, 0), N (zero when slack)."""
-    return stiffness * jnp.maximum(length - rest_length + spool, 0.0)
+    """Tendon tension T = min(k max(ell - ell_0 + delta, 0), T_stall), N (zero when slack).
+
+    T_stall is the servo's torque limit over its spool radius (None: no limit). A position servo
+    at its torque limit is back-driven, so the spool gives way until the tendon carries T_stall;
+    `delta` stays the position it returns to once the load falls (its return is taken as
+    immediate, not speed-limited).
+    """
+    elastic = stiffness * jnp.maximum(length - rest_length + spool, 0.0)
+    return elastic if stall_tension is None else jnp.minimum(elastic, stall_tension)
 
 
 # the turning angle at a point is measured by the chord |u_j - u_{j-1}| (= 2 sin(angle / 2)),
@@ -175,8 +225,8 @@ def tension(
 _TURN_EPS2 = 1e-12
 
 
-def turning_angles(u: jax.Array, axis: int = -1) -> jax.Array:
-    """Accumulated turning of a polyline before each segment, radians (0 for the first).
+def segment_turns(u: jax.Array, axis: int = -1) -> jax.Array:
+    """The turning of a polyline where each segment begins, radians (0 for the first).
 
     Args:
       u: unit directions of the n segments, (3, ...) with the segments along `axis` of u
@@ -190,14 +240,100 @@ def turning_angles(u: jax.Array, axis: int = -1) -> jax.Array:
     turn = jnp.sqrt(jnp.sum(du * du, axis=0) + _TURN_EPS2) - jnp.sqrt(_TURN_EPS2)
     along = axis % u.ndim - 1  # the segment axis once the component axis is summed out
     first = jnp.zeros_like(jax.lax.slice_in_dim(turn, 0, 1, axis=along))
-    return jnp.concatenate([first, jnp.cumsum(turn, axis=along)], axis=along)
+    return jnp.concatenate([first, turn], axis=along)
+
+
+def turning_angles(u: jax.Array, axis: int = -1) -> jax.Array:
+    """Accumulated turning of a polyline before each segment, radians (0 for the first).
+
+    Args: as `segment_turns`. Returns: u's shape without the component axis.
+    """
+    return jnp.cumsum(segment_turns(u, axis), axis=axis % u.ndim - 1)
 
 
 def friction_direction(
-    sigma: jax.Array, spool_travel: jax.Array, friction_length: jax.Array
+    sigma: jax.Array, sliding: jax.Array, friction_length: jax.Array
 ) -> jax.Array:
-    """The sliding-direction state after the spool moved by `spool_travel` (m), in [-1, 1]."""
-    return jnp.clip(sigma + spool_travel / friction_length, -1.0, 1.0)
+    """The sliding-direction state after the tendon slid by `sliding` (m) there, in [-1, 1]."""
+    return jnp.clip(sigma + sliding / friction_length, -1.0, 1.0)
+
+
+def slide_positions(
+    state: RodState,
+    offsets: jax.Array,
+    anchors: jax.Array,
+    base_position: jax.Array,
+    base_directors: jax.Array,
+    spool: jax.Array,
+    rest_length: jax.Array,
+    stiffness: jax.Array,
+) -> jax.Array:
+    """`ChannelState.slide` of a single rod (no stall), (2, n) m: see `_slide`."""
+    chains = [
+        jnp.concatenate(
+            [anchor_point(base_position, base_directors, anchors[k])[:, None],
+             tendon_points(state, offsets[k])], axis=1,
+        )  # fmt: skip
+        for k in range(offsets.shape[0])
+    ]
+    seg_len = jnp.stack([rm.norm(c[:, 1:] - c[:, :-1]) for c in chains])  # (2, n)
+    ell = jnp.sum(seg_len, axis=1)
+    before = jnp.cumsum(seg_len, axis=1) - seg_len
+    elastic = tension(ell, rest_length, spool, stiffness)
+    return _slide(before, ell, rest_length, spool, stiffness, elastic, elastic)
+
+
+def fresh_channel(
+    state: RodState,
+    offsets: jax.Array,
+    anchors: jax.Array,
+    base_position: jax.Array,
+    base_directors: jax.Array,
+    spool: jax.Array,
+    rest_length: jax.Array,
+    stiffness: jax.Array,
+) -> ChannelState:
+    """A channel at rest on a single rod: no sliding direction yet, no hold."""
+    slide = slide_positions(
+        state, offsets, anchors, base_position, base_directors, spool, rest_length, stiffness
+    )
+    return ChannelState(sigma=jnp.zeros_like(slide), slide=slide, hold=jnp.zeros_like(spool))
+
+
+def _slide(before, ell, rest_length, spool, stiffness, elastic, tension_value):
+    """Where the tendon's material stands at each segment's start, (2, n, *B) m.
+
+    A taut tendon's material at the start of segment j lies a stretched length after_j =
+    ell - before_j from its tip anchor: at ell_0 - after_j (1 - T / (k ell)), measured like the
+    spool's travel. So the tip never slides, the servo end slides with the spool, and a change of
+    tension alone (the stretch) is not mistaken for sliding. A slack tendon moves with the spool:
+    spool + before_j. The two agree where the tendon just becomes taut (ell - ell_0 + spool = 0).
+    Written as spool_eff + before_j - T / k * before_j / ell, spool_eff being the spool less what
+    a stalled servo gave way (ell_0 - ell + T / k when taut).
+    """
+    taut = elastic > 0.0
+    k = jnp.where(stiffness > 0.0, stiffness, 1.0)  # a zero stiffness only ever carries T = 0
+    stretch = tension_value / k  # (2, *B) m
+    spool_eff = jnp.where(taut, rest_length - ell + stretch, spool)
+    return spool_eff[:, None] + before * (1.0 - (stretch / ell)[:, None])
+
+
+def holding_tension(
+    hold: jax.Array, sigma: jax.Array, tension_value: jax.Array | None = None
+) -> jax.Array:
+    """The tension a channel can hold while paying out, before or after this substep's tension.
+
+    Args:
+      hold: the hold H carried from the previous substep, N (any shape).
+      sigma: the servo end's sliding direction after this substep (sigma_0, same shape).
+      tension_value: this substep's servo-end tension, or None for the floor that
+        `drive` maxes with it.
+    Returns:
+      max(H', T_servo) with H' = 0 where sigma = +1 (sliding inwards, the servo end carries the
+      most, so the hold restarts from it) and H' = H otherwise.
+    """
+    floor = jnp.where(sigma >= 1.0, jnp.zeros_like(hold), hold)
+    return floor if tension_value is None else jnp.maximum(floor, tension_value)
 
 
 def tendon_loads(
@@ -271,8 +407,9 @@ def drive(
     rest_length: jax.Array,
     spool: jax.Array,
     stiffness: jax.Array,
-    capstan: jax.Array | None = None,
-) -> tuple[jax.Array, jax.Array, jax.Array]:
+    friction: Friction | None = None,
+    stall_tension: jax.Array | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array, ChannelState | None]:
     """Both tendons at once: their tensions and the loads they put on the rod.
 
     The same as `path_lengths` -> `tension` -> `all_tendon_loads`, computed on one set of
@@ -290,10 +427,13 @@ def drive(
       base_position: (3, *B); base_directors: (3, 3, *B).
       rest_length: (2, *B) natural lengths ell_0, m; spool: (2, *B) reeled-in lengths delta.
       stiffness: tendon stiffness k, (*B) or (2, *B), N/m.
-      capstan: (2, *B) mu * sigma per tendon (channel friction), or None for frictionless.
+      friction: channel friction (mu, friction_length and the channel's state before this
+        substep), or None for frictionless.
+      stall_tension: (*B) or (2, *B) N, the servo's torque limit over the spool radius: the
+        servo end carries min(T, stall_tension) (`tension`); None: no limit.
     Returns:
       (tensions at the servo end (2, *B) N, element forces (3, n, *B), element torques
-      (3, n, *B)).
+      (3, n, *B), the channel's state after this substep (None without friction)).
     """
     # element axis 2 (after the component and tendon axes), any batch axes after it
     q = state.Q[:, :, None]  # (3, 3, 1, n, *B): broadcast over the tendon axis
@@ -308,16 +448,28 @@ def drive(
     chain = jnp.concatenate([exits[:, :, None], points], axis=2)  # (3, 2, n + 1, *B)
     seg = chain[:, :, 1:] - chain[:, :, :-1]
     seg_len = rm.norm(seg)  # (2, n, *B); never zero (distinct elements)
-    tension_value = tension(jnp.sum(seg_len, axis=1), rest_length, spool, stiffness)
+    ell = jnp.sum(seg_len, axis=1)
+    elastic = tension(ell, rest_length, spool, stiffness)
+    tension_value = elastic if stall_tension is None else jnp.minimum(elastic, stall_tension)
     u = seg / seg_len
     t_seg = tension_value[:, None]
-    if capstan is not None:
-        t_seg = t_seg * jnp.exp(-capstan[:, None] * turning_angles(u, axis=2))
+    channel = None
+    if friction is not None:
+        was = friction.channel
+        # the path length before each segment, summed as the native kernel sums it
+        before = jnp.cumsum(jax.lax.slice_in_dim(seg_len, 0, seg_len.shape[1] - 1, axis=1), axis=1)
+        before = jnp.concatenate([jnp.zeros_like(seg_len[:, :1]), before], axis=1)
+        slide = _slide(before, ell, rest_length, spool, stiffness, elastic, tension_value)
+        sigma = friction_direction(was.sigma, slide - was.slide, friction.length)
+        hold = holding_tension(was.hold, sigma[:, 0], tension_value)
+        rate = friction.mu[:, None] * sigma * segment_turns(u, axis=2)
+        t_seg = jnp.minimum(t_seg * jnp.exp(-jnp.cumsum(rate, axis=1)), hold[:, None])
+        channel = ChannelState(sigma=sigma, slide=slide, hold=hold)
     pull = t_seg * u
     leaving = jnp.concatenate([pull[:, :, 1:], jnp.zeros_like(pull[:, :, :1])], axis=2)
     forces = leaving - pull
     torques = rm.cross(arm, forces)
-    return tension_value, jnp.sum(forces, axis=1), jnp.sum(torques, axis=1)
+    return tension_value, jnp.sum(forces, axis=1), jnp.sum(torques, axis=1), channel
 
 
 def path_lengths(

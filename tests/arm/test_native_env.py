@@ -181,7 +181,7 @@ def test_gradient_of_a_chunk_matches_finite_differences_of_the_kernel(float64_ru
             base_next=states.base,
             spool=states.spool,
             tension=states.tension,
-            tendon_sigma=states.tendon_sigma,
+            channel=states.channel,
             obj=states.obj,
             acc=acc,
         )

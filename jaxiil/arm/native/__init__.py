@@ -79,7 +79,7 @@ def _ground_constants(body: objects.ObjectBody, dt):
 
 
 def _arguments(env, params, rod_params, held, rod_start, c0):
-    """chunk.cc's 63 buffers in its `EArg` order, each (..., B) of the rod's float type."""
+    """chunk.cc's 66 buffers in its `EArg` order, each (..., B) of the rod's float type."""
     from jaxiil.arm.env import _ground
 
     dtype = rod_start.x.dtype
@@ -108,7 +108,9 @@ def _arguments(env, params, rod_params, held, rod_start, c0):
         field(base.target, 3),
         field(c0.spool, 2),
         field(c0.tension, 2),
-        field(c0.tendon_sigma, 2),
+        field(c0.channel.sigma, 2, n),
+        field(c0.channel.slide, 2, n),
+        field(c0.channel.hold, 2),
         field(obj.position, 3),
         field(obj.rotation, 3, 3),
         field(obj.velocity, 3),
@@ -142,6 +144,7 @@ def _arguments(env, params, rod_params, held, rod_start, c0):
         field(params.tendon_friction_length),
         field(params.spool_speed * dt),  # tendons.servo_step's step, as it computes it
         field(held.tendon_stiffness),
+        field(params.tendon_stall_tension),
         field(params.kp),
         field(params.ki),
         field(params.kd),
@@ -183,7 +186,7 @@ def _forward(env, threads, params, rod_params, held, rod_start, c0):
     # the XLA chunk's outputs: their shapes and dtypes are the kernel's results'
     ref_rod, ref_c = jax.eval_shape(env._chunk, params, rod_params, held, rod_start, c0)
     args = _arguments(env, params, rod_params, held, rod_start, c0)
-    out_shapes = [jax.ShapeDtypeStruct(a.shape, dtype) for a in args[:19]]
+    out_shapes = [jax.ShapeDtypeStruct(a.shape, dtype) for a in args[:21]]
     target = "jaxiil_arm_chunk_f32" if dtype == jnp.float32 else "jaxiil_arm_chunk_f64"
     call = jax.ffi.ffi_call(target, out_shapes, vmap_method="sequential")
     out = call(
@@ -193,7 +196,8 @@ def _forward(env, threads, params, rod_params, held, rod_start, c0):
         threads=np.int64(threads),
     )
     x, v, Q, omega, b_pos, b_vel, b_int, b_target = out[:8]
-    spool, tension, sigma, o_pos, o_rot, o_vel, o_omega, v_sum, v_sq, f_sum, f_max = out[8:]
+    spool, tension, sigma, slide, hold = out[8:13]
+    o_pos, o_rot, o_vel, o_omega, v_sum, v_sq, f_sum, f_max = out[13:]
 
     def like(ref, a):
         return a.astype(ref.dtype).reshape(ref.shape)
@@ -205,7 +209,7 @@ def _forward(env, threads, params, rod_params, held, rod_start, c0):
         base_next=base_mod.pid_step(base, gains, env.dt),  # as the last react computes it
         spool=spool,
         tension=tension,
-        tendon_sigma=sigma,
+        channel=c0.channel.replace(sigma=sigma, slide=slide, hold=hold),
         obj=c0.obj.replace(position=o_pos, rotation=o_rot, velocity=o_vel, omega=o_omega),
         acc=c0.acc.replace(v_sum=v_sum, v_sq=v_sq, f_sum=f_sum, f_max=f_max),
     )

@@ -8,8 +8,8 @@
 //
 //   start:  PID output for the first substep (base.pid_step), the clamp's midpoint pose,
 //           half drift; couple
-//   couple: servos (tendons.servo_step, friction_direction) -> both tendons' tensions and
-//           loads (tendons.drive) and the ground's push (contact.plane_contact, a node load),
+//   couple: servos (tendons.servo_step) -> both tendons' tensions, channel state
+//           (friction_direction, holding_tension) and loads (tendons.drive) and the ground's push (contact.plane_contact, a node load),
 //           on the rod's midpoint configuration -> the object at its midpoint pose
 //           (objects.half_kinematic) and its parts as the rod's cylinders
 //           (objects.world_cylinders)
@@ -47,7 +47,8 @@ enum EArg {
   // carried state (also the results, in this order)
   S_X, S_V, S_Q, S_OMEGA,                   // rod (3, n+1), (3, n+1), (3, 3, n), (3, n)
   S_BASE_POS, S_BASE_VEL, S_BASE_INT, S_BASE_TARGET,  // base and PID, (3,) each
-  S_SPOOL, S_TENSION, S_SIGMA,              // (2,) each
+  S_SPOOL, S_TENSION,                       // (2,) each
+  S_SIGMA, S_SLIDE, S_HOLD,                 // the channel (tendons.ChannelState): (2, n), (2, n), (2,)
   S_OBJ_POS, S_OBJ_ROT, S_OBJ_VEL, S_OBJ_OMEGA,  // (3,), (3, 3), (3,), (3,)
   S_V_SUM, S_V_SQ, S_F_SUM, S_F_MAX,        // (3,), (), (n,), (n,)
   N_STATE,
@@ -58,7 +59,7 @@ enum EArg {
   T_OFFSETS,        // (2, 3, n)
   T_ANCHORS,        // (2, 3)
   T_REST_LENGTH, T_FRICTION, T_SPOOL_TARGET,  // (2,) each
-  T_FRICTION_LENGTH, T_SPOOL_STEP, T_STIFFNESS,  // () each; spool step = speed * dt
+  T_FRICTION_LENGTH, T_SPOOL_STEP, T_STIFFNESS, T_STALL,  // () each; spool step = speed * dt
   // the base
   B_KP, B_KI, B_KD, B_DIRECTORS,  // (), (), (), (3, 3)
   // contact: the rod's penalty constants, the ground plane
@@ -70,7 +71,7 @@ enum EArg {
   O_GROUND_K, O_GROUND_C, O_GROUND_GAMMA, O_GROUND_MU,  // () each (objects.ground_wrench)
   N_EARGS
 };
-static_assert(N_STATE == 19 && N_EARGS == 63, "argument list");
+static_assert(N_STATE == 21 && N_EARGS == 66, "argument list");
 
 struct EDims {
   int64_t n, B, k, m;
@@ -83,7 +84,8 @@ int64_t erows(int arg, const EDims& d) {
     case S_Q: return 9 * n;
     case S_OMEGA: return 3 * n;
     case S_BASE_POS: case S_BASE_VEL: case S_BASE_INT: case S_BASE_TARGET: return 3;
-    case S_SPOOL: case S_TENSION: case S_SIGMA: return 2;
+    case S_SPOOL: case S_TENSION: case S_HOLD: return 2;
+    case S_SIGMA: case S_SLIDE: return 2 * n;
     case S_OBJ_POS: case S_OBJ_VEL: case S_OBJ_OMEGA: return 3;
     case S_OBJ_ROT: return 9;
     case S_V_SUM: return 3;
@@ -99,7 +101,7 @@ int64_t erows(int arg, const EDims& d) {
     case T_OFFSETS: return 6 * n;
     case T_ANCHORS: return 6;
     case T_REST_LENGTH: case T_FRICTION: case T_SPOOL_TARGET: return 2;
-    case T_FRICTION_LENGTH: case T_SPOOL_STEP: case T_STIFFNESS: return 1;
+    case T_FRICTION_LENGTH: case T_SPOOL_STEP: case T_STIFFNESS: case T_STALL: return 1;
     case B_KP: case B_KI: case B_KD: return 1;
     case B_DIRECTORS: return 9;
     case C_K: case C_C: case C_FD: case G_MU: return 1;
@@ -134,10 +136,17 @@ struct EnvProblem {
   double dt;
 };
 
-// jnp.maximum (NaN in either argument gives NaN)
+// jnp.maximum and jnp.minimum (NaN in either argument gives NaN)
 template <class V>
 inline V vmax_nan(V a, V b) {
   V r = a > b ? a : b;
+  r = b != b ? b : r;
+  return a != a ? a : r;
+}
+
+template <class V>
+inline V vmin_nan(V a, V b) {
+  V r = a < b ? a : b;
   r = b != b ? b : r;
   return a != a ? a : r;
 }
@@ -181,6 +190,7 @@ class Chunk {
     rb_.a[CYL_MU].resize(k_);
     arm_.resize(6 * n);
     seg_.resize(6 * n);
+    before_.resize(2 * n);
     lever_.resize(3 * k_);
     for (auto* g : {&g_r_, &g_kw_, &g_cw_, &g_gamma_}) g->resize(n + 1);
   }
@@ -295,6 +305,7 @@ class Chunk {
     const auto& anc = e_[T_ANCHORS];
     V* arm = arm_.data();  // (2, 3, n): p_j - c_j per tendon
     V* dir = seg_.data();  // (2, 3, n): the segments' unit vectors per tendon
+    V* before = before_.data();  // (2, n): the path length before each segment
     const T eps2 = T(1e-12);  // tendons._TURN_EPS2
     const T eps = std::sqrt(eps2);
     V3<V> prev[2];
@@ -327,21 +338,41 @@ class Chunk {
         V l, inv_len;
         norm_and_inverse<T>(dot(sq, sq), l, inv_len);
         for (int c = 0; c < 3; ++c) dir[(k * 3 + c) * n + i] = sq[c] * inv_len;
+        before[k * n + i] = length[k];  // the path length before segment i
         length[k] = length[k] + l;
         prev[k] = point;
       }
     }
-    V tension[2], capstan[2];
+    V tension[2], mu[2], hold[2];
     bool frictionless[2];
     for (int k = 0; k < 2; ++k) {
-      tension[k] = e(T_STIFFNESS, 0) * vmax(length[k] - e(T_REST_LENGTH, k) + e(S_SPOOL, k), splat<T>(0));
+      // tendons.tension: elastic, capped at the servo's stall tension (inf: no limit)
+      V stiff = e(T_STIFFNESS, 0);
+      V elastic = stiff * vmax(length[k] - e(T_REST_LENGTH, k) + e(S_SPOOL, k), splat<T>(0));
+      tension[k] = vmin_nan(elastic, e(T_STALL, 0));
       e(S_TENSION, k) = tension[k];
-      capstan[k] = e(T_FRICTION, k) * e(S_SIGMA, k);
-      frictionless[k] = !any_lane(capstan[k] != T(0));
+      mu[k] = e(T_FRICTION, k);
+      frictionless[k] = !any_lane(mu[k] != T(0));
+      // tendons._slide: where the tendon's material stands at each segment's start, and the
+      // directions its sliding there gives (friction_direction)
+      V stretch = tension[k] / (stiff > T(0) ? stiff : splat<T>(1));
+      V taut_spool = e(T_REST_LENGTH, k) - length[k] + stretch;
+      V spool_eff = elastic > T(0) ? taut_spool : e(S_SPOOL, k);
+      V keep = T(1) - stretch / length[k];
+      for (int64_t i = 0; i < n; ++i) {
+        V slide = spool_eff + before[k * n + i] * keep;
+        V sigma = e(S_SIGMA, k * n + i) + (slide - e(S_SLIDE, k * n + i)) / e(T_FRICTION_LENGTH, 0);
+        e(S_SIGMA, k * n + i) = vmin(vmax(sigma, splat<T>(-1)), splat<T>(1));
+        e(S_SLIDE, k * n + i) = slide;
+      }
+      // tendons.holding_tension: sliding in at the servo end (sigma_0 = +1) the hold restarts
+      V floor = e(S_SIGMA, k * n) >= T(1) ? splat<T>(0) : e(S_HOLD, k);
+      hold[k] = vmax_nan(floor, tension[k]);
+      e(S_HOLD, k) = hold[k];
     }
     const V3<V> none = {splat<T>(0), splat<T>(0), splat<T>(0)};
     V3<V> u_prev[2] = {none, none}, pull_prev[2] = {none, none};
-    V theta[2] = {splat<T>(0), splat<T>(0)};
+    V rate_sum[2] = {splat<T>(0), splat<T>(0)};  // sum_{i<=j} mu sigma_i dtheta_i
     for (int64_t i = 0; i <= n; ++i) {
       V3<V> f_sum, tq_sum;
       for (int k = 0; k < 2; ++k) {
@@ -350,15 +381,16 @@ class Chunk {
           V3<V> u = {dir[(k * 3 + 0) * n + i], dir[(k * 3 + 1) * n + i], dir[(k * 3 + 2) * n + i]};
           V t_seg = tension[k];
           if (!frictionless[k]) {
-            // tendons.turning_angles: the accumulated chord turning before segment i
+            // tendons.segment_turns: the chord turning where segment i begins
             if (i > 0) {
               V3<V> du = u - u_prev[k];
-              theta[k] = theta[k] + (vsqrt<T>(du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + eps2) - eps);
+              V turn = vsqrt<T>(du[0] * du[0] + du[1] * du[1] + du[2] * du[2] + eps2) - eps;
+              rate_sum[k] = rate_sum[k] + mu[k] * e(S_SIGMA, k * n + i) * turn;
             }
-            V arg = -capstan[k] * theta[k];
+            V arg = -rate_sum[k];
             V decay;
             for (int l = 0; l < W; ++l) decay[l] = std::exp(arg[l]);
-            t_seg = tension[k] * decay;
+            t_seg = vmin(tension[k] * decay, hold[k]);  // friction holds tension, never makes it
           }
           pull = t_seg * u;
           u_prev[k] = u;
@@ -443,8 +475,6 @@ class Chunk {
       V old = e(S_SPOOL, k), step = e(T_SPOOL_STEP, 0);
       V spool = old + vmin(vmax(e(T_SPOOL_TARGET, k) - old, -step), step);
       e(S_SPOOL, k) = spool;
-      V sigma = e(S_SIGMA, k) + (spool - old) / e(T_FRICTION_LENGTH, 0);
-      e(S_SIGMA, k) = vmin(vmax(sigma, splat<T>(-1)), splat<T>(1));
     }
     tendon_loads(pose);
     ground_push();
@@ -586,7 +616,7 @@ class Chunk {
   Block<T> rb_;
   std::vector<V> e_[N_EARGS];
   V dirs_[9];
-  std::vector<V> arm_, seg_, lever_;
+  std::vector<V> arm_, seg_, lever_, before_;
   std::vector<V> g_r_, g_kw_, g_cw_, g_gamma_;  // ground_constants
 };
 
@@ -612,7 +642,7 @@ template <class T>
 ffi::Error chunk_impl(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_substeps,
                       double dt, int64_t threads) {
   if (args.size() != N_EARGS || rets.size() != N_STATE)
-    return ffi::Error::InvalidArgument("jaxiil arm chunk: expected 63 arguments and 19 results");
+    return ffi::Error::InvalidArgument("jaxiil arm chunk: expected 66 arguments and 21 results");
   if (n_substeps < 1) return ffi::Error::InvalidArgument("jaxiil arm chunk: n_substeps < 1");
   EnvProblem<T> p;
   for (int i = 0; i < N_EARGS; ++i) {
