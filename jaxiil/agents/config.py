@@ -25,6 +25,7 @@ StartState = Literal["stored", "zero"]
 EnvKernel = Literal["auto", "xla", "native"]
 GuidePolicy = Literal["none", "finger_oracle", "finger_blind"]
 GuideImitate = Literal["guided", "all"]
+AnchorPhases = Literal["grasp", "all"]
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,24 @@ class GuideConfig:
 
 
 @dataclass(frozen=True)
+class FinetuneConfig:
+    """An anchor for fine-tuning a trained policy (`jaxiil gap adapt`; beyond the paper).
+
+    With `anchor_weight` > 0 the actor loss gains `anchor_weight <m_anchor l_anchor>`,
+    `l_anchor = |pi_bar(h) - pi_bar_0(h_0)|^2 / N_a`: the fine-tuned actor's deterministic
+    action pulled towards the frozen, simulation-trained actor's (the fine-tuning's starting
+    point, each with its own recurrent state along the same observations, as Eq. 2 runs its
+    reference), on the transitions after the first contact (`anchor_phases: grasp`, where a
+    grasp guide's imitation term held the grasp during training) or on all (`all`). The
+    default (weight 0) is the paper's plain fine-tuning; `jaxiil train` refuses a weight,
+    since a training run has no trained policy to anchor to.
+    """
+
+    anchor_weight: float = 0.0
+    anchor_phases: AnchorPhases = "grasp"
+
+
+@dataclass(frozen=True)
 class LoopConfig:
     """The compiled loop: envs, steps and updates per iteration, evaluation and checkpoints."""
 
@@ -149,6 +168,7 @@ class TrainConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     iil: IILConfig = field(default_factory=IILConfig)
     guide: GuideConfig = field(default_factory=GuideConfig)
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
 
     @property
@@ -171,6 +191,12 @@ class TrainConfig:
     def uses_guide(self) -> bool:
         """Whether the iil stage's collection has a grasp guide (`guide` section)."""
         return self.guide.policy != "none" and self.guide.envs > 0
+
+    @property
+    def uses_anchor(self) -> bool:
+        """Whether the actor loss has the fine-tuning anchor (`finetune` section): then a
+        frozen copy of the starting actor runs beside it (collection and losses)."""
+        return self.finetune.anchor_weight > 0
 
     @property
     def stages(self) -> tuple[str, ...]:
@@ -199,6 +225,7 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "guide.envs": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "guide.imitation_weight": ("must be >= 0", lambda v: v >= 0),
     "guide.approach_steps": _POSITIVE_INT,
+    "finetune.anchor_weight": ("must be >= 0", lambda v: v >= 0),
     "replay.capacity": _POSITIVE_INT,
     "replay.burn_in": _NONNEG_INT,
     "loop.num_envs": _POSITIVE_INT,

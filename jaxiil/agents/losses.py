@@ -16,6 +16,12 @@ gains `lambda_imit <m_imit l_imit>`, `l_imit = |pi_bar(h) - a_teacher|^2 / N_a`,
 transitions whose action the guide chose (`guide.imitate: guided`) or all those after a contact
 (`all`: the IIP's own too, labelled with the teacher's action, DAgger).
 
+With a fine-tuning anchor (`finetune` section, jaxiil.reality.finetune; beyond the paper) the
+actor loss gains `lambda_anchor <m_anchor l_anchor>`, `l_anchor = |pi_bar(h) - pi_bar_0(h_0)|^2 /
+N_a`, pi_bar_0 the frozen starting actor run along the window from its own stored recurrent
+state (as the reference of Eq. 2), m_anchor the valid transitions after the first contact
+(`anchor_phases: grasp`) or all valid ones (`all`).
+
 With `network.critic_privileged` (beyond the paper; jaxiil.arm.privileged) every Q head also
 takes the true state's features: Q(h_t, s_t, a_t) in the regression and the actor loss, and
 Q'(h'_{t+1}, s_{t+1}, a') in the target, s_{t+1} the state after the step (before an auto-reset).
@@ -166,6 +172,8 @@ class Precomputed:
         next_target_feature: (T, B, 2, F) the target critics' encoding of the next observation.
         critic_feature: (T, B, 2, F) the online critics' encoding (for the actor loss).
         reference_mean: (T, B, act_dim) the frozen reference's pre-squash mean (iil stage).
+        anchor_mean: (T, B, act_dim) the frozen anchor actor's pre-squash mean (None without
+            a fine-tuning anchor, `TrainConfig.uses_anchor`).
     """
 
     actor_in: Any
@@ -175,13 +183,40 @@ class Precomputed:
     next_target_feature: jax.Array
     critic_feature: jax.Array
     reference_mean: jax.Array
+    anchor_mean: jax.Array | None = None
+
+
+def action_gap(mean: jax.Array, target_mean: jax.Array) -> jax.Array:
+    """|tanh(mean) - tanh(target_mean)|^2 / N_a (..., ): the distance of two deterministic
+    actions, Eq. 2's and the fine-tuning anchor's (both compare two actors' pre-squash means)."""
+    diff = distributions.mode(mean) - distributions.mode(target_mean)
+    return jnp.mean(jnp.square(diff), axis=-1)
+
+
+def anchor_mask(phase: jax.Array, valid: jax.Array, phases: str) -> jax.Array:
+    """The transitions the fine-tuning anchor applies to (float, the shape of `phase`).
+
+    Args:
+        phase: (...) int, 0 before the first contact, 1 after.
+        valid: (...) 1 for real transitions.
+        phases: "grasp" (phase 1 only: the grasp the simulation policy learned to hold) or
+            "all" (every valid transition).
+    """
+    valid = valid.astype(jnp.float32)
+    if phases == "grasp":
+        return valid * (phase == 1).astype(jnp.float32)
+    if phases == "all":
+        return valid
+    raise ValueError(f"unknown anchor phases {phases!r}")
 
 
 def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable, ...]:
     """The losses of one stage ("exploration" or "iil").
 
     Returns:
-        prepare(actor, critic, target_critic, reference, batch) -> Precomputed;
+        prepare(actor, critic, target_critic, reference, batch, anchor=None) -> Precomputed
+            (`anchor`: the frozen anchor actor's parameters, required with a fine-tuning
+            anchor);
         critic_loss(critic, pre, log_alpha, batch, key) -> (loss, metrics);
         actor_loss(actor, critic, pre, log_alpha, batch, masks, key) -> (loss, (metrics, logp));
         alpha_loss(log_alpha, logp, m_grasp) -> (loss, metrics).
@@ -197,28 +232,44 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         (cfg.iil.exploration_weight, cfg.iil.grasp_weight) if stage == "iil" else (0.0, 1.0)
     )
     w_imit = cfg.guide.imitation_weight if (stage == "iil" and cfg.uses_guide) else 0.0
+    # the anchor runs in either stage: a fine-tuning continues whichever its checkpoint names
+    w_anchor = cfg.finetune.anchor_weight
+    with_anchor = cfg.uses_anchor
+    if with_anchor and not nets.anchored:
+        raise ValueError("finetune.anchor_weight > 0 needs Networks(anchored=True)")
 
-    def prepare(actor_params, critic_params, target_params, reference_params, batch: Batch):
+    def prepare(
+        actor_params, critic_params, target_params, reference_params, batch: Batch,
+        anchor_params=None,
+    ):  # fmt: skip
         # one scan runs every network that needs no gradient (the burn-in of the trained ones
         # included): far fewer scans to compile and run than one unroll per network and loss
-        actor_params, critic_params, target_params, reference_params = jax.lax.stop_gradient(
-            (actor_params, critic_params, target_params, reference_params)
+        if with_anchor and anchor_params is None:
+            raise ValueError("prepare: a fine-tuning anchor needs the anchor actor's parameters")
+        frozen = jax.lax.stop_gradient(
+            (actor_params, critic_params, target_params, reference_params, anchor_params)
         )
+        actor_params, critic_params, target_params, reference_params, anchor_params = frozen
         start = batch.start
 
         def step(carry, inp):
             x, reset = inp
-            a, c, t, r = (reset_carry(h, reset) for h in carry)
+            a, c, t, r, n = (reset_carry(h, reset) for h in carry)
             a, _ = nets.actor_step(actor_params, a, x)
             c, feature = nets.critic_encode(critic_params, c, x)
             t, _ = nets.critic_encode(target_params, t, x)
             ref_mean = jnp.zeros(x.shape[:-1] + (nets.act_dim,))
             if with_reference:
                 r, (ref_mean, _) = nets.actor_step(reference_params, r, x)
-            return (a, c, t, r), (a, c, t, feature, ref_mean)
+            # the anchor as the reference: its own carry, from its stored state at the window
+            # start, along the same inputs (burn-in included); () carry and no output without
+            anchor_mean = None
+            if with_anchor:
+                n, (anchor_mean, _) = nets.actor_step(anchor_params, n, x)
+            return (a, c, t, r, n), (a, c, t, feature, ref_mean, anchor_mean)
 
-        init = (start.actor, start.critic, start.critic, start.reference)
-        _, (a_seq, c_seq, t_seq, feature, ref_mean) = jax.lax.scan(
+        init = (start.actor, start.critic, start.critic, start.reference, start.anchor)
+        _, (a_seq, c_seq, t_seq, feature, ref_mean, anchor_mean) = jax.lax.scan(
             step, init, (batch.xs, batch.resets)
         )
         if burn:
@@ -239,6 +290,7 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
                 next_target_feature=next_feature,
                 critic_feature=trained(feature),
                 reference_mean=trained(ref_mean),
+                anchor_mean=None if anchor_mean is None else trained(anchor_mean),
             )
         )
 
@@ -290,8 +342,7 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         metrics = {"actor_grasp_loss": grasp, "entropy": -masked_mean(logp, m_grasp)}
         loss = w_grasp * grasp
         if with_reference:
-            diff = distributions.mode(mean) - distributions.mode(pre.reference_mean)
-            l_exp = jnp.mean(jnp.square(diff), axis=-1)  # Eq. 2: |.|^2 / N_a
+            l_exp = action_gap(mean, pre.reference_mean)  # Eq. 2: |.|^2 / N_a
             exp = masked_mean(l_exp, m_exp)
             loss = loss + w_exp * exp
             metrics["actor_exploration_loss"] = exp
@@ -303,6 +354,14 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             loss = loss + w_imit * imit
             metrics["actor_imitation_loss"] = imit
             metrics["imitated_share"] = masked_mean(batch.imitate, batch.valid)
+        if with_anchor:
+            # the fine-tuning anchor: the starting actor's own deterministic action, a
+            # trust region that keeps what the guide's imitation held during training
+            m_anchor = anchor_mask(batch.phase, batch.valid, cfg.finetune.anchor_phases)
+            anchor = masked_mean(action_gap(mean, pre.anchor_mean), m_anchor)
+            loss = loss + w_anchor * anchor
+            metrics["actor_anchor_loss"] = anchor
+            metrics["anchored_share"] = masked_mean(m_anchor, batch.valid)
         metrics["actor_loss"] = loss
         return loss, (metrics, jax.lax.stop_gradient(logp))
 

@@ -39,6 +39,8 @@ UPDATE_COLUMNS = (
     "exploration_assigned",
     "actor_imitation_loss",  # grasp guide runs only (jaxiil.agents.guide)
     "imitated_share",
+    "actor_anchor_loss",  # anchored fine-tuning only (finetune.anchor_weight)
+    "anchored_share",
     "guide_episodes",  # episodes of the envs the guide teaches, and their success rate
     "guide_success",
 )

@@ -146,12 +146,16 @@ class RecurrentState:
         critic: online-critic carry, one (..., 2, H_l) array per layer (twin axis second to last).
         reference: carry of the frozen exploration reference policy, like `actor`.
         prev_action: (..., act_dim) the action of the previous step (zero at an episode start).
+        anchor: carry of the frozen starting actor of an anchored fine-tuning
+            (`finetune.anchor_weight`), like `actor`; () without an anchor (`Networks.anchored`
+            false), so that every other run's states, buffers and checkpoints keep their leaves.
     """
 
     actor: Carry
     critic: Carry
     reference: Carry
     prev_action: jax.Array
+    anchor: Carry = ()
 
 
 @dataclass(frozen=True)
@@ -159,13 +163,15 @@ class Networks:
     """The static description of the networks: modules, sizes and input layout.
 
     `privileged_dim` > 0: the critics' Q heads also take that many privileged features of the
-    true state (the env's info["privileged"]); the actor never does.
+    true state (the env's info["privileged"]); the actor never does. `anchored`: the recurrent
+    states also hold the carry of a fine-tuning's frozen anchor actor (`RecurrentState.anchor`).
     """
 
     obs_dim: int
     act_dim: int
     cfg: NetworkConfig
     privileged_dim: int = 0
+    anchored: bool = False
 
     @property
     def actor(self) -> Actor:
@@ -196,6 +202,7 @@ class Networks:
             critic=tuple(zeros(2, h) for h in self.cfg.critic_gru_sizes),
             reference=tuple(zeros(h) for h in self.cfg.gru_sizes),
             prev_action=zeros(self.act_dim),
+            anchor=tuple(zeros(h) for h in self.cfg.gru_sizes) if self.anchored else (),
         )
 
     def init_actor(self, key: jax.Array) -> Any:

@@ -209,6 +209,7 @@ def run_stage(
     progress: bool | None = None,
     initial_learner: Any = None,
     warmup_mode: str = "random",
+    anchor_params: Any = None,
 ) -> dict[str, Any]:
     """Train one stage to `loop.<stage>_iters` iterations, resuming from its newest checkpoint.
 
@@ -218,6 +219,8 @@ def run_stage(
             checkpoint in `stage_dir` still takes precedence on resume.
         warmup_mode: "random" (uniform actions) or "sample" (the policy's own sampled actions,
             for a policy that is already trained) during the `warmup_iters` iterations.
+        anchor_params: the frozen actor of an anchored fine-tuning (`finetune.anchor_weight`
+            > 0; `jaxiil.reality.finetune`), saved in the stage's checkpoints with the rest.
 
     A stage already complete (complete.json for at least `loop.<stage>_iters` iterations, at
     its newest checkpoint) is only restored: nothing is compiled, evaluated or logged again.
@@ -232,7 +235,7 @@ def run_stage(
     key = jax.random.fold_in(jax.random.key(cfg.seed), STAGES.index(stage))
     if warmup_mode not in ("random", "sample"):
         raise ValueError(f"warmup_mode must be 'random' or 'sample', got {warmup_mode!r}")
-    state = init_state(ctx, key, reference_params)
+    state = init_state(ctx, key, reference_params, anchor_params)
     if initial_learner is not None:
         state = state.replace(learner=initial_learner)
     state = _shard(state, cfg)
@@ -353,6 +356,12 @@ def train(
         {stage: run_stage's result} for the stages run.
     """
     run_dir = Path(run_dir)
+    if cfg.uses_anchor:
+        raise InputError(
+            f"finetune.anchor_weight ({cfg.finetune.anchor_weight}) anchors a fine-tuning to the "
+            "trained policy it starts from (`jaxiil gap adapt --anchor-weight`): a training "
+            "run has none; leave it 0"
+        )
     stages = cfg.stages if stages is None else tuple(stages)
     unknown = [s for s in stages if s not in STAGES]
     if unknown:

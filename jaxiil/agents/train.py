@@ -125,6 +125,9 @@ class TrainState:
         key: PRNG key.
         iteration: () int32 iterations done in this stage.
         env_steps: () int32 env steps collected in this stage (all envs).
+        anchor_params: the frozen starting actor of an anchored fine-tuning
+            (`finetune.anchor_weight`); None (no leaves: the checkpoint layout of every other
+            run is unchanged) without.
     """
 
     learner: LearnerState
@@ -134,6 +137,7 @@ class TrainState:
     key: jax.Array
     iteration: jax.Array
     env_steps: jax.Array
+    anchor_params: Any = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,13 +161,22 @@ class Context:
         only in the iil stage of a config that uses it (`TrainConfig.uses_reference`)."""
         return self.stage == "iil" and self.cfg.uses_reference
 
+    @property
+    def uses_anchor(self) -> bool:
+        """Whether a fine-tuning anchor actor runs beside the actor (`TrainConfig.uses_anchor`)."""
+        return self.cfg.uses_anchor
+
 
 def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
     """Networks, losses and optimisers of one stage for an env."""
     if stage not in STAGES:
         raise ValueError(f"unknown stage {stage!r}")
     nets = Networks(
-        int(env.observation_size), int(env.action_size), cfg.network, privileged_size(cfg, env)
+        int(env.observation_size),
+        int(env.action_size),
+        cfg.network,
+        privileged_size(cfg, env),
+        anchored=cfg.uses_anchor,
     )
 
     def tx(lr: float) -> optax.GradientTransformation:
@@ -211,6 +224,7 @@ def policy_step(
     key: jax.Array,
     mode: str,
     random_actions: jax.Array | None = None,
+    anchor_params: Any = None,
 ):
     """One control step of the policy for a batch of envs.
 
@@ -222,6 +236,8 @@ def policy_step(
         random_actions: () bool, only with mode "sample": where true, the uniform actions of
             mode "random" (from the same key) instead, so that one compiled program serves
             warm-up and training.
+        anchor_params: the fine-tuning anchor's actor (`ctx.uses_anchor`, not in mode
+            "deterministic"): its carry is stored with each sequence, as the reference's.
 
     Returns:
         the RecurrentState after the step (prev_action = this action) and the action (N, act_dim).
@@ -232,7 +248,7 @@ def policy_step(
     actor_carry, (mean, log_std) = nets.actor_step(
         learner.actor_params, reset_carry(carry.actor, reset), x
     )
-    critic_carry, reference_carry = carry.critic, carry.reference
+    critic_carry, reference_carry, anchor_carry = carry.critic, carry.reference, carry.anchor
     if mode != "deterministic":
         # the critics' and the reference's states are stored with each sequence as its start
         critic_carry, _ = nets.critic_encode(
@@ -242,6 +258,10 @@ def policy_step(
             reference_carry, _ = nets.actor_step(
                 reference_params, reset_carry(carry.reference, reset), x
             )
+        if ctx.uses_anchor:
+            if anchor_params is None:
+                raise ValueError("policy_step: a fine-tuning anchor needs its actor's parameters")
+            anchor_carry, _ = nets.actor_step(anchor_params, reset_carry(carry.anchor, reset), x)
     if mode == "sample":
         action, _ = distributions.sample(key, mean, log_std)
         if random_actions is not None:
@@ -253,7 +273,8 @@ def policy_step(
         action = distributions.mode(mean)
     else:
         raise ValueError(f"unknown mode {mode!r}")
-    return RecurrentState(actor_carry, critic_carry, reference_carry, action), action
+    new = RecurrentState(actor_carry, critic_carry, reference_carry, action, anchor_carry)
+    return new, action
 
 
 # False: always jax.vmap(env.step), even for an env with a batched step (benchmarks compare)
@@ -307,11 +328,12 @@ def collect(
     num_steps: int,
     mode: str = "sample",
     random_actions: jax.Array | None = None,
+    anchor_params: Any = None,
 ):
     """Run `num_steps` control steps in every env (lax.scan over steps, vmap over envs).
 
     Args:
-        mode, random_actions: as in `policy_step`.
+        mode, random_actions, anchor_params: as in `policy_step`.
 
     Returns:
         the collector after the steps, the transitions (leaves (num_steps, N, ...), time-major)
@@ -319,8 +341,9 @@ def collect(
     """
     step_keys = jax.random.split(key, num_steps)
     col, transitions, (stats, _), _ = _rollout(
-        ctx, learner, reference_params, collector, step_keys, num_steps, mode, random_actions
-    )
+        ctx, learner, reference_params, collector, step_keys, num_steps, mode, random_actions,
+        anchor_params,
+    )  # fmt: skip
     return col, transitions, stats
 
 
@@ -333,6 +356,7 @@ def _rollout(
     mark: int,
     mode: str,
     random_actions: jax.Array | None,
+    anchor_params: Any = None,
 ):
     """The scan of `collect` over one key a step, marking step `mark` (0 <= mark <= steps).
 
@@ -351,7 +375,7 @@ def _rollout(
         k_act, k_env = jax.random.split(step_key)
         new_carry, action = policy_step(
             ctx, learner, reference_params, col.carry, col.obs, col.reset, k_act, mode,
-            random_actions,
+            random_actions, anchor_params,
         )  # fmt: skip
         f = lambda b: b.astype(jnp.float32)  # noqa: E731
         guide_leaves, own = {}, jnp.ones((n,), jnp.float32)
@@ -457,7 +481,7 @@ def collect_sequences(
     old = state.collector
     col, new, (stats, stats2), mid_state = _rollout(
         ctx, state.learner, state.reference_params, old, step_keys, steps - burn, mode,
-        random_actions,
+        random_actions, state.anchor_params,
     )  # fmt: skip
     new = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), new)  # (N, T, ...)
     if burn:
@@ -470,8 +494,17 @@ def collect_sequences(
     return state.replace(collector=col, buffer=buffer, env_steps=state.env_steps + n * steps), stats
 
 
-def sgd_step(ctx: Context, learner: LearnerState, reference_params: Any, batch, key: jax.Array):
+def sgd_step(
+    ctx: Context,
+    learner: LearnerState,
+    reference_params: Any,
+    batch,
+    key: jax.Array,
+    anchor_params: Any = None,
+):
     """One gradient update of critics, actor and temperature on a batch; then the targets.
+
+    `anchor_params`: the fine-tuning anchor's frozen actor (`ctx.uses_anchor`), else None.
 
     The three losses share one no-gradient pass (`prepare`) with the parameters before the
     update; the actor loss therefore sees the critics before their update (as in Brax's SAC).
@@ -492,6 +525,7 @@ def sgd_step(ctx: Context, learner: LearnerState, reference_params: Any, batch, 
         learner.target_critic_params,
         reference_params,
         batch,
+        anchor_params,
     )
 
     (_, c_metrics), grads = jax.value_and_grad(critic_loss, has_aux=True)(
@@ -570,7 +604,7 @@ def update_many(ctx: Context, state: TrainState, key: jax.Array) -> tuple[Learne
         k_sample, k_sgd = jax.random.split(k)
         seq, start = replay.sample(state.buffer, k_sample, cfg.sac.batch_size)
         batch = make_batch(ctx.nets, cfg, ctx.stage, seq, start)
-        return sgd_step(ctx, learner, state.reference_params, batch, k_sgd)
+        return sgd_step(ctx, learner, state.reference_params, batch, k_sgd, state.anchor_params)
 
     learner, metrics = jax.lax.scan(
         update, state.learner, jax.random.split(key, cfg.loop.updates_per_iter)
@@ -684,15 +718,25 @@ def init_learner(ctx: Context, key: jax.Array, actor_params: Any = None) -> Lear
     )
 
 
-def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> TrainState:
+def init_state(
+    ctx: Context, key: jax.Array, reference_params: Any = None, anchor_params: Any = None
+) -> TrainState:
     """The state at iteration 0 of a stage.
 
     Args:
         reference_params: the frozen exploration actor (required in an "iil" stage that uses
             it, `ctx.uses_reference`; otherwise a copy of the new actor stands in, unused).
+        anchor_params: the frozen actor a fine-tuning is anchored to (required exactly when
+            `ctx.uses_anchor`).
     """
     if ctx.uses_reference and reference_params is None:
         raise ValueError("the iil stage needs the exploration policy's parameters")
+    if ctx.uses_anchor != (anchor_params is not None):
+        given = "given" if anchor_params is not None else "none"
+        raise ValueError(
+            "anchor_params must be given exactly when finetune.anchor_weight > 0 "
+            f"(weight {ctx.cfg.finetune.anchor_weight}, anchor {given})"
+        )
     k_learn, k_env, k_run = jax.random.split(key, 3)
     init_actor = (
         reference_params if (ctx.stage == "iil" and ctx.cfg.iil.init_from_reference) else None
@@ -715,6 +759,7 @@ def init_state(ctx: Context, key: jax.Array, reference_params: Any = None) -> Tr
         key=k_run,
         iteration=jnp.zeros((), jnp.int32),
         env_steps=jnp.zeros((), jnp.int32),
+        anchor_params=anchor_params,
     )
 
 

@@ -3,6 +3,7 @@
     jaxiil gap adapt --run DIR --out OUT [--effects NAME=VALUE,... | --effects-file FX.yaml]
                      [--seed S] [--pairs N] [--mapper-gru 64] [--mapper-steps N]
                      [--finetune-iters N] [--eval-envs N]
+                     [--anchor-weight W] [--anchor-phases grasp|all]
                      [--effect-run DIR | --effect-config CFG.yaml | --diagnosis REPORT.json
                       | --no-effect-run] [--resume]
 
@@ -16,6 +17,9 @@ by default `REAL_ARM_EFFECTS`, every effect at a magnitude inside its plausible 
    -> OUT/mapper.npz;
 3. the run's policy fine-tuned in the reality model behind the frozen mapper (`finetune`)
    -> OUT/finetune/, OUT/config.json (`jaxiil export --run OUT` then writes policy + mapper);
+   with `--anchor-weight W` > 0 the fine-tuning is anchored to the simulation policy's own
+   deterministic actions after the first contact (`finetune` config section; 0, the default,
+   is the paper's plain fine-tuning);
 4. beside them, a policy trained with the effects in its training simulator: `--effect-run`
    (an existing run), or trained here into OUT/effect_run with `--effect-config`, or with the
    run's own config and as its env the simulator plus the effects a diagnosis selected
@@ -54,6 +58,16 @@ def _positive(name: str):
         return value
 
     return check
+
+
+def _weight(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--anchor-weight: not a number: {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"--anchor-weight must be finite and >= 0, got {text}")
+    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -95,6 +109,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--eval-envs", type=_positive("--eval-envs"), default=64, help="episodes per condition"
+    )
+    parser.add_argument(
+        "--anchor-weight",
+        type=_weight,
+        default=0.0,
+        metavar="W",
+        help="weight of the anchor that pulls the fine-tuned actor's deterministic action "
+        "towards the simulation policy's (config finetune.anchor_weight; default 0: none)",
+    )
+    parser.add_argument(
+        "--anchor-phases",
+        choices=("grasp", "all"),
+        default="grasp",
+        help="where the anchor applies: after the first contact (grasp, default) or everywhere",
     )
     eff = parser.add_mutually_exclusive_group()
     eff.add_argument("--effect-run", default=None, metavar="DIR", help="a run trained with them")
@@ -216,6 +244,18 @@ def _fmt_rate(v: float) -> str:
     return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.1f} %"
 
 
+def _finetune_line(ft: dict[str, Any]) -> str:
+    """The fine-tuning's length and anchor in words (a report from before anchors: none)."""
+    weight = ft.get("anchor_weight") or 0.0
+    anchor = (
+        f"anchored to the simulation policy's actions (weight {weight:g}, "
+        f"{'after the first contact' if ft.get('anchor_phases') == 'grasp' else 'every step'})"
+        if weight > 0
+        else "no anchor"
+    )
+    return f"Fine-tuning: {ft.get('iterations', 'n/a')} iterations, {anchor}."
+
+
 def _markdown(report: dict[str, Any]) -> str:
     rows = report["conditions"]
     lines = [
@@ -225,6 +265,7 @@ def _markdown(report: dict[str, Any]) -> str:
         f"{report['effects']['described']} (seed {report['effects']['seed']}).",
         f"Each row: {report['eval']['episodes_per_condition']} deterministic episodes, the same "
         "object placements for every row. Success with its 95 % Wilson interval.",
+        _finetune_line(report.get("finetune") or {}),
         "",
         "| policy | measured in | observations | success | 95 % CI | encounter | coverage "
         "| return | episodes |",
@@ -381,6 +422,7 @@ def run(args: argparse.Namespace) -> int:
         loop["num_envs"] = args.finetune_envs
     ft_was_done = (out / finetune.FINETUNE_STAGE_DIR / "complete.json").is_file()
     _say(args, f"fine-tuning {args.finetune_iters} iterations in the mapped reality model")
+    anchor = {"anchor_weight": args.anchor_weight, "anchor_phases": args.anchor_phases}
     ft = finetune.finetune(
         run_dir,
         out,
@@ -389,6 +431,7 @@ def run(args: argparse.Namespace) -> int:
         stage=stage,
         resume=args.resume,
         progress=not args.no_progress,
+        anchor=anchor,
     )
     timings["finetune"] = time.perf_counter() - t
     if args.resume and ft_was_done:
@@ -489,6 +532,7 @@ def run(args: argparse.Namespace) -> int:
             "updates": int(ft["state"].learner.updates) - int(learner.updates),
             "env_steps": int(ft["state"].env_steps),
             "source": ft["source"],
+            **config_to_dict(ft["config"].finetune),  # anchor_weight, anchor_phases
         },
         "effect_run": effect or None,
         "eval": {"episodes_per_condition": n, "deterministic": True},

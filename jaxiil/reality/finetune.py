@@ -8,6 +8,14 @@ reference. Recurrent SAC with that stage's objective then continues in another e
 (architecture unchanged); only the weights move. The replay buffer starts empty and is first
 filled with the policy's own sampled actions (`warmup_mode="sample"`), not random ones.
 
+An anchor (`anchor={"anchor_weight": W, "anchor_phases": "grasp"|"all"}`, the config's
+`finetune` section; jaxiil.agents.losses) adds to the actor loss W times the distance of the
+fine-tuned actor's deterministic action to the starting actor's, on the transitions after the
+first contact (or on all): without the grasp guide that held the grasp during training, the
+shaping rewards otherwise pull the policy off it (docs/adaptation.md, "Anchored fine-tuning").
+The anchor is the restored learner's actor, frozen; it is saved in every checkpoint of the
+fine-tuning run with the rest of the state, so `resume` continues with the same anchor.
+
     out_dir/config.json       the fine-tuning config (the run's, with the new env and loop)
     out_dir/finetune/...      a stage directory like the trainer's (checkpoints, network.json,
                               metrics.csv, complete.json): `jaxiil export --run out_dir` reads it
@@ -122,12 +130,19 @@ def restore_learner(
     return cfg, stage, learner, reference, int(step)
 
 
-def finetune_config(cfg: TrainConfig, env: dict[str, Any], loop: dict[str, Any]) -> TrainConfig:
+def finetune_config(
+    cfg: TrainConfig,
+    env: dict[str, Any],
+    loop: dict[str, Any],
+    anchor: dict[str, Any] | None = None,
+) -> TrainConfig:
     """The run's config with another env section and loop keys overridden (validated).
 
     The network, SAC and IIL sections are the run's: the architecture is unchanged. A grasp
     guide (`guide` section) is dropped: it reads the simulator's privileged state, which the
-    real arm (and the reality model standing in for it) does not offer.
+    real arm (and the reality model standing in for it) does not offer. `anchor` is the
+    `finetune` section (default: none, the paper's plain fine-tuning); an unknown or bad key
+    raises InputError naming it (`finetune.<key>`).
     """
     allowed = {
         "num_envs", "steps_per_iter", "updates_per_iter", "warmup_iters", "eval_every",
@@ -141,7 +156,9 @@ def finetune_config(cfg: TrainConfig, env: dict[str, Any], loop: dict[str, Any])
     # the stage that continues is named by the checkpoint; both iteration counts are set so
     # whichever it is runs `iters` iterations
     loop.update(exploration_iters=iters, iil_iters=iters)
-    return replace(cfg, env=env, loop=loop, guide={"policy": "none"})
+    # the section is set whole, not merged into the run's (a training run has the default)
+    section = config_to_dict(TrainConfig().finetune) | dict(anchor or {})
+    return replace(cfg, env=env, loop=loop, guide={"policy": "none"}, finetune=section)
 
 
 def finetune(
@@ -153,6 +170,7 @@ def finetune(
     env: Any = None,
     resume: bool = False,
     progress: bool | None = None,
+    anchor: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Continue a run's training in another env (normally the mapped reality model).
 
@@ -164,12 +182,19 @@ def finetune(
         loop: loop keys to override, plus `iters` (fine-tuning iterations, warm-up included).
         stage: the run's stage to continue (default: iil if trained, else exploration).
         env: an env object to use instead of building `env_section` (tests, stand-ins).
+        anchor: the `finetune` section: `anchor_weight` (0, the default: no anchor) and
+            `anchor_phases` ("grasp" or "all").
 
     Returns:
-        run_stage's result plus "config", "source" and "initial_learner".
+        run_stage's result plus "config", "source" and "initial_learner" (whose actor is the
+        anchor of an anchored fine-tuning).
+
+    Raises:
+        InputError: as `restore_learner`; a bad loop or anchor key; an env of other sizes;
+            checkpoints in `out_dir` without `resume`, or of a fine-tuning with another anchor.
     """
     src_cfg, stage, learner, reference, step = restore_learner(run_dir, stage)
-    cfg = finetune_config(src_cfg, env_section, loop)
+    cfg = finetune_config(src_cfg, env_section, loop, anchor)
     if env is None:
         env = make_env(cfg.env.name, cfg.env.kwargs)
     network = json.loads((Path(run_dir) / stage / "network.json").read_text())
@@ -182,8 +207,11 @@ def finetune(
     out_dir = Path(out_dir)
     stage_dir = out_dir / FINETUNE_STAGE_DIR
     ckpts = stage_dir / "checkpoints"
-    if not resume and ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir()):
+    started = ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir())
+    if not resume and started:
         raise InputError(f"{stage_dir} already holds checkpoints: pass --resume or another --out")
+    if started:
+        _check_same_anchor(out_dir / "config.json", cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoint.write_json_atomic(out_dir / "config.json", config_to_dict(cfg))
     source = {"run": str(run_dir), "stage": stage, "step": step}
@@ -191,5 +219,25 @@ def finetune(
     result = program.run_stage(
         cfg, env, stage, stage_dir, resume, reference, progress,
         initial_learner=learner, warmup_mode="sample",
+        # the anchor is the starting actor itself: its own arrays, frozen (never updated)
+        anchor_params=learner.actor_params if cfg.uses_anchor else None,
     )  # fmt: skip
     return {**result, "config": cfg, "source": source, "initial_learner": learner}
+
+
+def _check_same_anchor(config_path: Path, cfg: TrainConfig) -> None:
+    """Refuse to resume a fine-tuning under another `finetune` section: the anchor's weight
+    is part of what was trained, and with and without an anchor the checkpoints hold other
+    leaves (the anchor actor and its carries), which would not restore."""
+    if not config_path.is_file():
+        return
+    old = json.loads(config_path.read_text()).get("finetune") or {}
+    old = config_to_dict(TrainConfig().finetune) | old  # a run from before the section
+    new = config_to_dict(cfg.finetune)
+    changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    if changed:
+        what = ", ".join(f"finetune.{k} {old.get(k)!r} -> {new.get(k)!r}" for k in changed)
+        raise InputError(
+            f"{config_path.parent} was fine-tuned with another anchor ({what}): use another "
+            "--out, or the same anchor to resume"
+        )

@@ -80,6 +80,9 @@ def test_cli_errors_name_what_is_wrong(tmp_path):
     for bad in (
         ["--pairs", "0"],
         ["--eval-envs", "-1"],
+        ["--anchor-weight", "-1"],
+        ["--anchor-weight", "nan"],
+        ["--anchor-phases", "contact"],
         ["--effects", "a=1", "--effects-file", "f"],
     ):
         with pytest.raises(SystemExit):
@@ -107,6 +110,12 @@ def test_report_table_renders_every_row():
     assert "not measured: n" in text and "91.4 %" in text and "71.1 %" in text
     assert "| raw reality-model observations | 20.00 |" in text
     assert "reused from an earlier invocation (not timed here): pairs." in text
+    assert "Fine-tuning: n/a iterations, no anchor." in text  # a report from before anchors
+    report["finetune"] = {"iterations": 30, "anchor_weight": 2.0, "anchor_phases": "grasp"}
+    assert (
+        "30 iterations, anchored to the simulation policy's actions (weight 2, after the "
+        "first contact)" in adapt_command._markdown(report)
+    )
 
 
 def test_module_entry_point_exits_2_with_one_line(tmp_path, capsys):

@@ -188,3 +188,58 @@ def test_finetune_refuses_bad_inputs(trained_run, tmp_path):
         ft.finetune(trained_run, tmp_path / "o", {"name": "memory"}, {"capacity": 3})
     with pytest.raises(InputError, match="observation and action sizes"):
         ft.finetune(trained_run, tmp_path / "o", {"name": "point_mass"}, {"iters": 3})
+
+
+def test_an_anchored_finetuning_keeps_its_frozen_anchor_resumes_and_exports(trained_run, tmp_path):
+    """With an anchor: the anchor is the checkpoint's actor, frozen, and its carry (not the
+    actor's) is stored with each window; a resumed fine-tuning continues as an uninterrupted
+    one (anchor restored); another anchor cannot resume it; `jaxiil export` still reads it."""
+    from jaxiil.agents.export import export_policy, policy_arrays
+
+    section, anchor = {"name": "memory", "length": 4}, {"anchor_weight": 2.0}
+    run = lambda out, iters, **kw: ft.finetune(  # noqa: E731
+        trained_run, out, section, {"iters": iters}, progress=False, anchor=anchor, **kw
+    )
+    whole = run(tmp_path / "whole", 6)
+    run(tmp_path / "parts", 4)
+    parts = run(tmp_path / "parts", 6, resume=True)
+    src_actor, _ = restore_actor(trained_run / "iil/checkpoints")
+    leaves = lambda t: [np.asarray(x) for x in jax.tree.leaves(t)]  # noqa: E731
+    for res in (whole, parts):
+        state = res["state"]
+        assert int(state.iteration) == 6 and res["config"].finetune.anchor_weight == 2.0
+        for a, b in zip(leaves(src_actor), leaves(state.anchor_params), strict=True):
+            np.testing.assert_array_equal(a, b)  # frozen: never updated
+    # the resume restored everything, the anchor included (the keys as their raw bits)
+    bits = lambda s: leaves(s.replace(key=jax.random.key_data(s.key)))  # noqa: E731
+    for a, b in zip(bits(whole["state"]), bits(parts["state"]), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # the windows collected before any update (3 of the 6 iterations: 2 warm-up, then the
+    # collection that precedes the first updates) start where the actor's carry is the
+    # anchor's; after the updates the two carries part (the anchor runs its own network)
+    state = whole["state"]
+    start, n = state.buffer.start_state, 3 * whole["config"].loop.num_envs
+    for a, b in zip(leaves(start.actor), leaves(start.anchor), strict=True):
+        np.testing.assert_array_equal(a[:n], b[:n])
+        assert np.abs(a[:n]).max() > 0
+    carry = state.collector.carry
+    pairs = zip(leaves(carry.actor), leaves(carry.anchor), strict=True)
+    assert max(np.abs(a - b).max() for a, b in pairs) > 1e-5
+    rows = (tmp_path / "whole/finetune/metrics.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    assert "actor_anchor_loss" in header
+    last = float(rows[-1].split(",")[header.index("actor_anchor_loss")])
+    assert np.isfinite(last) and last > 0
+    assert json.loads((tmp_path / "whole/config.json").read_text())["finetune"] == {
+        "anchor_weight": 2.0, "anchor_phases": "grasp"
+    }  # fmt: skip
+    with pytest.raises(InputError, match="finetune.anchor_weight 2.0 -> 1.0"):
+        ft.finetune(trained_run, tmp_path / "whole", section, {"iters": 6}, resume=True,
+                    anchor={"anchor_weight": 1.0})  # fmt: skip
+    with pytest.raises(InputError, match="finetune.anchor_wieght"):
+        ft.finetune(trained_run, tmp_path / "o", section, {"iters": 2}, anchor={"anchor_wieght": 1})
+    path = export_policy(tmp_path / "whole", tmp_path / "policy.npz")
+    with np.load(path) as policy:
+        net = json.loads((tmp_path / "whole/finetune/network.json").read_text())
+        for key, want in policy_arrays(state.learner.actor_params, net).items():
+            np.testing.assert_array_equal(policy[key], want)
