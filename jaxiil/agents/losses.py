@@ -254,7 +254,7 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
 
         def step(carry, inp):
             x, reset = inp
-            a, c, t, r, n = (reset_carry(h, reset) for h in carry)
+            a, c, t, r, anc = (reset_carry(h, reset) for h in carry)
             a, _ = nets.actor_step(actor_params, a, x)
             c, feature = nets.critic_encode(critic_params, c, x)
             t, _ = nets.critic_encode(target_params, t, x)
@@ -265,8 +265,8 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             # start, along the same inputs (burn-in included); () carry and no output without
             anchor_mean = None
             if with_anchor:
-                n, (anchor_mean, _) = nets.actor_step(anchor_params, n, x)
-            return (a, c, t, r, n), (a, c, t, feature, ref_mean, anchor_mean)
+                anc, (anchor_mean, _) = nets.actor_step(anchor_params, anc, x)
+            return (a, c, t, r, anc), (a, c, t, feature, ref_mean, anchor_mean)
 
         init = (start.actor, start.critic, start.critic, start.reference, start.anchor)
         _, (a_seq, c_seq, t_seq, feature, ref_mean, anchor_mean) = jax.lax.scan(
