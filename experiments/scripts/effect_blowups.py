@@ -1,7 +1,7 @@
 """Which reality-model effect makes a policy's arm blow up? Each effect alone, one policy.
 
     python experiments/scripts/effect_blowups.py --run /work/runs/s6/x1-s1 [--episodes 64]
-        [--effects imu_misalignment=5,tendon_friction=0.15,...]
+        [--effects imu_misalignment=5,tendon_friction=0.15,...] [--dt 5e-5]
 
 For each effect (default: every effect of `jaxiil gap adapt`'s REAL_ARM_EFFECTS, one at a time)
 the run's IIP acts deterministically in the reality model with that effect alone, one episode
@@ -29,10 +29,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=64)
     parser.add_argument("--effects", default=REAL_ARM_EFFECTS, help="NAME=VALUE,... (each alone)")
     parser.add_argument("--seed", type=int, default=2, help="the placements' key")
+    parser.add_argument("--dt", type=float, default=None, help="the reality model's step (s)")
     args = parser.parse_args()
     cfg = finetune.load_run_config(args.run)
     actor, step = restore_actor(f"{args.run}/iil/checkpoints")
     base = config_to_dict(cfg.env)
+    if args.dt is not None:  # as `gap adapt --reality-dt`
+        base = {**base, "task": dict(base.get("task") or {}, dt=args.dt)}
     print(f"{args.run} (iil step {step}), {args.episodes} episodes an effect")
     for fx in args.effects.split(","):
         t = time.time()

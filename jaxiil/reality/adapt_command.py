@@ -60,6 +60,16 @@ def _positive(name: str):
     return check
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--reality-dt: not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"--reality-dt must be finite and > 0, got {text}")
+    return value
+
+
 def _weight(text: str) -> float:
     try:
         value = float(text)
@@ -123,6 +133,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("grasp", "all"),
         default="grasp",
         help="where the anchor applies: after the first contact (grasp, default) or everywhere",
+    )
+    parser.add_argument(
+        "--reality-dt",
+        type=_seconds,
+        default=None,
+        metavar="SECONDS",
+        help="the reality model's integration step (default: the run's task.dt). Channel "
+        "friction's pre-sliding is stiff: with tendon_friction, 5e-5 keeps the graspable arm "
+        "from blowing up (docs/arm.md)",
     )
     eff = parser.add_mutually_exclusive_group()
     eff.add_argument("--effect-run", default=None, metavar="DIR", help="a run trained with them")
@@ -262,7 +281,8 @@ def _markdown(report: dict[str, Any]) -> str:
         "# Sim-to-real adaptation on the reality model",
         "",
         f"Run: `{report['run']}` (stage {report['stage']}, step {report['step']}); effects: "
-        f"{report['effects']['described']} (seed {report['effects']['seed']}).",
+        f"{report['effects']['described']} (seed {report['effects']['seed']}); the reality "
+        f"model integrated at dt = {report.get('reality_dt', float('nan')):.3g} s.",
         f"Each row: {report['eval']['episodes_per_condition']} deterministic episodes, the same "
         "object placements for every row. Success with its 95 % Wilson interval.",
         _finetune_line(report.get("finetune") or {}),
@@ -355,7 +375,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--run: {run_dir} was trained on env {base_section.get('name')!r}; "
                          "the reality model wraps the blind-grasp arm env")  # fmt: skip
     sim_env = make_env(src_cfg.env.name, src_cfg.env.kwargs)
-    real = reality_env(base_section, fx_section, args.seed)
+    real_section = base_section
+    if args.reality_dt is not None:  # the "real arm" integrated more finely (a task override)
+        task = dict(base_section.get("task") or {}, dt=args.reality_dt)
+        real_section = {**base_section, "task": task}
+    real = reality_env(real_section, fx_section, args.seed)
     nets = Networks(sim_env.observation_size, sim_env.action_size, src_cfg.network)
     key = jax.random.key(args.seed)
     k_pairs, k_fit, k_eval = jax.random.split(key, 3)
@@ -518,6 +542,7 @@ def run(args: argparse.Namespace) -> int:
         "stage": stage,
         "step": step,
         "effects": {"spec": fx_section, "described": fx.describe(), **fx.to_meta()},
+        "reality_dt": float(real.arm_env.dt),
         "pairs": {
             "trials": int(len(pairs["real"])),
             "dropped": int(pairs["dropped"]),

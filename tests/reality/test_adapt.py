@@ -83,6 +83,8 @@ def test_cli_errors_name_what_is_wrong(tmp_path):
         ["--anchor-weight", "-1"],
         ["--anchor-weight", "nan"],
         ["--anchor-phases", "contact"],
+        ["--reality-dt", "0"],
+        ["--reality-dt", "nan"],
         ["--effects", "a=1", "--effects-file", "f"],
     ):
         with pytest.raises(SystemExit):
@@ -106,6 +108,10 @@ def test_report_table_renders_every_row():
         "reused": ["pairs"],
     }  # fmt: skip
     text = adapt_command._markdown(report)
+    assert "integrated at dt = nan s" in text  # a report from before --reality-dt
+    report["reality_dt"] = 5e-5
+    text = adapt_command._markdown(report)
+    assert "integrated at dt = 5e-05 s" in text
     assert "| a | e | raw IMU | 25.0 % | 10.0 % – 50.0 % | 50.0 % | 0.300 | 1.50 | 8 |" in text
     assert "not measured: n" in text and "91.4 %" in text and "71.1 %" in text
     assert "| raw reality-model observations | 20.00 |" in text
