@@ -60,14 +60,17 @@ def _positive(name: str):
     return check
 
 
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--reality-dt: not a number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"--reality-dt must be finite and > 0, got {text}")
-    return value
+def _positive_float(name: str):
+    def check(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: not a number: {text!r}") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{name} must be finite and > 0, got {text}")
+        return value
+
+    return check
 
 
 def _weight(text: str) -> float:
@@ -136,12 +139,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--reality-dt",
-        type=_seconds,
+        type=_positive_float("--reality-dt"),
         default=None,
         metavar="SECONDS",
         help="the reality model's integration step (default: the run's task.dt). Channel "
         "friction's pre-sliding is stiff: with tendon_friction, 5e-5 keeps the graspable arm "
         "from blowing up (docs/arm.md)",
+    )
+    parser.add_argument(
+        "--reality-stall",
+        type=_positive_float("--reality-stall"),
+        default=None,
+        metavar="N",
+        help="the real servos' stall tension (tendons.stall_tension of the reality model's arm; "
+        "default: the run's). Without one, friction's higher servo-end tension pulls the "
+        "graspable arm beyond ~150 N, where it blows up at any step (docs/arm.md)",
     )
     eff = parser.add_mutually_exclusive_group()
     eff.add_argument("--effect-run", default=None, metavar="DIR", help="a run trained with them")
@@ -275,6 +287,12 @@ def _finetune_line(ft: dict[str, Any]) -> str:
     return f"Fine-tuning: {ft.get('iterations', 'n/a')} iterations, {anchor}."
 
 
+def _stall(tension: float | None) -> str:
+    if tension is None:
+        return "n/a"
+    return f"{tension:g} N" if tension > 0 else "none"
+
+
 def _markdown(report: dict[str, Any]) -> str:
     rows = report["conditions"]
     lines = [
@@ -282,7 +300,8 @@ def _markdown(report: dict[str, Any]) -> str:
         "",
         f"Run: `{report['run']}` (stage {report['stage']}, step {report['step']}); effects: "
         f"{report['effects']['described']} (seed {report['effects']['seed']}); the reality "
-        f"model integrated at dt = {report.get('reality_dt', float('nan')):.3g} s.",
+        f"model integrated at dt = {report.get('reality_dt', float('nan')):.3g} s, servo stall "
+        f"tension {_stall(report.get('reality_stall_tension'))}.",
         f"Each row: {report['eval']['episodes_per_condition']} deterministic episodes, the same "
         "object placements for every row. Success with its 95 % Wilson interval.",
         _finetune_line(report.get("finetune") or {}),
@@ -346,6 +365,19 @@ def _markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _real_arm_section(
+    base: dict[str, Any], dt: float | None, stall: float | None
+) -> dict[str, Any]:
+    """The run's env section with the reality model's own step and servo limit (section
+    overrides of the arm env, see jaxiil/arm/register.py); the run's where None."""
+    out = dict(base)
+    if dt is not None:
+        out["task"] = dict(out.get("task") or {}, dt=dt)
+    if stall is not None:
+        out["tendons"] = dict(out.get("tendons") or {}, stall_tension=stall)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     _check_args(args)
     gru = _gru_sizes(args.mapper_gru)
@@ -375,11 +407,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--run: {run_dir} was trained on env {base_section.get('name')!r}; "
                          "the reality model wraps the blind-grasp arm env")  # fmt: skip
     sim_env = make_env(src_cfg.env.name, src_cfg.env.kwargs)
-    real_section = base_section
-    if args.reality_dt is not None:  # the "real arm" integrated more finely (a task override)
-        task = dict(base_section.get("task") or {}, dt=args.reality_dt)
-        real_section = {**base_section, "task": task}
-    real = reality_env(real_section, fx_section, args.seed)
+    real = reality_env(
+        _real_arm_section(base_section, args.reality_dt, args.reality_stall), fx_section, args.seed
+    )
     nets = Networks(sim_env.observation_size, sim_env.action_size, src_cfg.network)
     key = jax.random.key(args.seed)
     k_pairs, k_fit, k_eval = jax.random.split(key, 3)
@@ -543,6 +573,7 @@ def run(args: argparse.Namespace) -> int:
         "step": step,
         "effects": {"spec": fx_section, "described": fx.describe(), **fx.to_meta()},
         "reality_dt": float(real.arm_env.dt),
+        "reality_stall_tension": float(real.arm_env.config.tendons.stall_tension),
         "pairs": {
             "trials": int(len(pairs["real"])),
             "dropped": int(pairs["dropped"]),

@@ -85,6 +85,7 @@ def test_cli_errors_name_what_is_wrong(tmp_path):
         ["--anchor-phases", "contact"],
         ["--reality-dt", "0"],
         ["--reality-dt", "nan"],
+        ["--reality-stall", "-5"],
         ["--effects", "a=1", "--effects-file", "f"],
     ):
         with pytest.raises(SystemExit):
@@ -108,10 +109,16 @@ def test_report_table_renders_every_row():
         "reused": ["pairs"],
     }  # fmt: skip
     text = adapt_command._markdown(report)
-    assert "integrated at dt = nan s" in text  # a report from before --reality-dt
-    report["reality_dt"] = 5e-5
+    assert "integrated at dt = nan s, servo stall tension n/a" in text  # an older report
+    report.update(reality_dt=5e-5, reality_stall_tension=130.0)
     text = adapt_command._markdown(report)
-    assert "integrated at dt = 5e-05 s" in text
+    assert "integrated at dt = 5e-05 s, servo stall tension 130 N." in text
+    # the reality model's own step and servo limit are section overrides of the run's env
+    base = {"name": "blind_grasp", "config": "a.yaml", "task": {"task_time": 8.0}}
+    real = adapt_command._real_arm_section(base, 5e-5, 130.0)
+    assert real["task"] == {"task_time": 8.0, "dt": 5e-5}
+    assert real["tendons"] == {"stall_tension": 130.0} and base["task"] == {"task_time": 8.0}
+    assert adapt_command._real_arm_section(base, None, None) == base
     assert "| a | e | raw IMU | 25.0 % | 10.0 % – 50.0 % | 50.0 % | 0.300 | 1.50 | 8 |" in text
     assert "not measured: n" in text and "91.4 %" in text and "71.1 %" in text
     assert "| raw reality-model observations | 20.00 |" in text
