@@ -407,9 +407,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--run: {run_dir} was trained on env {base_section.get('name')!r}; "
                          "the reality model wraps the blind-grasp arm env")  # fmt: skip
     sim_env = make_env(src_cfg.env.name, src_cfg.env.kwargs)
-    real = reality_env(
-        _real_arm_section(base_section, args.reality_dt, args.reality_stall), fx_section, args.seed
-    )
+    # the reality model's arm: the run's, with its own step and servo limit where given; the
+    # mapped env of fine-tuning and measurement wraps this same arm (a training simulator, the
+    # effect run's, keeps the run's own)
+    real_base = _real_arm_section(base_section, args.reality_dt, args.reality_stall)
+    real = reality_env(real_base, fx_section, args.seed)
     nets = Networks(sim_env.observation_size, sim_env.action_size, src_cfg.network)
     key = jax.random.key(args.seed)
     k_pairs, k_fit, k_eval = jax.random.split(key, 3)
@@ -465,7 +467,7 @@ def run(args: argparse.Namespace) -> int:
     # 3. fine-tuning behind the frozen mapper -------------------------------------------------
     mapped_section = {
         "name": "reality",
-        "base": base_section,
+        "base": real_base,
         "effects": fx_section,
         "seed": args.seed,
         "mapper": str(mapper_path.resolve()),

@@ -98,8 +98,8 @@ SPECS: dict[str, EffectSpec] = {
             "tendon_friction",
             "actuation",
             "1",
-            "capstan coefficient mu of both tendon channels: T exp(-mu theta sigma), with "
-            "hysteresis between reeling in and paying out",
+            "capstan coefficient mu of both tendon channels: dT/dtheta = -mu sigma T, sigma "
+            "the local sliding direction, with hysteresis between reeling in and paying out",
             (0.0, 0.3),
             (0.0, 1.0),
             True,
