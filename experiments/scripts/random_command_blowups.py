@@ -1,12 +1,12 @@
 """How often random commands blow up an arm design, by channel friction, stall tension and step.
 
-    python experiments/scripts/random_command_blowups.py [--config experiments/configs/arm_graspable.yaml]
+    python experiments/scripts/random_command_blowups.py [--config ARM.yaml (the graspable arm)]
         [--friction 0,0.15,0.4] [--stall 0] [--dt 2e-4] [--friction-length 5e-4] [--envs 32]
         [--effects "stiffness=0.2;stiffness=0.2,damping=0.5" (each set in the reality model;
          --friction unused)] [--hold 5]
 
 Every env holds a uniform random command for `--hold` control steps (tendons in [-1, 1], base in
-[-0.3, 0.3]) for one episode, from the same keys and commands for every setting; printed: how
+[-0.3, 0.3]; `--corners`: each at -1 or +1) for one episode, from the same keys and commands for every setting; printed: how
 many envs blew up and when. This is what separates a model's instability from a policy's.
 """
 
@@ -23,7 +23,9 @@ from jaxiil.arm import config as arm_config
 from jaxiil.arm import env as arm_env
 
 
-def blowups(env, params, envs: int, seed: int = 0, hold: int = 5, corners: bool = False) -> list[int]:
+def blowups(
+    env, params, envs: int, seed: int = 0, hold: int = 5, corners: bool = False
+) -> list[int]:
     """The control step at which each env first blew up (-1: never)."""
     p = jax.tree.map(lambda a: jnp.broadcast_to(a, (envs, *a.shape)), params)
     keys = jax.random.split(jax.random.key(seed), envs)
@@ -31,8 +33,13 @@ def blowups(env, params, envs: int, seed: int = 0, hold: int = 5, corners: bool 
     step = jax.jit(jax.vmap(env.step))
     rng = np.random.default_rng(seed)
     first = np.full(envs, -1)
-    for t in range(int(env.arm_env.config.task.episode_steps if hasattr(env, "arm_env")
-                       else env.config.task.episode_steps)):
+    for t in range(
+        int(
+            env.arm_env.config.task.episode_steps
+            if hasattr(env, "arm_env")
+            else env.config.task.episode_steps
+        )
+    ):
         if t % hold == 0:
             act = rng.uniform(-1, 1, (envs, 4))
             if corners:  # a saturated policy's commands: every component at -1 or +1
@@ -73,7 +80,9 @@ def main() -> None:
         section = {"name": "blind_grasp", **arm_config.to_dict(cfg)}
         for fx in args.effects.split(";"):
             env = reality_env(section, fx, 0)
-            first = np.array(blowups(env, env.default_params, args.envs, hold=args.hold, corners=args.corners))
+            first = np.array(
+                blowups(env, env.default_params, args.envs, hold=args.hold, corners=args.corners)
+            )
             hit = np.sort(first[first >= 0])
             print(f"  {fx:<24} blew up {len(hit):3d}/{args.envs}  first steps {hit[:8].tolist()}")
         return

@@ -70,7 +70,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-
 from flax import struct
 
 from jaxiil.rod import math as rm
@@ -271,8 +270,11 @@ def slide_positions(
     """`ChannelState.slide` of a single rod (no stall), (2, n) m: see `_slide`."""
     chains = [
         jnp.concatenate(
-            [anchor_point(base_position, base_directors, anchors[k])[:, None],
-             tendon_points(state, offsets[k])], axis=1,
+            [
+                anchor_point(base_position, base_directors, anchors[k])[:, None],
+                tendon_points(state, offsets[k]),
+            ],
+            axis=1,
         )  # fmt: skip
         for k in range(offsets.shape[0])
     ]

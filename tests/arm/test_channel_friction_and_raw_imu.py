@@ -217,7 +217,9 @@ def test_the_sliding_direction_follows_the_arm_not_only_the_spool(raw_env):
     """With the spool still, an arm that changes shape still slides its tendon in the channel."""
     p, curled, straight, args, spool, stiffness = _curled(raw_env)
     # the channel as it was on the straight arm, the spool where it is now: no direction yet
-    at_rest = _channel(straight, args, spool, [0.0, 0.0], [0.0, 0.0], p.tendon_rest_length, stiffness)
+    at_rest = _channel(
+        straight, args, spool, [0.0, 0.0], [0.0, 0.0], p.tendon_rest_length, stiffness
+    )
     friction = tendons.Friction(mu=jnp.array([0.3, 0.3]), length=jnp.asarray(5e-4), channel=at_rest)
     _, _, _, channel = tendons.drive(
         curled, *args, p.tendon_rest_length, spool, stiffness, friction
@@ -232,7 +234,9 @@ def test_the_sliding_direction_follows_the_arm_not_only_the_spool(raw_env):
     assert np.max(np.abs(shift[0])) > 2 * 5e-4
     # the slack tendon's material moves with the servo end: the path's change before each point
     # (the Dahl law below then turns the sliding into directions)
-    before = lambda rod: tendons.slide_positions(rod, *args, spool, p.tendon_rest_length, stiffness)
+    def before(rod):
+        return tendons.slide_positions(rod, *args, spool, p.tendon_rest_length, stiffness)
+
     np.testing.assert_allclose(shift[1], (before(curled) - before(straight))[1], atol=1e-6)
     # every direction moved by its own sliding over the pre-sliding length, saturating at +-1
     np.testing.assert_allclose(sigma, np.clip(shift / 5e-4, -1.0, 1.0), atol=2e-3)
@@ -271,7 +275,9 @@ def test_a_stalled_servo_holds_its_stall_tension_and_no_more(raw_env):
     _, state = vreset(keys, params)
     peak = np.zeros(2)
     for _ in range(6):  # reel the first tendon in fully
-        _, state, *_ = vstep(keys, state, jnp.tile(jnp.array([1.0, -1.0, 0.0, 0.0]), (2, 1)), params)
+        _, state, *_ = vstep(
+            keys, state, jnp.tile(jnp.array([1.0, -1.0, 0.0, 0.0]), (2, 1)), params
+        )
         peak = np.maximum(peak, np.asarray(state.tension[:, 0]))
     assert peak[0] > 2.0 * 10.0  # unlimited, the full pull carries far more than the weak servo
     assert peak[1] == pytest.approx(10.0, rel=1e-5)  # the weak one stalls there
