@@ -6,8 +6,9 @@
          --friction unused)] [--hold 5]
 
 Every env holds a uniform random command for `--hold` control steps (tendons in [-1, 1], base in
-[-0.3, 0.3]; `--corners`: each at -1 or +1) for one episode, from the same keys and commands for every setting; printed: how
-many envs blew up and when. This is what separates a model's instability from a policy's.
+[-0.3, 0.3]; `--corners`: each at -1 or +1) for one episode, from the same keys and commands for
+every setting; printed: how many envs blew up and when. This is what separates a model's
+instability from a policy's.
 """
 
 from __future__ import annotations
