@@ -23,6 +23,7 @@ import jax
 import orbax.checkpoint as ocp
 
 from jaxiil.atomic import atomic_open
+from jaxiil.errors import InputError
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> None:
@@ -70,10 +71,25 @@ class Checkpointer:
         abstract = {
             f"leaf{i:05d}": ocp.utils.to_shape_dtype_struct(x) for i, x in enumerate(leaves)
         }
-        restored = self._manager.restore(
-            step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
-        )["state"]
-        return jax.tree.unflatten(treedef, [restored[f"leaf{i:05d}"] for i in range(len(leaves))])
+        try:
+            restored = self._manager.restore(
+                step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
+            )["state"]
+            values = [restored[f"leaf{i:05d}"] for i in range(len(leaves))]
+            for got, want in zip(values, leaves, strict=True):
+                if got.shape != want.shape:
+                    raise ValueError(f"a leaf of shape {got.shape} where {want.shape} belongs")
+        except (ValueError, KeyError, TypeError) as e:
+            # a state saved by another version of the code (its env or learner state changed:
+            # session 8 gave the arm env's tendons a per-segment channel state), not a fault of
+            # the files; the actor, saved apart, still loads
+            raise InputError(
+                f"{self.directory}/{step}: the saved train state does not fit this version's "
+                f"({len(leaves)} leaves expected; {e}). It was written by another version of "
+                "jaxiil: its actor still loads (eval, export, gap adapt), but resuming the run "
+                "needs the version that wrote it or a fresh run"
+            ) from None
+        return jax.tree.unflatten(treedef, values)
 
     def close(self) -> None:
         self._manager.close()

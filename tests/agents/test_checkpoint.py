@@ -133,3 +133,21 @@ def test_same_seed_same_run_other_seed_other_run(tmp_path):
     _assert_same_state(runs["a"], runs["b"])
     a, c = (np.asarray(jax.tree.leaves(runs[k].learner.actor_params)[0]) for k in ("a", "c"))
     assert not np.array_equal(a, c)
+
+
+def test_a_state_of_another_layout_is_refused_by_name_and_its_actor_still_loads(tmp_path):
+    import jax.numpy as jnp
+
+    saved = {"a": jnp.zeros(2), "b": jnp.ones((3, 2))}
+    ckpt = checkpoint.Checkpointer(tmp_path / "checkpoints", 2)
+    ckpt.save(1, saved, {"w": jnp.ones(4)})
+    # the same layout comes back
+    back = ckpt.restore(1, saved)
+    assert float(back["b"].sum()) == 6.0
+    # one more leaf (a state field added since), or a leaf of another shape: refused, named
+    for like in ({**saved, "c": jnp.zeros(5)}, {"a": jnp.zeros(2), "b": jnp.ones((3, 4))}):
+        with pytest.raises(InputError, match="another version of jaxiil"):
+            ckpt.restore(1, like)
+    ckpt.close()
+    actor, step = checkpoint.restore_actor(tmp_path / "checkpoints")
+    assert step == 1 and float(actor["w"].sum()) == 4.0
