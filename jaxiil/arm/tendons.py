@@ -275,7 +275,7 @@ def slide_positions(
                 tendon_points(state, offsets[k]),
             ],
             axis=1,
-        )  # fmt: skip
+        )
         for k in range(offsets.shape[0])
     ]
     seg_len = jnp.stack([rm.norm(c[:, 1:] - c[:, :-1]) for c in chains])  # (2, n)
