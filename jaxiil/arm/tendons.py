@@ -46,16 +46,17 @@ falls towards the tip, the arm bends less than frictionless), -1 towards the tip
 towards the tip, the arm stays bent): a hysteresis loop between pulling and releasing. Segment j
 carries T_j = T_servo exp(-sum_{i<=j} mu sigma_i dtheta_i), dtheta_i the turning where segment
 i begins and sigma_i the direction there (`ChannelState`). The tendon at that point slides by
-the spool's travel plus the change of the path length between the spool and the point, so
-sigma follows the arm's own motion as well as the spool's: friction always opposes the local
-sliding and takes energy out of the arm. (A single direction set by the spool alone, as this
-module first had, does not: with the spool held, an oscillating arm met the same
-configuration-dependent follower load on the way out and back, and the graspable arm fluttered
-and blew up at mu = 0.15, docs/adaptation.md.) sigma is a Dahl-like state: it moves by the local
-sliding over `friction_length` (the pre-sliding displacement) and saturates at +-1, so a
-reversal needs that much travel and a still tendon keeps the last direction. The elastic tension
-k (stretch) is taken as the servo-end value T_servo. Every segment's tension enters the loads;
-their differences are the friction the channel passes to the arm.
+the spool's travel plus the change of the path length between the spool and the point, less the
+change of the tendon's own stretch there (`_slide`), so sigma follows the arm's own motion as
+well as the spool's and friction opposes the local sliding. (This module first had one direction
+per tendon, moved by the spool alone: with the spool held, the friction of an arm moving back
+and forth kept its sign.) sigma is a Dahl-like state: it moves by the local sliding over
+`friction_length` (the pre-sliding displacement) and saturates at +-1, so a reversal needs that
+much travel and a still tendon keeps the last direction. That pre-sliding is a stiff spring, of
+about 2 mu theta T / friction_length: at mu 0.15 and 130 N, more than a 2e-4 s step resolves on
+the graspable arm (docs/arm.md). The elastic tension k (stretch) is taken as the servo-end value
+T_servo. Every segment's tension enters the loads; their differences are the friction the
+channel passes to the arm.
 
 Friction holds tension; it cannot make it. While paying out, the capstan law alone lets the
 distal tendon carry up to T_servo exp(mu theta), more than the servo may ever have applied. So
@@ -82,8 +83,8 @@ class ChannelState(struct.PyTreeNode):
     Attributes:
       sigma: sliding direction at the start of each segment, (2, n, *B) in [-1, 1] (+1:
         towards the spool).
-      slide: the spool's reeled-in length plus the path length from the spool's exit to each
-        segment's start, (2, n, *B) m: its change is the tendon's sliding there.
+      slide: where the tendon's material stands at each segment's start, measured like the
+        spool's travel (`_slide`), (2, n, *B) m: its change is the tendon's sliding there.
       hold: the largest tension each channel holds while paying out, (2, *B) N.
     """
 
@@ -202,21 +203,10 @@ def path_length(points: jax.Array, anchor: jax.Array) -> jax.Array:
 
 
 def tension(
-    length: jax.Array,
-    rest_length: jax.Array,
-    spool: jax.Array,
-    stiffness: jax.Array,
-    stall_tension: jax.Array | None = None,
+    length: jax.Array, rest_length: jax.Array, spool: jax.Array, stiffness: jax.Array
 ) -> jax.Array:
-    """Tendon tension T = min(k max(ell - ell_0 + delta, 0), T_stall), N (zero when slack).
-
-    T_stall is the servo's torque limit over its spool radius (None: no limit). A position servo
-    at its torque limit is back-driven, so the spool gives way until the tendon carries T_stall;
-    `delta` stays the position it returns to once the load falls (its return is taken as
-    immediate, not speed-limited).
-    """
-    elastic = stiffness * jnp.maximum(length - rest_length + spool, 0.0)
-    return elastic if stall_tension is None else jnp.minimum(elastic, stall_tension)
+    """Tendon tension T = k max(ell - ell_0 + delta, 0), N (zero when slack)."""
+    return stiffness * jnp.maximum(length - rest_length + spool, 0.0)
 
 
 # the turning angle at a point is measured by the chord |u_j - u_{j-1}| (= 2 sin(angle / 2)),
@@ -432,7 +422,10 @@ def drive(
       friction: channel friction (mu, friction_length and the channel's state before this
         substep), or None for frictionless.
       stall_tension: (*B) or (2, *B) N, the servo's torque limit over the spool radius: the
-        servo end carries min(T, stall_tension) (`tension`); None: no limit.
+        servo end carries min(T, stall_tension); None: no limit. A position servo at its
+        torque limit is back-driven, so the spool gives way until the tendon carries T_stall;
+        `spool` stays the position it returns to once the load falls (the return taken as
+        immediate, not speed-limited).
     Returns:
       (tensions at the servo end (2, *B) N, element forces (3, n, *B), element torques
       (3, n, *B), the channel's state after this substep (None without friction)).
