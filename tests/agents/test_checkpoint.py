@@ -135,6 +135,8 @@ def test_same_seed_same_run_other_seed_other_run(tmp_path):
     assert not np.array_equal(a, c)
 
 
+# orbax leaves an asyncio callback behind a restore it refused; it fires on a closed loop
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_a_state_of_another_layout_is_refused_by_name_and_its_actor_still_loads(tmp_path):
     import jax.numpy as jnp
 
