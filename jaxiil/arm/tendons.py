@@ -270,9 +270,8 @@ def slide_positions(
     ]
     seg_len = jnp.stack([rm.norm(c[:, 1:] - c[:, :-1]) for c in chains])  # (2, n)
     ell = jnp.sum(seg_len, axis=1)
-    before = jnp.cumsum(seg_len, axis=1) - seg_len
     elastic = tension(ell, rest_length, spool, stiffness)
-    return _slide(before, ell, rest_length, spool, stiffness, elastic, elastic)
+    return _slide(_path_before(seg_len), ell, rest_length, spool, stiffness, elastic, elastic)
 
 
 def fresh_channel(
@@ -290,6 +289,13 @@ def fresh_channel(
         state, offsets, anchors, base_position, base_directors, spool, rest_length, stiffness
     )
     return ChannelState(sigma=jnp.zeros_like(slide), slide=slide, hold=jnp.zeros_like(spool))
+
+
+def _path_before(seg_len: jax.Array) -> jax.Array:
+    """The path length before each segment, (2, n, *B) of (2, n, *B) segment lengths: 0 for the
+    first, summed in the native kernel's order (each a running sum, no difference of sums)."""
+    head = jnp.cumsum(jax.lax.slice_in_dim(seg_len, 0, seg_len.shape[1] - 1, axis=1), axis=1)
+    return jnp.concatenate([jnp.zeros_like(seg_len[:, :1]), head], axis=1)
 
 
 def _slide(before, ell, rest_length, spool, stiffness, elastic, tension_value):
@@ -451,10 +457,9 @@ def drive(
     channel = None
     if friction is not None:
         was = friction.channel
-        # the path length before each segment, summed as the native kernel sums it
-        before = jnp.cumsum(jax.lax.slice_in_dim(seg_len, 0, seg_len.shape[1] - 1, axis=1), axis=1)
-        before = jnp.concatenate([jnp.zeros_like(seg_len[:, :1]), before], axis=1)
-        slide = _slide(before, ell, rest_length, spool, stiffness, elastic, tension_value)
+        slide = _slide(
+            _path_before(seg_len), ell, rest_length, spool, stiffness, elastic, tension_value
+        )
         sigma = friction_direction(was.sigma, slide - was.slide, friction.length)
         hold = holding_tension(was.hold, sigma[:, 0], tension_value)
         rate = friction.mu[:, None] * sigma * segment_turns(u, axis=2)

@@ -60,27 +60,20 @@ def _positive(name: str):
     return check
 
 
-def _positive_float(name: str):
+def _float_at_least(name: str, low: float, strict: bool):
+    """An argparse type: a finite number >= low (> low if strict)."""
+
     def check(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name}: not a number: {text!r}") from None
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"{name} must be finite and > 0, got {text}")
+        if not (math.isfinite(value) and (value > low if strict else value >= low)):
+            bound = f"> {low:g}" if strict else f">= {low:g}"
+            raise argparse.ArgumentTypeError(f"{name} must be finite and {bound}, got {text}")
         return value
 
     return check
-
-
-def _weight(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--anchor-weight: not a number: {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"--anchor-weight must be finite and >= 0, got {text}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -125,7 +118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--anchor-weight",
-        type=_weight,
+        type=_float_at_least("--anchor-weight", 0.0, strict=False),
         default=0.0,
         metavar="W",
         help="weight of the anchor that pulls the fine-tuned actor's deterministic action "
@@ -139,7 +132,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--reality-dt",
-        type=_positive_float("--reality-dt"),
+        type=_float_at_least("--reality-dt", 0.0, strict=True),
         default=None,
         metavar="SECONDS",
         help="the reality model's integration step (default: the run's task.dt). Channel "
@@ -148,7 +141,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--reality-stall",
-        type=_positive_float("--reality-stall"),
+        type=_float_at_least("--reality-stall", 0.0, strict=True),
         default=None,
         metavar="N",
         help="the real servos' stall tension (tendons.stall_tension of the reality model's arm; "
