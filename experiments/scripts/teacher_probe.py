@@ -2,7 +2,9 @@
 
 A raster scan (jaxiil.arm.baselines, tendons released) searches until the first contact; from
 then on a teacher of jaxiil.arm.scripted acts: `oracle` (contact_teacher: the object's true
-position) or `blind` (blind_contact_teacher: an estimate from the base's own motion). Prints,
+position), `blind` (blind_contact_teacher: an estimate from the base's own motion) or `touch`
+(jaxiil.arm.touch_grasp: the blind two-touch grasp, which sweeps the raised finger into the
+object before it curls). Prints,
 per teacher, the success rate over all episodes and over those whose contact came early enough
 for the whole plan (the elbow `approach_steps` after it, the curl done before the lift).
 
@@ -32,7 +34,7 @@ def probe(env, teacher: str, n_envs: int, approach: int, seed: int) -> dict:
     search = jnp.asarray(
         baselines.raster_actions(cfg, 0.08, n_steps=cfg.task.episode_steps), jnp.float32
     )
-    policy = {"oracle": "finger_oracle", "blind": "finger_blind"}[teacher]
+    policy = {"oracle": "finger_oracle", "blind": "finger_blind", "touch": "finger_touch"}[teacher]
     guide = make_guide(GuideConfig(policy=policy, envs=1.0, approach_steps=approach), env, n_envs)
     memory = guide.initial_memory(n_envs)
     keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
@@ -71,10 +73,16 @@ def main() -> None:
     ap.add_argument("--approach", type=int, default=12, help="guide.approach_steps")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--config", default=str(CONFIG), help="the env's YAML (finger routing)")
+    ap.add_argument(
+        "--teachers",
+        nargs="+",
+        default=["oracle", "blind", "touch"],
+        choices=["oracle", "blind", "touch"],
+    )
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()
     env = blind_grasp(config=args.config)
-    rows = [probe(env, t, args.envs, args.approach, args.seed) for t in ("oracle", "blind")]
+    rows = [probe(env, t, args.envs, args.approach, args.seed) for t in args.teachers]
     if args.json:
         print(json.dumps(rows, indent=2))
         return

@@ -111,17 +111,21 @@ def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
     envs = int(round(cfg.envs * num_envs))
     if cfg.policy == "none" or envs == 0:
         return None
-    if cfg.policy not in ("finger_oracle", "finger_blind"):  # config.py lists the choices
+    if cfg.policy not in ("finger_oracle", "finger_blind", "finger_touch"):  # config.py
         raise InputError(f"guide.policy: unknown {cfg.policy!r}")
     if not hasattr(env, "config") or not hasattr(env.config, "tendons"):
         raise InputError(f"guide.policy {cfg.policy} needs the blind_grasp env")
-    from jaxiil.arm import scripted  # the agents know no env: imported only when asked
+    from jaxiil.arm import scripted, touch_grasp  # the agents know no env: imported when asked
 
     # an env that wraps the arm (the reality model, a mapped env) names its arm env and where
     # its arm state is: the teachers plan on the arm's design and read the simulated arm,
     # whatever the wrapper adds to it
     arm_state = getattr(env, "arm_state", lambda state: state)
     env = getattr(env, "arm_env", env)
+    if cfg.policy == "finger_touch":
+        touch = touch_grasp.touch_teacher(env)
+        teach = lambda state, *rest: touch(arm_state(state), *rest)  # noqa: E731
+        return Guide(envs, teach, touch_grasp.TouchMemory.empty())
     if cfg.policy == "finger_blind":
         blind = scripted.blind_contact_teacher(env, cfg.approach_steps)
         teach = lambda state, *rest: blind(arm_state(state), *rest)  # noqa: E731
