@@ -14,6 +14,10 @@ TRAIN_CONFIGS = [
     "cpu_grasp_iil",
     "cpu_grasp_rsac",
     "cpu_grasp_mlp_sac",
+    "cpu_guided_iil_prev_priv",
+    "cpu_guided_rsac",
+    "cpu_touch_iil",
+    "cpu_touch_rsac",
 ]
 
 

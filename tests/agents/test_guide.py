@@ -45,7 +45,7 @@ def test_no_guide_unless_asked_and_none_for_the_memory_task():
         make_guide(make_cfg(guide={"policy": "finger_oracle", "envs": 0.0}).guide, None, 16) is None
     )
     env = make_env("memory", {"length": 4})
-    for policy in ("finger_oracle", "finger_blind"):
+    for policy in ("finger_oracle", "finger_blind", "finger_touch"):
         with pytest.raises(InputError, match=f"{policy} needs the blind_grasp env"):
             make_guide(make_cfg(guide={"policy": policy}).guide, env, 16)
 
@@ -244,3 +244,28 @@ def test_the_guide_in_the_reality_model_reads_the_simulated_arm_inside_it():
         got = make_guide(section, env, 4).apply(batch(s), jnp.zeros((1, 4)))
         np.testing.assert_array_equal(np.asarray(got.teacher_action), want.teacher_action)
         assert bool(got.guided[0])
+
+
+def test_the_two_touch_guide_carries_its_memory_through_the_steps_and_acts_from_the_touch():
+    """`guide.policy: finger_touch` builds jaxiil.arm.touch_grasp's teacher with its memory:
+    silent before a touch, acting from it, its memory reset where an episode starts."""
+    from jaxiil.arm import touch_grasp as tg
+    from jaxiil.arm.register import blind_grasp
+
+    env = blind_grasp(config=str(GRASPABLE.with_name("arm_graspable_20s.yaml")))
+    guide = make_guide(make_cfg(guide={"policy": "finger_touch", "envs": 0.5}).guide, env, 2)
+    assert guide.envs == 1
+    _, state = env.reset(jax.random.key(0), env.default_params)
+    both = jax.tree.map(lambda x: jnp.stack([x, x]), state)
+    touched = jax.tree.map(lambda x: jnp.stack([x, x]), state.replace(encounter=jnp.asarray(True)))
+    memory = guide.initial_memory(2)
+    policy = jnp.full((2, 4), 0.3)
+    no = jnp.zeros(2, bool)
+    step = guide.apply(both, policy, memory, jnp.zeros((2, 4)), no)
+    assert not np.any(step.guided) and np.all(np.asarray(step.memory.mode) == tg.SEARCH)
+    step = guide.apply(touched, policy, step.memory, policy, no)
+    np.testing.assert_array_equal(np.asarray(step.guided), [True, False])  # only its env
+    assert np.all(np.asarray(step.memory.mode) == tg.REPOSITION)
+    np.testing.assert_array_equal(np.asarray(step.actions[1]), np.asarray(policy[1]))
+    step = guide.apply(both, policy, step.memory, policy, jnp.array([True, False]))
+    np.testing.assert_array_equal(np.asarray(step.memory.mode), [tg.SEARCH, tg.REPOSITION])
