@@ -1,15 +1,19 @@
 # The IIP on the 20 s task with the blind two-touch teacher (session 9): cpu_guided_iil_prev_priv
 # .yaml (the previous action in the input, asymmetric critics) with
-# - env config arm_graspable_20s.yaml (task_time 20 s, a 130 N servo stall), and
+# - env config arm_graspable_20s.yaml (task_time 20 s, a 130 N servo stall);
 # - guide.policy finger_touch (jaxiil/arm/touch_grasp.py): a teacher that knows only what a blind
 #   policy can know (its touches, its own commands), so DAgger asks the IIP for a function of its
-#   own history, not for the mean of a privileged teacher's actions over the places it cannot see.
+#   own history, not for the mean of a privileged teacher's actions over the places it cannot see;
+# - rewards.exploration_knock_over 20: the reference pays for toppling the object. Without it,
+#   the reference of this config knocked 63 % of the objects over within 3 control steps of its
+#   first touch, and after its search even the privileged teacher lifted only 10 %.
 # Run: jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
   config: experiments/configs/arm_graspable_20s.yaml  # n_elem 10, dt 2e-4 s, 20 s episodes, 130 N stall
-  rewards: {contact: 2.0, contact_loss: 0.1, knock_over: 2.0, enclosure: 10.0}  # touching pays (session 5)
+  rewards: {contact: 2.0, contact_loss: 0.1, knock_over: 2.0, enclosure: 10.0,  # touching pays (session 5)
+            exploration_knock_over: 20.0}  # the reference's search pays for toppling the object
 network:
   gru_sizes: [64, 64]           # actor GRU layers (the paper: [256, 256])
   mlp_hidden: [64]              # actor MLP head hidden layers (the paper: [256])

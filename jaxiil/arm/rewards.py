@@ -2,8 +2,11 @@
 
 Exploration (before and regardless of contact):
     r_exp = w_cell * (newly visited cells) - w_osc * (tip oscillation, m/s)
+            - w_exp_knock * [the object has just fallen over]
 with the tip oscillation the standard deviation over the step of the tip's velocity relative
-to the base (steady sweeping is free; shaking the tip is not).
+to the base (steady sweeping is free; shaking the tip is not). The knock-over term is beyond
+the paper (its weight is 0 by default): a search that topples what it finds leaves nothing to
+grasp, and the paper's exploration reward does not see the object.
 
 Grasp:
     r_grasp = w_contact * (share of elements in contact now and at the previous step)
@@ -27,6 +30,7 @@ class RewardWeights:
 
     new_cell: jax.Array
     tip_oscillation: jax.Array
+    exploration_knock_over: jax.Array
     contact: jax.Array
     enclosure: jax.Array
     force: jax.Array
@@ -45,9 +49,14 @@ def weights_from_config(cfg) -> RewardWeights:
     )
 
 
-def exploration(w: RewardWeights, new_cells, tip_oscillation) -> jax.Array:
-    """r_exp of one step, () float32."""
-    return (w.new_cell * new_cells - w.tip_oscillation * tip_oscillation).astype(jnp.float32)
+def exploration(w: RewardWeights, new_cells, tip_oscillation, knocked_now=False) -> jax.Array:
+    """r_exp of one step, () float32 (knocked_now: () bool, the object fell over this step)."""
+    r = (
+        w.new_cell * new_cells
+        - w.tip_oscillation * tip_oscillation
+        - w.exploration_knock_over * knocked_now
+    )
+    return r.astype(jnp.float32)
 
 
 def grasp(

@@ -26,6 +26,14 @@ def test_exploration_rewards_new_cells_and_penalises_tip_oscillation():
     assert float(rewards.exploration(W, 0, 0.2)) == pytest.approx(-0.2 * float(W.tip_oscillation))
 
 
+def test_the_exploration_knock_over_penalty_is_off_by_default_and_costs_its_weight():
+    # the paper's exploration reward does not see the object: by default toppling it is free
+    assert float(rewards.exploration(W, 2, 0.0, jnp.asarray(True))) == pytest.approx(2.0)
+    careful = rewards.weights_from_config(RewardConfig(exploration_knock_over=20.0))
+    assert float(rewards.exploration(careful, 2, 0.0, jnp.asarray(True))) == pytest.approx(-18.0)
+    assert float(rewards.exploration(careful, 2, 0.0, jnp.asarray(False))) == pytest.approx(2.0)
+
+
 def test_grasp_terms():
     assert _grasp() == 0.0
     # stable contact: only elements touching now and a step ago, as a share of the arm
@@ -39,3 +47,28 @@ def test_grasp_terms():
     assert _grasp(prev=(7,)) == pytest.approx(-float(W.contact_loss))  # all contact lost
     assert _grasp(now=(8,), prev=(7,)) == 0.0  # contact moved, not lost, not stable
     assert _grasp(success=True) == pytest.approx(float(W.success))
+
+
+def test_the_env_charges_the_search_for_an_object_it_topples():
+    """An object laid on its side at reset falls over in the first step: with the weight set,
+    that step's exploration reward is lower by exactly the weight, and nothing else changes."""
+    import jax
+
+    from jaxiil.arm.register import blind_grasp
+
+    def first_step(weight):
+        env = blind_grasp(arm={"n_elem": 6}, rewards={"exploration_knock_over": weight})
+        key = jax.random.PRNGKey(4)
+        _, state = env.reset(key, env.default_params)
+        side = jnp.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # 90 deg about x
+        state = state.replace(obj=state.obj.replace(rotation=side @ state.obj.rotation))
+        action = jnp.array([-1.0, -1.0, 0.0, 0.0])
+        *_, info = env.step(key, state, action, env.default_params)
+        return info
+
+    paper, careful = first_step(0.0), first_step(7.0)
+    assert bool(paper["knocked_over"]) and bool(careful["knocked_over"])
+    assert float(careful["reward_exploration"]) == pytest.approx(
+        float(paper["reward_exploration"]) - 7.0, abs=1e-5
+    )
+    assert float(careful["reward_grasp"]) == pytest.approx(float(paper["reward_grasp"]))
