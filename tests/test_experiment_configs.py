@@ -18,6 +18,7 @@ TRAIN_CONFIGS = [
     "cpu_guided_rsac",
     "cpu_touch_iil",
     "cpu_touch_rsac",
+    "cpu_touch_mlp_sac",
 ]
 
 
