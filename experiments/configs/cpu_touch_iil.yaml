@@ -1,9 +1,10 @@
 # The IIP on the 20 s task with the blind two-touch teacher (session 9): cpu_guided_iil_prev_priv
 # .yaml (the previous action in the input, asymmetric critics) with
 # - env config arm_graspable_20s.yaml (task_time 20 s, a 130 N servo stall);
-# - guide.policy finger_touch (jaxiil/arm/touch_grasp.py): a teacher that knows only what a blind
-#   policy can know (its touches, its own commands), so DAgger asks the IIP for a function of its
-#   own history, not for the mean of a privileged teacher's actions over the places it cannot see;
+# - guide.policy finger_touch_arm (jaxiil/arm/touch_grasp.py): a teacher that knows only what a
+#   blind policy can know (its touches, the arm's shape its IMUs give, its own commands), so DAgger
+#   asks the IIP for a function of its own history, not for the mean of a privileged teacher's
+#   actions over the places it cannot see;
 # - rewards.exploration_knock_over 20: the reference pays for toppling the object. Without it,
 #   the reference of this config knocked 63 % of the objects over within 3 control steps of its
 #   first touch, and after its search even the privileged teacher lifted only 10 %.
@@ -48,7 +49,7 @@ iil:
   grasp_weight: 1.0             # lambda_grasp of Eq. 1 (SAC loss)
   init_from_reference: false    # start the IIP from the reference's weights instead of fresh
 guide:                          # beyond the paper: a privileged teacher of the grasp phase (training only)
-  policy: finger_touch          # jaxiil.arm.touch_grasp: touch, go round, sweep the raised finger in, curl
+  policy: finger_touch_arm      # jaxiil.arm.touch_grasp: touch, go round, sweep the raised finger in, curl
   envs: 0.25                    # the first quarter of the training envs
   imitation_weight: 5.0         # lambda_imit of the actor's imitation term
   imitate: all                  # DAgger: every step after a contact, the IIP's own too, labelled by the teacher

@@ -40,7 +40,7 @@ iil:
   grasp_weight: 1.0             # lambda_grasp of Eq. 1 (SAC loss)
   init_from_reference: false    # start the IIP from the reference's weights instead of fresh
 guide:                          # beyond the paper: a privileged teacher of the grasp phase (training only)
-  policy: finger_touch          # jaxiil.arm.touch_grasp: touch, go round, sweep the raised finger in, curl
+  policy: finger_touch_arm      # jaxiil.arm.touch_grasp: touch, go round, sweep the raised finger in, curl
   envs: 0.25                    # the first quarter of the training envs
   imitation_weight: 5.0         # lambda_imit of the actor's imitation term
   imitate: all                  # DAgger: every step after a contact, the IIP's own too, labelled by the teacher

@@ -4,7 +4,8 @@ A raster scan (jaxiil.arm.baselines, tendons released) searches until the first 
 then on a teacher of jaxiil.arm.scripted acts: `oracle` (contact_teacher: the object's true
 position), `blind` (blind_contact_teacher: an estimate from the base's own motion) or `touch`
 (jaxiil.arm.touch_grasp: the blind two-touch grasp, which sweeps the raised finger into the
-object before it curls). Prints,
+object before it curls) or `touch_arm` (the same, its first estimate from the arm's shape).
+Prints,
 per teacher, the success rate over all episodes and over those whose contact came early enough
 for the whole plan (the elbow `approach_steps` after it, the curl done before the lift).
 
@@ -34,7 +35,12 @@ def probe(env, teacher: str, n_envs: int, approach: int, seed: int) -> dict:
     search = jnp.asarray(
         baselines.raster_actions(cfg, 0.08, n_steps=cfg.task.episode_steps), jnp.float32
     )
-    policy = {"oracle": "finger_oracle", "blind": "finger_blind", "touch": "finger_touch"}[teacher]
+    policy = {
+        "oracle": "finger_oracle",
+        "blind": "finger_blind",
+        "touch": "finger_touch",
+        "touch_arm": "finger_touch_arm",
+    }[teacher]
     guide = make_guide(GuideConfig(policy=policy, envs=1.0, approach_steps=approach), env, n_envs)
     memory = guide.initial_memory(n_envs)
     keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
@@ -76,8 +82,8 @@ def main() -> None:
     ap.add_argument(
         "--teachers",
         nargs="+",
-        default=["oracle", "blind", "touch"],
-        choices=["oracle", "blind", "touch"],
+        default=["oracle", "blind", "touch", "touch_arm"],
+        choices=["oracle", "blind", "touch", "touch_arm"],
     )
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()

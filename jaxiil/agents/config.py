@@ -23,7 +23,7 @@ Activation = Literal["relu", "tanh", "elu", "gelu"]
 Schedule = Literal["linear", "cosine", "constant"]
 StartState = Literal["stored", "zero"]
 EnvKernel = Literal["auto", "xla", "native"]
-GuidePolicy = Literal["none", "finger_oracle", "finger_blind", "finger_touch"]
+GuidePolicy = Literal["none", "finger_oracle", "finger_blind", "finger_touch", "finger_touch_arm"]
 GuideImitate = Literal["guided", "all"]
 AnchorPhases = Literal["grasp", "all"]
 
@@ -104,7 +104,8 @@ class GuideConfig:
     `finger_blind`: the same grasp on an estimate of the object's place that the IIP's own
     history determines, jaxiil.arm.scripted.blind_contact_teacher; `finger_touch`: a blind
     two-touch grasp, jaxiil.arm.touch_grasp, which finds the object again with the raised
-    finger before it curls and ignores `approach_steps`). Its
+    finger before it curls and ignores `approach_steps`; `finger_touch_arm`: the same, its first
+    estimate from the touching part of the arm, as the IMUs give its shape). Its
     transitions go to the replay like any other (SAC is off-policy), and an imitation term of
     weight `imitation_weight` pulls the IIP's deterministic action towards the teacher's: on
     the steps it chose (`imitate: guided`), or on every step after a contact in every env,

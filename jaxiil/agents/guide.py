@@ -111,7 +111,7 @@ def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
     envs = int(round(cfg.envs * num_envs))
     if cfg.policy == "none" or envs == 0:
         return None
-    if cfg.policy not in ("finger_oracle", "finger_blind", "finger_touch"):  # config.py
+    if cfg.policy not in ("finger_oracle", "finger_blind", "finger_touch", "finger_touch_arm"):
         raise InputError(f"guide.policy: unknown {cfg.policy!r}")
     if not hasattr(env, "config") or not hasattr(env.config, "tendons"):
         raise InputError(f"guide.policy {cfg.policy} needs the blind_grasp env")
@@ -122,8 +122,8 @@ def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
     # whatever the wrapper adds to it
     arm_state = getattr(env, "arm_state", lambda state: state)
     env = getattr(env, "arm_env", env)
-    if cfg.policy == "finger_touch":
-        touch = touch_grasp.touch_teacher(env)
+    if cfg.policy in ("finger_touch", "finger_touch_arm"):
+        touch = touch_grasp.touch_teacher(env, **touch_grasp.VARIANTS[cfg.policy])
         teach = lambda state, *rest: touch(arm_state(state), *rest)  # noqa: E731
         return Guide(envs, teach, touch_grasp.TouchMemory.empty())
     if cfg.policy == "finger_blind":

@@ -38,8 +38,16 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxiil.arm import scripted
+from jaxiil.arm import imu, scripted
 from jaxiil.errors import InputError
+
+# the guide's two-touch teachers (guide.policy): the first estimate from the base's command, or
+# from the touching part of the arm with a wider berth round it (session 9: after a learned
+# search the arm's estimate is off by 4.3 cm, the command's by 7.1 cm, medians of 128 touches)
+VARIANTS = {
+    "finger_touch": {},
+    "finger_touch_arm": {"from_arm": True, "keep_out": 0.1},
+}
 
 # modes of the teacher's episode (TouchMemory.mode)
 SEARCH, REPOSITION, RAISE, SWEEP, CURL = 0, 1, 2, 3, 4
@@ -51,10 +59,14 @@ class TouchGrasp:
 
     ahead: the first touch's estimate lies this far beyond the base target along the command
       that made it (scripted.CONTACT_AHEAD, measured on a raster search).
+    arm_ahead: or, estimated from the arm (`touch_teacher(from_arm=True)`), this far beyond
+      the touching part of the arm along its motion: the arm's radius plus a mean object's.
     root, behind: the sweep starts with the estimate `root` along e and `behind` along f from
       the base.
     elbow, elbow_final, curl, curl_from: tendon commands (as scripted.FingerGrasp's).
     sweep_speed: base command along f while sweeping.
+    reposition_speed: the largest base command while going round (a hanging arm swung fast
+      round the object hits it).
     arrive: the reposition ends within this distance of the sweep start.
     keep_out: the reposition keeps the base this far from the estimate (scripted.base_command).
     reposition_steps, raise_steps, sweep_steps, curl_steps: most steps of each phase (the raise
@@ -63,6 +75,7 @@ class TouchGrasp:
     """
 
     ahead: float = scripted.CONTACT_AHEAD
+    arm_ahead: float = 0.037
     root: float = 0.05
     behind: float = 0.09
     elbow: float = -0.05
@@ -70,6 +83,7 @@ class TouchGrasp:
     curl_from: float = -0.8
     curl: float = 0.65
     sweep_speed: float = 0.5
+    reposition_speed: float = 1.0
     arrive: float = 0.005
     keep_out: float = 0.075
     slow_radius: float = 0.04
@@ -89,16 +103,20 @@ class TouchMemory:
       estimate: (2,) the object's x, y as the first touch placed it.
       mode: () int32, SEARCH (no touch yet), REPOSITION, RAISE, SWEEP or CURL.
       since: () int32, control steps spent in the mode.
+      arm: (5, 2) the base and the IMUs in x, y in the world at the previous step (the arm's
+        shape from its IMUs, `arm_offsets`, plus the base target), for the touching part's
+        motion.
     """
 
     estimate: jax.Array
     mode: jax.Array
     since: jax.Array
+    arm: jax.Array
 
     @staticmethod
     def empty() -> TouchMemory:
         zero = jnp.zeros((), jnp.int32)
-        return TouchMemory(jnp.zeros(2, jnp.float32), zero, zero)
+        return TouchMemory(jnp.zeros(2, jnp.float32), zero, zero, jnp.zeros((5, 2), jnp.float32))
 
 
 def touch_grasp(env, **plan) -> TouchGrasp:
@@ -112,6 +130,50 @@ def touch_grasp(env, **plan) -> TouchGrasp:
             "(task.task_time)"
         )
     return p
+
+
+def arm_offsets(observation: jax.Array, fractions, length: float) -> jax.Array:
+    """Where the IMUs are from the base, in x, y, from the observation alone, (5, 2).
+
+    Row 0 is the base itself (0, 0); row k the k-th IMU. Each stretch of the arm between two
+    IMUs (the first from the base) is taken as straight along the mean of the tangents at its
+    ends, with the base's tangent straight down (the arm hangs from a base that does not turn).
+    This is the shape a blind policy's own IMUs tell it.
+
+    Args:
+      observation: (36,) the four IMU rotation matrices, row-major (jaxiil.arm.imu).
+      fractions: the IMUs' arc-length fractions, base to tip (4,).
+      length: the arm's rest length, m.
+    """
+    rot = observation.reshape(4, 3, 3)
+    tangent = rot[:, :, 2]  # d3 of each IMU in the world (R's third column)
+    ends = jnp.concatenate([jnp.array([[0.0, 0.0, -1.0]]), tangent], axis=0)  # (5, 3)
+    s = jnp.concatenate([jnp.zeros(1), jnp.asarray(fractions, jnp.float32) * length])
+    pieces = 0.5 * (ends[1:] + ends[:-1]) * (s[1:] - s[:-1])[:, None]
+    return jnp.concatenate([jnp.zeros((1, 2)), jnp.cumsum(pieces[:, :2], axis=0)], axis=0)
+
+
+def point_on_arm(offsets: jax.Array, fractions, fraction) -> jax.Array:
+    """The arm's x, y offset from the base at an arc-length fraction, (2,): linear between the
+    base and the IMUs of `arm_offsets` (beyond the last IMU, its value)."""
+    s = jnp.concatenate([jnp.zeros(1), jnp.asarray(fractions, jnp.float32)])
+    return jnp.stack([jnp.interp(fraction, s, offsets[:, i]) for i in range(2)])
+
+
+def first_touch_estimate(plan: TouchGrasp, target, heading, touch_motion=None) -> jax.Array:
+    """The object's x, y as a first touch places it, (2,).
+
+    Without `touch_motion`: `ahead` beyond the base target along the heading (the touching
+    command's direction). With it, (place, step) of the touching part of the arm in the world
+    (x, y each, from `point_on_arm` now and a step ago): `arm_ahead` beyond that place along
+    its own motion. A swinging arm touches with whatever part runs into the object, and that
+    part's motion, not the base's command, says where the object stood.
+    """
+    if touch_motion is None:
+        return target + plan.ahead * heading
+    place, step = touch_motion
+    direction = step / (jnp.sqrt(jnp.sum(step**2)) + 1e-6)
+    return place + plan.arm_ahead * direction
 
 
 def next_mode(plan: TouchGrasp, memory: TouchMemory, touched, touching, arrived, steps_left):
@@ -153,9 +215,10 @@ def act(plan: TouchGrasp, step_size, mode, since, estimate, target) -> jax.Array
     e, f = jnp.asarray(plan.elbow_dir), jnp.asarray(plan.curl_dir)
     start = estimate - plan.root * e - plan.behind * f
     around = scripted.FingerGrasp(keep_out=plan.keep_out, slow_radius=plan.slow_radius)
+    go_round = scripted.base_command(around, target, start, estimate, step_size)
     v = jnp.select(
         [mode == REPOSITION, mode == SWEEP],
-        [scripted.base_command(around, target, start, estimate, step_size), plan.sweep_speed * f],
+        [plan.reposition_speed * go_round, plan.sweep_speed * f],
         jnp.zeros(2),
     )
     ramp = jnp.clip((since + 1) / plan.curl_steps, 0.0, 1.0)
@@ -171,25 +234,38 @@ def act(plan: TouchGrasp, step_size, mode, since, estimate, target) -> jax.Array
     return jnp.concatenate([jnp.stack([t1, t2]), v]).astype(jnp.float32)
 
 
-def touch_teacher(env, **plan):
+def touch_teacher(env, from_arm: bool = False, **plan):
     """The two-touch grasp as a guide's teacher: `(state, memory, prev_action, reset) ->
     (action, active, memory)` for one env (vmap it); `active` from the first touch on.
 
     `state` is the env's state before the step, `prev_action` the action of the step before
     (the one whose motion made a fresh touch), `reset` whether this step starts an episode.
+    With `from_arm`, the first touch's estimate also uses the arm's shape that the IMUs give
+    (`first_touch_estimate`).
     """
     p = touch_grasp(env, **plan)
     cfg = env.config
     step_size = cfg.base.speed * cfg.task.control_dt
     task_steps = cfg.task.task_steps
     e, f = jnp.asarray(p.elbow_dir), jnp.asarray(p.curl_dir)
+    fractions = cfg.sensors.imu_fractions
 
     def teach(state, memory: TouchMemory, prev_action, reset):
         memory = jax.tree.map(lambda m, z: jnp.where(reset, z, m), memory, TouchMemory.empty())
         target = state.base.target[:2]
         heading = prev_action[2:] / (jnp.sqrt(jnp.sum(prev_action[2:] ** 2)) + 1e-6)
         first = (memory.mode == SEARCH) & state.encounter
-        estimate = jnp.where(first, target + p.ahead * heading, memory.estimate)
+        seen = imu.observation(state.rod, env.imu_elements)
+        arm = target + arm_offsets(seen, fractions, cfg.arm.length)  # (5, 2) in the world
+        motion = None
+        if from_arm:
+            # the touching element (the first in contact), at its arc fraction on the shape
+            touching_at = (jnp.argmax(state.contact_prev) + 0.5) / env.n_elem
+            now = point_on_arm(arm, fractions, touching_at)
+            before = point_on_arm(memory.arm, fractions, touching_at)
+            motion = (now, now - before)
+        guess = first_touch_estimate(p, target, heading, motion)
+        estimate = jnp.where(first, guess, memory.estimate)
         start = estimate - p.root * e - p.behind * f
         arrived = jnp.sqrt(jnp.sum((start - target) ** 2)) < p.arrive
         mode = next_mode(
@@ -202,7 +278,8 @@ def touch_teacher(env, **plan):
         )
         since = jnp.where(mode == memory.mode, memory.since, 0)
         action = act(p, step_size, mode, since, estimate, target)
-        memory = TouchMemory(estimate.astype(jnp.float32), mode, (since + 1).astype(jnp.int32))
+        since = (since + 1).astype(jnp.int32)
+        memory = TouchMemory(estimate.astype(jnp.float32), mode, since, arm.astype(jnp.float32))
         return action, mode > SEARCH, memory
 
     return teach

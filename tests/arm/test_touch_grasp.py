@@ -25,7 +25,8 @@ PLAN = tg.TouchGrasp(reposition_steps=5, raise_steps=3, sweep_steps=4, curl_step
 
 
 def memory(mode, since):
-    return tg.TouchMemory(jnp.zeros(2), jnp.asarray(mode, jnp.int32), jnp.asarray(since, jnp.int32))
+    blank = tg.TouchMemory.empty()
+    return blank.replace(mode=jnp.asarray(mode, jnp.int32), since=jnp.asarray(since, jnp.int32))
 
 
 def mode_after(mode, since, touched=True, touching=False, arrived=False, steps_left=50):
@@ -83,11 +84,12 @@ def long_env():
     return blind_grasp(config=str(LONG))
 
 
-def test_the_teacher_never_reads_the_object(long_env):
+@pytest.mark.parametrize("variant", sorted(tg.VARIANTS))
+def test_the_teacher_never_reads_the_object(long_env, variant):
     """Two states that differ only in where the object is give the same actions and memory
     at every step of a touch's aftermath: the teacher is blind."""
     env = long_env
-    teach = jax.jit(tg.touch_teacher(env))
+    teach = jax.jit(tg.touch_teacher(env, **tg.VARIANTS[variant]))
     _, state = env.reset(jax.random.PRNGKey(3), env.default_params)
     moved = state.replace(obj=state.obj.replace(position=state.obj.position + 0.07))
     touched = lambda s, k: s.replace(  # noqa: E731
@@ -108,12 +110,51 @@ def test_the_teacher_never_reads_the_object(long_env):
         modes.add(int(m_a.mode))
         prev = a
     assert modes >= {tg.REPOSITION, tg.RAISE, tg.SWEEP, tg.CURL}  # every phase was run
-    # the estimate came from the base and the touching command, 2.5 cm ahead of the base
-    want = np.asarray(state.base.target[:2]) + tg.TouchGrasp.ahead * np.array([0.8, -0.6])
-    np.testing.assert_allclose(np.asarray(m_a.estimate), want, atol=1e-6)
+    if variant == "finger_touch":
+        # the estimate came from the base and the touching command, 2.5 cm ahead of the base
+        want = np.asarray(state.base.target[:2]) + tg.TouchGrasp.ahead * np.array([0.8, -0.6])
+        np.testing.assert_allclose(np.asarray(m_a.estimate), want, atol=1e-6)
     # a new episode forgets it all
     _, active, fresh = teach(state, m_a, prev, jnp.asarray(True))
     assert not bool(active) and int(fresh.mode) == tg.SEARCH
+
+
+def _arc_observation(kappa, fractions, length):
+    """IMU rotations on an arm bent into a circular arc of curvature kappa in the x-z plane,
+    hanging from the base: the tangent d3(s) = (sin ks, 0, -cos ks)."""
+    rows = []
+    for fr in fractions:
+        a = kappa * fr * length
+        d3 = np.array([np.sin(a), 0.0, -np.cos(a)])
+        d2 = np.array([0.0, 1.0, 0.0])
+        d1 = np.cross(d2, d3)
+        rows.append(np.stack([d1, d2, d3], axis=1))  # R's columns: the directors in the world
+    return jnp.asarray(np.stack(rows).reshape(-1), jnp.float32)
+
+
+@pytest.mark.parametrize("kappa", [0.0, 2.0, 5.0])
+def test_the_arms_shape_from_its_imus_matches_a_bent_arc(kappa):
+    """The IMUs' tangents, integrated along the arm, place each IMU where an arc of that
+    curvature has it: x(s) = (1 - cos ks) / k (the trapezoid rule's error, < 3 mm here)."""
+    fractions, length = (0.2, 0.45, 0.7, 0.95), 0.3
+    got = np.asarray(tg.arm_offsets(_arc_observation(kappa, fractions, length), fractions, length))
+    s = np.asarray(fractions) * length
+    x = s * 0 if kappa == 0 else (1 - np.cos(kappa * s)) / kappa
+    np.testing.assert_allclose(got[0], [0.0, 0.0])
+    np.testing.assert_allclose(got[1:, 0], x, atol=3e-3)
+    np.testing.assert_allclose(got[1:, 1], 0.0, atol=1e-7)
+    if kappa > 0:  # a bend is seen: the tip is well away from the base
+        assert got[-1, 0] > 0.05
+
+
+def test_the_arm_estimate_lies_beyond_the_touching_part_along_its_motion():
+    fractions = (0.2, 0.45, 0.7, 0.95)
+    arm = jnp.array([[0.0, 0.0], [0.0, 0.0], [0.02, 0.0], [0.04, 0.0], [0.06, 0.0]])
+    place = np.asarray(tg.point_on_arm(arm, fractions, 0.575))  # halfway from 0.45 to 0.7
+    np.testing.assert_allclose(place, [0.03, 0.0], atol=1e-7)
+    plan = tg.TouchGrasp()
+    got = tg.first_touch_estimate(plan, None, None, (jnp.asarray(place), jnp.array([0.0, -0.01])))
+    np.testing.assert_allclose(np.asarray(got), [0.03, -plan.arm_ahead], atol=1e-5)
 
 
 def test_the_two_touch_grasp_refuses_a_task_too_short():
