@@ -4,7 +4,8 @@
 # - guide.policy finger_touch_arm (jaxiil/arm/touch_grasp.py): a teacher that knows only what a
 #   blind policy can know (its touches, the arm's shape its IMUs give, its own commands), so DAgger
 #   asks the IIP for a function of its own history, not for the mean of a privileged teacher's
-#   actions over the places it cannot see;
+#   actions over the places it cannot see; in half the envs, imitation weight 20 (were a quarter
+#   and 5: with a teacher the IIP can follow exactly, a stronger pull costs no averaging);
 # - rewards.exploration_knock_over 20: the reference pays for toppling the object. Without it,
 #   the reference of this config knocked 63 % of the objects over within 3 control steps of its
 #   first touch, and after its search even the privileged teacher lifted only 10 %.
@@ -50,8 +51,8 @@ iil:
   init_from_reference: false    # start the IIP from the reference's weights instead of fresh
 guide:                          # beyond the paper: a privileged teacher of the grasp phase (training only)
   policy: finger_touch_arm      # jaxiil.arm.touch_grasp: touch, go round, sweep the raised finger in, curl
-  envs: 0.25                    # the first quarter of the training envs
-  imitation_weight: 5.0         # lambda_imit of the actor's imitation term
+  envs: 0.5                     # half the training envs (their transitions: the grasps the critics see)
+  imitation_weight: 20.0        # lambda_imit of the actor's imitation term (a blind teacher: no averaging to fear)
   imitate: all                  # DAgger: every step after a contact, the IIP's own too, labelled by the teacher
   approach_steps: 12            # (finger_oracle's; the two-touch teacher times itself)
 loop:

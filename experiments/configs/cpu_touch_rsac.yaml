@@ -41,8 +41,8 @@ iil:
   init_from_reference: false    # start the IIP from the reference's weights instead of fresh
 guide:                          # beyond the paper: a privileged teacher of the grasp phase (training only)
   policy: finger_touch_arm      # jaxiil.arm.touch_grasp: touch, go round, sweep the raised finger in, curl
-  envs: 0.25                    # the first quarter of the training envs
-  imitation_weight: 5.0         # lambda_imit of the actor's imitation term
+  envs: 0.5                     # half the training envs (their transitions: the grasps the critics see)
+  imitation_weight: 20.0        # lambda_imit of the actor's imitation term (a blind teacher: no averaging to fear)
   imitate: all                  # DAgger: every step after a contact, the IIP's own too, labelled by the teacher
   approach_steps: 12            # (finger_oracle's; the two-touch teacher times itself)
 loop:
