@@ -19,6 +19,7 @@ TRAIN_CONFIGS = [
     "cpu_touch_iil",
     "cpu_touch_rsac",
     "cpu_touch_mlp_sac",
+    "cpu_careful_iil",
 ]
 
 
