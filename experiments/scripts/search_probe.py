@@ -1,0 +1,116 @@
+"""What a run's search leaves to grasp: its exploration reference until the first touch, then a
+guide's teacher (docs/results.md, session 9).
+
+Rolls the run's frozen exploration reference out deterministically in fresh envs of the run's
+config; from each episode's first touch on, the teacher of `--teacher` (a `guide.policy`) acts
+instead. Prints how often the search touched the object, how often the object was knocked over
+within 3 control steps of that touch and how far it had moved by then (the search's own
+doing: the teacher has had at most 3 steps), the teacher's success, and for the two-touch
+teachers the error of their first estimate of the object's place.
+
+    python experiments/scripts/search_probe.py --run RUN [--teacher finger_touch_arm]
+        [--envs 128] [--seed 11] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxiil.agents import distributions
+from jaxiil.agents.checkpoint import restore_actor
+from jaxiil.agents.config import GuideConfig
+from jaxiil.agents.envs import make_env
+from jaxiil.agents.guide import make_guide
+from jaxiil.agents.networks import Networks
+from jaxiil.agents.program import read_run_config
+
+SOON = 3  # control steps after the touch still counted as the search's doing
+
+
+def probe(run: Path, teacher: str, n_envs: int, seed: int) -> dict:
+    cfg = read_run_config(run)
+    env = make_env(cfg.env.name, cfg.env.kwargs)
+    params = env.default_params
+    guide = make_guide(GuideConfig(policy=teacher, envs=1.0), env, n_envs)
+    nets = Networks(int(env.observation_size), int(env.action_size), cfg.network)
+    actor, _ = restore_actor(run / "exploration" / "checkpoints")
+    keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    carry = nets.zero_state((n_envs,)).actor
+    memory = guide.initial_memory(n_envs)
+    prev = jnp.zeros((n_envs, nets.act_dim))
+    no_reset = jnp.zeros((n_envs,), bool)
+
+    @jax.jit
+    def step(carry, obs, state, memory, prev):
+        carry, (mean, _) = nets.actor_step(actor, carry, nets.policy_input(obs, prev))
+        g = guide.apply(state, distributions.mode(mean), memory, prev, no_reset)
+        obs, state, _, _, _, info = env.step_batch(keys, state, g.actions, params, kernel="auto")
+        return carry, obs, state, g.memory, g.actions, info
+
+    start = np.asarray(state.obj.position[:, :2])
+    first = np.full(n_envs, -1)
+    knocked_at = np.full(n_envs, -1)
+    error = np.full(n_envs, np.nan)
+    places = []
+    for k in range(env.config.task.episode_steps):  # one episode: the envs end together
+        carry, obs, state, memory, prev, info = step(carry, obs, state, memory, prev)
+        first[(first < 0) & np.asarray(info["encounter"])] = k
+        knocked_at[(knocked_at < 0) & np.asarray(info["knocked_over"])] = k
+        places.append(np.asarray(state.obj.position[:, :2]))
+        if hasattr(memory, "estimate"):  # a two-touch teacher: its estimate once it is made
+            fresh = (np.asarray(memory.mode) == 1) & (np.asarray(memory.since) == 1)
+            error[fresh] = np.linalg.norm(
+                np.asarray(memory.estimate)[fresh] - places[-1][fresh], axis=1
+            )
+    success = np.asarray(info["success"])
+    touched = first >= 0
+    places = np.stack(places)
+    soon = np.clip(first + SOON, 0, len(places) - 1)
+    moved = np.linalg.norm(places[soon, np.arange(n_envs)] - start, axis=1)
+    knocked_soon = (knocked_at >= 0) & (knocked_at <= first + SOON) & touched
+    out = {
+        "run": str(run),
+        "teacher": teacher,
+        "episodes": n_envs,
+        "encounter": float(touched.mean()),
+        "median_first_touch_step": float(np.median(first[touched])) if touched.any() else None,
+        "knocked_within_3_steps": float(knocked_soon.mean()),
+        "median_moved_by_then_m": float(np.median(moved[touched])) if touched.any() else None,
+        "knocked_by_the_end": float((knocked_at >= 0).mean()),
+        "success": float(success.mean()),
+    }
+    if np.isfinite(error).any():
+        out["estimate_error_median_m"] = float(np.nanmedian(error))
+        out["estimate_error_p90_m"] = float(np.nanquantile(error, 0.9))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", required=True, type=Path, help="a run with an exploration stage")
+    ap.add_argument(
+        "--teacher",
+        default="finger_oracle",
+        choices=["finger_oracle", "finger_blind", "finger_touch", "finger_touch_arm"],
+    )
+    ap.add_argument("--envs", type=int, default=128)
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--json", action="store_true", help="print JSON instead of lines")
+    args = ap.parse_args()
+    res = probe(args.run, args.teacher, args.envs, args.seed)
+    if args.json:
+        print(json.dumps(res, indent=2))
+        return
+    for k, v in res.items():
+        print(f"{k:28s} {v:.3f}" if isinstance(v, float) else f"{k:28s} {v}")
+
+
+if __name__ == "__main__":
+    main()
