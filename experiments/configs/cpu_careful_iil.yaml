@@ -2,7 +2,9 @@
 # (session 9), its only change: rewards.exploration_knock_over 20 (beyond the paper) makes the
 # exploration stage pay for knocking the object over. The reference of cpu_guided_iil_prev_priv
 # .yaml (seed 2) knocked 66 % of the objects over within 3 control steps of its first touch, and
-# after its search the privileged grasp guide lifted 20 % (experiments/scripts, session 9).
+# after its search the privileged grasp guide lifted 20 % (experiments/scripts/search_probe.py).
+# At 8 s the term did not change the search: this config's seed-2 reference still knocked 62.5 %
+# (in the 20 s task of cpu_touch_iil.yaml, 19 %). Kept as the record of that measurement.
 # Run: jaxiil train --config experiments/configs/cpu_careful_iil.yaml --seed 2 --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
