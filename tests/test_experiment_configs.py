@@ -20,6 +20,7 @@ TRAIN_CONFIGS = [
     "cpu_touch_rsac",
     "cpu_touch_mlp_sac",
     "cpu_careful_iil",
+    "cpu_careful_iil_w16",
 ]
 
 

@@ -5,8 +5,8 @@ position; a blind IIP imitating it can only learn the mean of its actions over t
 history leaves open, and that mean runs into the object (docs/results.md, session 6). The
 one-touch blind teacher (scripted.blind_contact_teacher) plans on an estimate from the first
 contact alone, 2.5 cm ahead of the base along its motion, and that estimate spreads 2 cm
-across the motion, more than the grasp tolerates: it lifts about a third of what the
-privileged teacher lifts.
+across the motion, more than the grasp tolerates: it lifts about half of what the privileged
+teacher lifts.
 
 This teacher touches twice. The first contact, made by the hanging arm wherever the search
 made it, fixes a rough estimate (as the one-touch teacher's). It then
@@ -28,7 +28,8 @@ right along e to a few centimetres.
 
 What it reads: the env's contact flags (`state.encounter`, `state.contact_prev`), which stand
 for the touch the IMUs feel (a blind policy must learn to detect it), the base target (the sum
-of the policy's own base commands) and the previous action (its own). Never the object.
+of the policy's own base commands), the previous action (its own) and, for the estimate from
+the arm (`from_arm`), the IMUs' orientations (the policy's observation). Never the object.
 Everything is a pure function of (state, memory, previous action): jit- and vmap-able.
 """
 
