@@ -44,7 +44,8 @@ from jaxiil.errors import InputError
 
 # the guide's two-touch teachers (guide.policy): the first estimate from the base's command, or
 # from the touching part of the arm with a wider berth round it (session 9: after a learned
-# search the arm's estimate is off by 4.3 cm, the command's by 7.1 cm, medians of 128 touches)
+# search the arm's estimate is off by 4.3 cm, the command's by 7.1 cm: medians over 128
+# episodes, experiments/scripts/search_probe.py)
 VARIANTS = {
     "finger_touch": {},
     "finger_touch_arm": {"from_arm": True, "keep_out": 0.1},
@@ -70,6 +71,7 @@ class TouchGrasp:
       round the object hits it).
     arrive: the reposition ends within this distance of the sweep start.
     keep_out: the reposition keeps the base this far from the estimate (scripted.base_command).
+    slow_radius: within this distance of the sweep start the base slows down linearly.
     reposition_steps, raise_steps, sweep_steps, curl_steps: most steps of each phase (the raise
       and the curl always take theirs; the reposition ends on arrival, the sweep at the touch).
     elbow_dir, curl_dir: e and f in the world's x, y.
@@ -155,8 +157,9 @@ def arm_offsets(observation: jax.Array, fractions, length: float) -> jax.Array:
 
 
 def point_on_arm(offsets: jax.Array, fractions, fraction) -> jax.Array:
-    """The arm's x, y offset from the base at an arc-length fraction, (2,): linear between the
-    base and the IMUs of `arm_offsets` (beyond the last IMU, its value)."""
+    """The arm's x, y at an arc-length fraction, (2,): linear between the five rows of
+    `arm_offsets` (the base and the IMUs; offsets, or places in the world with the base target
+    added), beyond the last IMU its value."""
     s = jnp.concatenate([jnp.zeros(1), jnp.asarray(fractions, jnp.float32)])
     return jnp.stack([jnp.interp(fraction, s, offsets[:, i]) for i in range(2)])
 
