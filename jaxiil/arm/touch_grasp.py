@@ -108,7 +108,7 @@ class TouchMemory:
       since: () int32, control steps spent in the mode.
       arm: (5, 2) the base and the IMUs in x, y in the world at the previous step (the arm's
         shape from its IMUs, `arm_offsets`, plus the base target), for the touching part's
-        motion.
+        motion; kept at zero by the teacher that estimates from the base's command alone.
     """
 
     estimate: jax.Array
@@ -259,10 +259,10 @@ def touch_teacher(env, from_arm: bool = False, **plan):
         target = state.base.target[:2]
         heading = prev_action[2:] / (jnp.sqrt(jnp.sum(prev_action[2:] ** 2)) + 1e-6)
         first = (memory.mode == SEARCH) & state.encounter
-        seen = imu.observation(state.rod, env.imu_elements)
-        arm = target + arm_offsets(seen, fractions, cfg.arm.length)  # (5, 2) in the world
-        motion = None
+        motion, arm = None, memory.arm  # the arm's shape only where the estimate uses it
         if from_arm:
+            seen = imu.observation(state.rod, env.imu_elements)
+            arm = target + arm_offsets(seen, fractions, cfg.arm.length)  # (5, 2) in the world
             # the touching element (the first in contact), at its arc fraction on the shape
             touching_at = (jnp.argmax(state.contact_prev) + 0.5) / env.n_elem
             now = point_on_arm(arm, fractions, touching_at)
