@@ -21,6 +21,7 @@ TRAIN_CONFIGS = [
     "cpu_touch_mlp_sac",
     "cpu_careful_iil",
     "cpu_careful_iil_w16",
+    "cpu_careful_iil_ep",
 ]
 
 

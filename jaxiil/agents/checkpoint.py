@@ -16,6 +16,7 @@ initialised state of the same config), which keeps orbax away from the custom py
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +34,16 @@ def write_json_atomic(path: str | Path, obj: Any) -> None:
 
 
 def _flat(state: Any) -> dict[str, Any]:
+    """The state's leaves by index, empty ones left out: orbax refuses to save an array of size
+    0 (the collector's burn-in tail without a burn-in, `replay.burn_in: 0`), and an empty
+    array holds nothing to restore; `restore` takes those from the template."""
     leaves = jax.tree.leaves(state)
-    return {f"leaf{i:05d}": leaf for i, leaf in enumerate(leaves)}
+    return {f"leaf{i:05d}": leaf for i, leaf in enumerate(leaves) if _size(leaf)}
+
+
+def _size(leaf: Any) -> int:
+    shape = getattr(leaf, "shape", ())
+    return int(math.prod(shape))
 
 
 class Checkpointer:
@@ -69,13 +78,15 @@ class Checkpointer:
         """The state saved under `step`, with the structure (and shardings) of `like`."""
         leaves, treedef = jax.tree.flatten(like)
         abstract = {
-            f"leaf{i:05d}": ocp.utils.to_shape_dtype_struct(x) for i, x in enumerate(leaves)
+            f"leaf{i:05d}": ocp.utils.to_shape_dtype_struct(x)
+            for i, x in enumerate(leaves)
+            if _size(x)
         }
         try:
             restored = self._manager.restore(
                 step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
             )["state"]
-            values = [restored[f"leaf{i:05d}"] for i in range(len(leaves))]
+            values = [restored.get(f"leaf{i:05d}", x) for i, x in enumerate(leaves)]
             for got, want in zip(values, leaves, strict=True):
                 if got.shape != want.shape:
                     raise ValueError(f"a leaf of shape {got.shape} where {want.shape} belongs")

@@ -153,3 +153,25 @@ def test_a_state_of_another_layout_is_refused_by_name_and_its_actor_still_loads(
     ckpt.close()
     actor, step = checkpoint.restore_actor(tmp_path / "checkpoints")
     assert step == 1 and float(actor["w"].sum()) == 4.0
+
+
+def test_a_state_with_empty_leaves_saves_and_restores(tmp_path):
+    """Without a burn-in (`replay.burn_in: 0`) the collector's tail is an array of size 0,
+    which orbax refuses to save: the checkpointer leaves empty leaves out and takes them back
+    from the template, the others restored exactly."""
+    import jax.numpy as jnp
+
+    state = {
+        "tail": jnp.zeros((4, 0, 3)),
+        "h": jnp.arange(6.0).reshape(2, 3),
+        "key": jax.random.key(7),
+        "n": jnp.asarray(5, jnp.int32),
+    }
+    ckpt = checkpoint.Checkpointer(tmp_path / "ckpt", keep=2)
+    ckpt.save(1, state, {"w": jnp.ones(2)})
+    like = jax.tree.map(jnp.zeros_like, state)
+    like["key"] = jax.random.key(0)
+    restored = ckpt.restore(1, like)
+    ckpt.close()
+    _assert_same_state(state, restored)
+    assert restored["tail"].shape == (4, 0, 3)

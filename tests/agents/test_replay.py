@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -71,3 +73,36 @@ def test_stored_state_and_burn_in_overlap_reproduce_collection(tiny_cfg):
     # next_obs equals the following obs except at episode ends
     same = ~seq.reset[1:]
     np.testing.assert_allclose(np.asarray(seq.next_obs[:-1])[same], np.asarray(seq.obs[1:])[same])
+
+
+def test_whole_episode_windows_start_at_episode_starts(tiny_cfg):
+    """With steps_per_iter equal to the (fixed) episode length and no burn-in, every stored
+    sequence is one whole episode: its first step starts the episode and no other step does,
+    so a window's stored start state is never used and `start_state: zero` is exact
+    (the premise of experiments/configs/cpu_careful_iil_ep.yaml)."""
+    from jaxiil.agents.losses import make_batch, unroll_window
+
+    cfg = tiny_cfg(replay={"burn_in": 0}, loop={"steps_per_iter": 4})  # memory episodes of 4
+    env = make_env(cfg.env.name, cfg.env.kwargs)
+    ctx, fns = compiled(cfg, env, "exploration")
+    state = init_state(ctx, jax.random.key(1))
+    for _ in range(2):
+        state, _ = fns["warmup_step"](state)
+    state, _ = fns["train_step"](state)
+    size = int(state.buffer.size)
+    assert size == 3 * cfg.loop.num_envs
+    seqs = jax.tree.map(lambda x: x[:size], state.buffer.data)
+    starts = jax.tree.map(lambda x: x[:size], state.buffer.start_state)
+    assert bool(seqs.reset[:, 0].all()) and not bool(seqs.reset[:, 1:].any())
+    # stored collector states are not zero after the first iteration, yet the window's outputs
+    # do not depend on them
+    assert any(float(jnp.abs(h).max()) > 0 for h in starts.actor)
+    nets, params = ctx.nets, state.learner.actor_params
+    outs = []
+    for mode in ("stored", "zero"):
+        c = dataclasses.replace(cfg, replay=dataclasses.replace(cfg.replay, start_state=mode))
+        batch = make_batch(nets, c, "exploration", seqs, starts)
+        _, ys = unroll_window(nets.actor_step, params, batch.start.actor, batch, 0)
+        outs.append(ys)
+    for a, b in zip(jax.tree.leaves(outs[0]), jax.tree.leaves(outs[1]), strict=True):
+        np.testing.assert_array_equal(a, b)

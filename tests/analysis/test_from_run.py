@@ -234,3 +234,46 @@ def test_grid_placements_are_paired_and_cover_each_cell():
     again = ro.grid_placements((-0.1, 0.1, 0.0, 0.2), (2, 4), 3, (0.03, 0.04), (0.1, 0.1), seed=5)
     assert np.array_equal(jax.random.key_data(pl.key), jax.random.key_data(again.key))
     assert math.isclose(float(pl.radius[0, 1]), 0.04, rel_tol=1e-6)
+
+
+def test_grid_over_checkpoints_pools_the_eval_grid(tiny_run, tmp_path, capsys):
+    """experiments/scripts/grid_checkpoints.py rolls out the placements `jaxiil eval` uses: its
+    newest checkpoint's counts are the eval report's, its sets sit in the same record cache,
+    and the pooled figure sums the checkpoints."""
+    import importlib.util
+    from pathlib import Path
+
+    from jaxiil.analysis.from_run import RolloutSpec
+
+    path = Path(__file__).resolve().parents[2] / "experiments" / "scripts" / "grid_checkpoints.py"
+    module_spec = importlib.util.spec_from_file_location("grid_checkpoints", path)
+    script = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(script)
+    out = tmp_path / "results"
+    spec = RolloutSpec(grid=(2, 2), seeds=2, chunk=CHUNK)
+    result = script.over_checkpoints(tiny_run, 2, spec, out, "exploration")
+    steps = list(ro.load_stage(tiny_run, "exploration").steps)
+    assert list(result["checkpoints"]) == [str(s) for s in steps[-2:]]
+    rows = result["checkpoints"].values()
+    pooled = result["pooled"]
+    assert pooled["episodes"] == sum(r["episodes"] for r in rows)
+    assert pooled["success"] == sum(r["success"] for r in rows)
+    assert pooled["ci95"][0] <= pooled["rate"] <= pooled["ci95"][1]
+    for r in rows:
+        assert 0 <= r["wrap"] <= r["encounter"] <= r["episodes"]
+    capsys.readouterr()
+    code = cli.main(
+        ["eval", "--run", str(tiny_run), "--stage", "exploration", "--grid", "2", "2",
+         "--seeds", "2", "--checkpoints", "last", "--chunk", str(CHUNK), "--objects",
+         "--sizes", "--masses", "--no-raster", "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    log = capsys.readouterr().out
+    # the newest checkpoint's grid set was reused (eval rolls out only its over-training set)
+    reused = [line for line in log.splitlines() if "reusing" in line]
+    assert any(line.endswith(f"_step{steps[-1]}_g2x2_s2.npz") for line in reused), log
+    cond = json.loads((out / "metrics.json").read_text())["eval"]["conditions"]["IIP / cylinder"]
+    newest = result["checkpoints"][str(steps[-1])]
+    assert cond["n_episodes"] == newest["episodes"]
+    assert cond["rates"]["success"]["k"] == newest["success"]
+    assert cond["rates"]["encounter"]["k"] == newest["encounter"]

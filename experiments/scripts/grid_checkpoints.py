@@ -1,0 +1,95 @@
+"""A run's grid success over its last few checkpoints: a steadier figure than the last one alone
+(docs/results.md, session 10).
+
+One checkpoint's grid figure is noisy: a run's training evaluations swing from 0 to 5 of 32
+between neighbouring checkpoints. This rolls the grid of `jaxiil eval --run` (the same
+placements, `--rollout-seed`, and the same record cache under OUT/records, so a later
+`jaxiil eval --out OUT` reuses the newest checkpoint's set) out at each of the newest `--last`
+checkpoints, and prints each checkpoint's success, encounter and wrap counts and the pooled
+success with its 95 % Wilson interval. The checkpoints of one run are not independent samples
+of a policy; the pooled figure is a mean over the end of training, its interval the
+placements' noise only.
+
+    python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--grid 6 6]
+        [--seeds 4] [--out RUN/results] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from jaxiil.analysis.from_run import RolloutSpec, RunRecords
+from jaxiil.analysis.maps import overall_rates, proportion
+from jaxiil.analysis.rollout import load_stage
+
+
+def counts(records) -> dict:
+    """Episodes, lifts, encounters and wraps after an encounter of one record set."""
+    rates = overall_rates(records)
+    return {
+        "episodes": rates["success"]["n"],
+        "success": rates["success"]["k"],
+        "encounter": rates["encounter"]["k"],
+        "wrap": rates["wrap_given_encounter"]["k"],
+    }
+
+
+def over_checkpoints(run: Path, last: int, spec: RolloutSpec, out: Path, stage: str) -> dict:
+    trained = load_stage(run, stage)
+    steps = list(trained.steps[-last:])
+    rr = RunRecords(str(out), log=print)
+    rows = {step: counts(rr.episodes(trained, spec, step=step)) for step in steps}
+    k = sum(r["success"] for r in rows.values())
+    n = sum(r["episodes"] for r in rows.values())
+    pooled = proportion(k, n)
+    return {
+        "run": str(run),
+        "stage": stage,
+        "checkpoints": {str(s): r for s, r in rows.items()},
+        "pooled": {
+            "success": k,
+            "episodes": n,
+            "rate": pooled["rate"],
+            "ci95": [pooled["low"], pooled["high"]],
+        },
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", type=Path, required=True, help="a jaxiil train run folder")
+    ap.add_argument("--last", type=int, default=4, help="newest checkpoints to roll out")
+    ap.add_argument("--grid", type=int, nargs=2, default=[6, 6], metavar=("NX", "NY"))
+    ap.add_argument("--seeds", type=int, default=4, help="episodes per placement cell")
+    ap.add_argument("--rollout-seed", type=int, default=0, help="seed of the placements")
+    ap.add_argument("--stage", choices=("iil", "exploration"), default="iil")
+    ap.add_argument("--out", type=Path, help="results folder (default: RUN/results)")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = ap.parse_args()
+    if args.last < 1 or args.seeds < 1 or min(args.grid) < 1:
+        raise SystemExit("--last, --seeds and --grid must be positive")
+    spec = RolloutSpec(grid=tuple(args.grid), seeds=args.seeds, seed=args.rollout_seed)
+    out = args.out or args.run / "results"
+    result = over_checkpoints(args.run, args.last, spec, out, args.stage)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return
+    print(f"\n{args.run} ({args.stage}), grid {args.grid[0]}x{args.grid[1]} x {args.seeds}")
+    print("| checkpoint | success | encounter | wrap / encounter |")
+    print("| --- | --- | --- | --- |")
+    for step, r in result["checkpoints"].items():
+        print(
+            f"| {step} | {r['success']}/{r['episodes']} | {r['encounter']}/{r['episodes']} "
+            f"| {r['wrap']}/{r['encounter']} |"
+        )
+    p = result["pooled"]
+    print(
+        f"| pooled | {p['success']}/{p['episodes']} = {100 * p['rate']:.1f} % "
+        f"(95 % CI {100 * p['ci95'][0]:.1f}-{100 * p['ci95'][1]:.1f} %) | | |"
+    )
+
+
+if __name__ == "__main__":
+    main()
