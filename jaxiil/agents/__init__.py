@@ -18,7 +18,10 @@ Design choices:
   stop_gradient (R2D2), rather than whole episodes from zero: episodes of the arm are long
   (hundreds of control steps), and fixed windows keep the buffer, the batches and the compiled
   shapes independent of the episode length. `replay.start_state: zero` starts every window
-  from zero (the burn-in still warms it up) for comparison.
+  from zero (the burn-in still warms it up) for comparison. Whole-episode windows are the
+  case `loop.steps_per_iter` = the episode's length with `replay.burn_in: 0`: the envs start
+  together and run fixed-length episodes, so each stored sequence is one episode
+  (`experiments/configs/cpu_careful_iil_ep.yaml`).
 
 Nothing is imported here on purpose, so that `jaxiil --help` and the command modules stay fast:
 import the concept you need from its module.

@@ -57,6 +57,8 @@ def test_wrong_key_is_named_before_training(tmp_path):
         )
 
 
+# orbax sometimes leaves an asyncio read behind a restore (as in test_checkpoint); harmless
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_train_both_stages_then_export(tmp_path, capsys):
     """Exploration, then IIL with its schedule (linear from 1 to 0 over 16 updates); the share of
     phase-0 transitions assigned to the exploration objective follows the schedule."""
