@@ -33,6 +33,7 @@ iil:
   start: 1.0                    # share at the first update of the iil stage
   floor: 0.0                    # share after decay_updates updates
   decay_updates: 2000           # updates over which the share falls from start to floor
+  decay_env_steps: null         # or: env steps of the stage over which it falls (set one of the two)
   exploration_weight: 1.0       # lambda_exp of Eq. 1 (reference-guided exploration loss)
   grasp_weight: 1.0             # lambda_grasp of Eq. 1 (SAC loss)
   init_from_reference: false    # start the IIP from the reference's weights instead of fresh

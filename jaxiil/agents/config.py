@@ -87,7 +87,11 @@ class IILConfig:
     schedule: Schedule = "linear"
     start: float = 1.0
     floor: float = 0.0
-    decay_updates: int = 100_000
+    # the decay's length, in gradient updates or in env steps collected in the stage (at most
+    # one of the two; neither: 100,000 updates). Env steps keep a schedule's meaning when the
+    # replay ratio or the window length changes, which reshapes the updates an env step buys.
+    decay_updates: int | None = None
+    decay_env_steps: int | None = None
     exploration_weight: float = 1.0
     grasp_weight: float = 1.0
     init_from_reference: bool = False
@@ -223,6 +227,7 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "iil.start": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "iil.floor": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "iil.decay_updates": _POSITIVE_INT,
+    "iil.decay_env_steps": _POSITIVE_INT,
     "iil.exploration_weight": ("must be >= 0", lambda v: v >= 0),
     "iil.grasp_weight": ("must be >= 0", lambda v: v >= 0),
     "guide.envs": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
@@ -309,7 +314,7 @@ def _build(cls: type, data: Any, path: str) -> Any:
     for key, value in data.items():
         sub = f"{path}.{key}" if path else key
         kwargs[key] = _check_value(sub, hints[key], value)
-        if sub in _RANGES:
+        if sub in _RANGES and kwargs[key] is not None:  # None: an optional key left unset
             msg, ok = _RANGES[sub]
             if not ok(kwargs[key]):
                 raise InputError(f"{sub}: {msg}, got {kwargs[key]!r}")
@@ -321,6 +326,11 @@ def _check_cross(cfg: TrainConfig) -> None:
         raise InputError(
             f"loop.steps_per_iter ({cfg.loop.steps_per_iter}) must be >= replay.burn_in "
             f"({cfg.replay.burn_in}): consecutive stored sequences overlap by the burn-in"
+        )
+    if cfg.iil.decay_updates is not None and cfg.iil.decay_env_steps is not None:
+        raise InputError(
+            "iil.decay_updates and iil.decay_env_steps are both set: the schedule's length is "
+            "counted in one of them; remove the other"
         )
     if cfg.iil.floor > cfg.iil.start:
         raise InputError(f"iil.floor ({cfg.iil.floor}) must be <= iil.start ({cfg.iil.start})")

@@ -16,14 +16,31 @@ import jax.numpy as jnp
 
 from jaxiil.agents.config import IILConfig
 
+DEFAULT_DECAY_UPDATES = 100_000
 
-def exploration_share(cfg: IILConfig, update: jax.Array) -> jax.Array:
-    """p(update): the share of phase-0 transitions assigned to the exploration objective.
+
+def exploration_share(
+    cfg: IILConfig, update: jax.Array, env_steps: jax.Array | None = None
+) -> jax.Array:
+    """p: the share of phase-0 transitions assigned to the exploration objective.
 
     linear: start + (floor - start) * s; cosine: floor + (start - floor) (1 + cos(pi s)) / 2;
-    constant: start; with progress s = min(update / decay_updates, 1).
+    constant: start; with progress s = min(update / decay_updates, 1), or
+    s = min(env_steps / decay_env_steps, 1) where the config counts the decay in env steps.
+
+    Args:
+        update: () int, gradient updates made so far in the stage.
+        env_steps: () int, env steps collected so far in the stage (all envs, the warm-up's
+            included); needed only where `cfg.decay_env_steps` is set.
     """
-    s = jnp.clip(jnp.asarray(update, jnp.float32) / cfg.decay_updates, 0.0, 1.0)
+    if cfg.decay_env_steps is not None:
+        if env_steps is None:
+            raise ValueError("iil.decay_env_steps is set: exploration_share needs env_steps")
+        done, length = env_steps, cfg.decay_env_steps
+    else:
+        done = update
+        length = DEFAULT_DECAY_UPDATES if cfg.decay_updates is None else cfg.decay_updates
+    s = jnp.clip(jnp.asarray(done, jnp.float32) / length, 0.0, 1.0)
     if cfg.schedule == "linear":
         return cfg.start + (cfg.floor - cfg.start) * s
     if cfg.schedule == "cosine":

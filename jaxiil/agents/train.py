@@ -501,10 +501,12 @@ def sgd_step(
     batch,
     key: jax.Array,
     anchor_params: Any = None,
+    env_steps: jax.Array | None = None,
 ):
     """One gradient update of critics, actor and temperature on a batch; then the targets.
 
     `anchor_params`: the fine-tuning anchor's frozen actor (`ctx.uses_anchor`), else None.
+    `env_steps`: () int, the stage's env steps so far, for a schedule counted in env steps.
 
     The three losses share one no-gradient pass (`prepare`) with the parameters before the
     update; the actor loss therefore sees the critics before their update (as in Brax's SAC).
@@ -515,7 +517,7 @@ def sgd_step(
     prepare, critic_loss, actor_loss, alpha_loss = ctx.losses
     k_mask, k_critic, k_actor = jax.random.split(key, 3)
     if ctx.stage == "iil":
-        share = iil.exploration_share(ctx.cfg.iil, learner.updates)
+        share = iil.exploration_share(ctx.cfg.iil, learner.updates, env_steps)
     else:  # no reference yet: no transition goes to Eq. 2, and the iil section plays no part
         share = jnp.zeros((), jnp.float32)
     masks = iil.assign(k_mask, batch.phase, batch.valid, share, ctx.stage == "iil")
@@ -604,7 +606,15 @@ def update_many(ctx: Context, state: TrainState, key: jax.Array) -> tuple[Learne
         k_sample, k_sgd = jax.random.split(k)
         seq, start = replay.sample(state.buffer, k_sample, cfg.sac.batch_size)
         batch = make_batch(ctx.nets, cfg, ctx.stage, seq, start)
-        return sgd_step(ctx, learner, state.reference_params, batch, k_sgd, state.anchor_params)
+        return sgd_step(
+            ctx,
+            learner,
+            state.reference_params,
+            batch,
+            k_sgd,
+            state.anchor_params,
+            state.env_steps,
+        )
 
     learner, metrics = jax.lax.scan(
         update, state.learner, jax.random.split(key, cfg.loop.updates_per_iter)

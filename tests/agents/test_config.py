@@ -34,6 +34,8 @@ def test_defaults_follow_the_paper():
         ({"env": {"length": 3}}, "env.name"),
         ({"loop": {"steps_per_iter": 2}, "replay": {"burn_in": 4}}, "loop.steps_per_iter"),
         ({"loop": {"env_kernel": "gpu"}}, "loop.env_kernel"),
+        ({"iil": {"decay_env_steps": 0}}, "iil.decay_env_steps"),
+        ({"iil": {"decay_updates": 10, "decay_env_steps": 10}}, "iil.decay_env_steps"),
     ],
 )
 def test_bad_key_or_value_is_named(data, named):

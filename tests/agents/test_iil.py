@@ -37,6 +37,21 @@ def test_linear_share_decreases_monotonically():
     assert shares[0] == pytest.approx(0.9) and shares[-1] == pytest.approx(0.1)
 
 
+def test_schedule_counted_in_env_steps_ignores_the_updates():
+    cfg = IILConfig(schedule="linear", start=1.0, floor=0.2, decay_env_steps=4000)
+    for env_steps, expected in [(0, 1.0), (1000, 0.8), (4000, 0.2), (9000, 0.2)]:
+        for updates in (0, 10**6):  # the same share whatever the updates made
+            share = iil.exploration_share(cfg, jnp.asarray(updates), jnp.asarray(env_steps))
+            assert float(share) == pytest.approx(expected, abs=1e-6)
+    with pytest.raises(ValueError, match="needs env_steps"):
+        iil.exploration_share(cfg, jnp.asarray(0))
+
+
+def test_default_length_is_100k_updates():
+    share = iil.exploration_share(IILConfig(start=1.0, floor=0.0), jnp.asarray(25_000))
+    assert float(share) == pytest.approx(0.75)
+
+
 def _synthetic(n=20000):
     phase = jnp.concatenate([jnp.zeros(n, jnp.int32), jnp.ones(n, jnp.int32)])
     valid = jnp.ones(2 * n).at[::10].set(0.0)  # a tenth is padding

@@ -259,3 +259,22 @@ def test_collection_steps_an_env_through_its_own_batched_step(tiny_cfg):
     # the wrapper's own step ran (not the inner batched one): its rewards are shifted by one
     rewards = [r.buffer.data.reward_exploration[: cfg.loop.num_envs, -4:] for r in runs]
     np.testing.assert_allclose(rewards[2], rewards[0] + 1.0)
+
+
+def test_exploration_share_counted_in_env_steps_follows_the_collection():
+    # 16 envs x 8 steps = 128 env steps an iteration; the share falls 1 -> 0 over 512 of them
+    cfg = make_cfg(iil={"decay_updates": None, "decay_env_steps": 512})
+    env = make_env(cfg.env.name, cfg.env.kwargs)
+    ctx, fns = compiled(cfg, env, "iil")
+    state = init_state(ctx, jax.random.key(0), ctx.nets.init_actor(jax.random.key(1)))
+    for _ in range(cfg.loop.warmup_iters):  # the warm-up's env steps count too
+        state, _ = fns["warmup_step"](state)
+    shares = []
+    for _ in range(3):
+        state, metrics = fns["train_step"](state)
+        # the updates of an iteration follow its collection: env steps 384, 512, 640
+        shares.append(float(metrics["exploration_share"]))
+        assert int(state.env_steps) == 128 * (cfg.loop.warmup_iters + len(shares))
+    np.testing.assert_allclose(shares, [0.25, 0.0, 0.0], atol=1e-6)
+    # counted in updates (12 made), the share would still be 1 - 11.5/16 in the third iteration
+    assert int(state.learner.updates) == 3 * cfg.loop.updates_per_iter
