@@ -22,6 +22,7 @@ TRAIN_CONFIGS = [
     "cpu_careful_iil",
     "cpu_careful_iil_w16",
     "cpu_careful_iil_ep",
+    "cpu_gentle_iil",
 ]
 
 
