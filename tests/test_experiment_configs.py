@@ -23,6 +23,8 @@ TRAIN_CONFIGS = [
     "cpu_careful_iil_w16",
     "cpu_careful_iil_ep",
     "cpu_gentle_iil",
+    "cpu_gentle_rsac",
+    "cpu_gentle_mlp_sac",
 ]
 
 
@@ -46,6 +48,29 @@ def test_the_paper_config_uses_the_paper_network():
     assert rsac.iil.start == 0.0 and rsac.iil.floor == 0.0
     mlp = load_config(ROOT / "experiments" / "configs" / "mlp_sac.yaml")
     assert tuple(mlp.network.gru_sizes) == () and tuple(mlp.network.critic_gru_sizes) == ()
+
+
+def test_the_gentle_ablations_get_the_whole_budget_of_the_iip_and_its_reference():
+    """The ablations of cpu_gentle_iil.yaml train as many env steps and updates as the IIP's
+    iil stage and the cpu_touch_iil.yaml reference it is trained against, together."""
+    from jaxiil.agents.config import load_config
+
+    def budget(loop, iters):
+        env_steps = iters * loop.num_envs * loop.steps_per_iter
+        updates = (iters - loop.warmup_iters) * loop.updates_per_iter  # warm-up does not update
+        return env_steps, updates
+
+    configs = ROOT / "experiments" / "configs"
+    reference = load_config(configs / "cpu_touch_iil.yaml").loop
+    iip = load_config(configs / "cpu_gentle_iil.yaml").loop
+    ref_steps, ref_updates = budget(reference, reference.exploration_iters)
+    iip_steps, iip_updates = budget(iip, iip.iil_iters)
+    for name in ("cpu_gentle_rsac", "cpu_gentle_mlp_sac"):
+        cfg = load_config(configs / f"{name}.yaml")
+        assert cfg.loop.exploration_iters == 0 and cfg.iil.start == 0.0 and cfg.iil.floor == 0.0
+        steps, updates = budget(cfg.loop, cfg.loop.iil_iters)
+        assert steps == ref_steps + iip_steps, name
+        assert abs(updates - (ref_updates + iip_updates)) <= 0.01 * updates, name
 
 
 def test_shipped_rod_scenarios_validate():
