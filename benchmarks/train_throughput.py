@@ -14,6 +14,8 @@ Timed, each compiled first (its compile time reported apart, Brax-benchmark styl
 - the full iteration: the program that `jaxiil train` runs (`iterate`, a training iteration);
 - collection alone (`collect_sequences`: the envs and the policy's forward passes) and learning
   alone (`update_many`: the gradient updates), on the same state; the shares are theirs.
+The three are timed `--repeats` times (default 3) in turn and the medians are reported; the JSON
+also holds every timing (`runs`).
 The env enters only through the env contract (docs/env_contract.md) and, where it has one, its
 batched `step_batch` (what training uses; `--vmap-step` forces `jax.vmap(env.step)` to compare),
 so a faster env changes the numbers, not the benchmark. `--env-kernel` picks the kernel of a
@@ -100,8 +102,17 @@ def main(argv: list[str] | None = None) -> dict:
         default="auto",
         help="the kernel of the env's step_batch where it takes one (loop.env_kernel)",
     )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="time the three programs this many times, interleaved, and report the medians "
+        "(the machines are shared: one timing can catch another job's burst)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"--repeats must be at least 1, got {args.repeats}")
 
     import jax
     import numpy as np
@@ -160,9 +171,12 @@ def main(argv: list[str] | None = None) -> dict:
     env = make_env(cfg.env.name, cfg.env.kwargs)
     train.USE_STEP_BATCH = not args.vmap_step
     stepper = train.step_envs(env, cfg.loop.env_kernel)
-    if stepper == getattr(env, "step_batch", None):
+    step_batch = getattr(env, "step_batch", None)
+    if step_batch is None:  # the toys: no batched step (and None == None must not match below)
+        env_step = "vmap"
+    elif stepper == step_batch:
         env_step = "step_batch"
-    elif getattr(stepper, "func", None) == getattr(env, "step_batch", None):
+    elif getattr(stepper, "func", None) == step_batch:
         from jaxiil.arm.env import resolve_kernel  # the only env whose step_batch takes one
 
         env_step = f"step_batch({resolve_kernel(stepper.keywords['kernel'])})"
@@ -184,11 +198,15 @@ def main(argv: list[str] | None = None) -> dict:
     jax.block_until_ready(compiled_evaluation(cfg, env)(state.learner.actor_params, state.key))
     eval_s = time.perf_counter() - t  # compile and one evaluation
     key = jax.random.key(1)
-    full_t = _time(iterate, (state, *learn), args.iters, args.min_seconds)
     collect, col_c = _compile(lambda s: collect_sequences(ctx, s, key, "sample"), state)
-    col_t = _time(collect, (state,), args.iters, args.min_seconds)
     update, upd_c = _compile(lambda s: update_many(ctx, s, key), state)
-    upd_t = _time(update, (state,), args.iters, args.min_seconds)
+    # interleaved, so a burst of another job's load falls on all three alike, not on one
+    runs = {"iteration_s": [], "collect_s": [], "update_s": []}
+    for _ in range(args.repeats):
+        runs["iteration_s"].append(_time(iterate, (state, *learn), args.iters, args.min_seconds))
+        runs["collect_s"].append(_time(collect, (state,), args.iters, args.min_seconds))
+        runs["update_s"].append(_time(update, (state,), args.iters, args.min_seconds))
+    full_t, col_t, upd_t = (float(np.median(runs[k])) for k in runs)
     steps = n_envs * n_steps
     result = {
         "device": jax.devices()[0].device_kind,
@@ -220,6 +238,8 @@ def main(argv: list[str] | None = None) -> dict:
         "update_share": upd_t / (col_t + upd_t),
         "collect_only_env_steps_per_s": steps / col_t,
         "update_only_updates_per_s": n_updates / upd_t if n_updates else 0.0,
+        "repeats": args.repeats,
+        "runs": runs,  # every timing; the figures above are their medians
     }
     if args.json:
         print(json.dumps(result, indent=2))
