@@ -83,9 +83,29 @@ def curves(run: Path) -> dict:
     }
 
 
+TRAIN_BINS = 40  # the training return's bins over the run (a few episodes end per iteration)
+
+
+def binned(x: np.ndarray, y: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Mean of y over each bin [edges[i], edges[i+1]) of x; NaN where a bin holds none."""
+    idx = np.digitize(x, edges[1:-1])  # 0 .. len(edges) - 2
+    out = np.full(len(edges) - 1, np.nan)
+    for i in range(len(out)):
+        sel = (idx == i) & np.isfinite(y)
+        if sel.any():
+            out[i] = y[sel].mean()
+    return out
+
+
 def _band(ax, runs: list[dict], part: str, key: str, label: str, colour) -> None:
-    xs = [np.asarray(r[part]["env_steps"]) for r in runs]
-    ys = [np.asarray(r[part][key]) for r in runs]
+    xs = [np.asarray(r[part]["env_steps"], float) for r in runs]
+    ys = [np.asarray(r[part][key], float) for r in runs]
+    if part == "train":  # one point per iteration is mostly noise: bin over the env steps
+        edges = np.linspace(0.0, max(r["total_env_steps"] for r in runs), TRAIN_BINS + 1)
+        ys = [binned(x, y, edges) for x, y in zip(xs, ys, strict=True)]
+        xs = [0.5 * (edges[:-1] + edges[1:])] * len(runs)
+        keep = np.all(np.isfinite(np.stack(ys)), axis=0)  # bins every run reached
+        xs, ys = [x[keep] for x in xs], [y[keep] for y in ys]
     n = min(len(x) for x in xs)
     x, y = xs[0][:n], np.stack([v[:n] for v in ys])
     mean = y.mean(0)
@@ -128,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         _band(axes[1], runs, "eval", "coverage", name, colours(i))
         _band(axes[2], runs, "eval", "encounter", name, colours(i))
     titles = (
-        "grasp-stage episode return (training)",
+        f"grasp-stage episode return (training, {TRAIN_BINS} bins)",
         "evaluated coverage (env cells)",
         "evaluated P(encounter)",
     )
