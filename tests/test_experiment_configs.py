@@ -25,6 +25,8 @@ TRAIN_CONFIGS = [
     "cpu_gentle_iil",
     "cpu_gentle_rsac",
     "cpu_gentle_mlp_sac",
+    "cpu_gentle_iil_imit",
+    "cpu_gentle_iil_imit_blind",
 ]
 
 
