@@ -45,10 +45,12 @@ from jaxiil.agents.guide import make_guide
 from jaxiil.agents.networks import Networks, unroll
 
 
-def collect(cfg, reference, n_envs: int, seed: int):
+def collect(cfg, reference, n_envs: int, seed: int, env_config: str | None = None):
     """The nets; inputs (T, N, input_dim); reference and teacher actions (T, N, act_dim); the
-    teacher's active mask and the largest contact force on an element, N (T, N)."""
-    env = make_env(cfg.env.name, cfg.env.kwargs)
+    teacher's active mask and the largest contact force on an element, N (T, N).
+    `env_config`: an arm config file in place of the run's (the same search on other objects)."""
+    kwargs = cfg.env.kwargs if env_config is None else {**cfg.env.kwargs, "config": env_config}
+    env = make_env(cfg.env.name, kwargs)
     params = env.default_params
     guide_cfg = cfg.guide if cfg.guide.policy != "none" else GuideConfig(policy="finger_oracle")
     guide = make_guide(guide_cfg, env, n_envs)
@@ -175,6 +177,11 @@ def main() -> None:
         help="for --target phase: the phase flips at the first step whose largest "
         "contact force on an element exceeds this, N (default: the env's own phase)",
     )
+    ap.add_argument(
+        "--env-config",
+        help="an arm config file (YAML) in place of the run's: the reference's search on "
+        "other objects",
+    )
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -182,7 +189,9 @@ def main() -> None:
 
     cfg = read_run_config(args.run)
     reference, _ = restore_actor(args.run / "exploration" / "checkpoints")
-    nets, xs, ref, teach, active, force = collect(cfg, reference, args.envs, args.seed)
+    nets, xs, ref, teach, active, force = collect(
+        cfg, reference, args.envs, args.seed, args.env_config
+    )
     scale = {
         "input_abs_max": float(np.abs(xs).max()),
         "input_std_per_component_max": float(xs.reshape(-1, xs.shape[-1]).std(0).max()),
@@ -219,6 +228,7 @@ def main() -> None:
         "target": args.target,
         "contact_force_by_steps_after_contact": contact,
         "phase_threshold_N": args.phase_threshold,
+        "env_config": args.env_config,
     }
     if args.target == "phase":
         result["clock_baseline_held_out"] = clock_reading(after[:, test])

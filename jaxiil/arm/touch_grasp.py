@@ -26,8 +26,10 @@ curl wraps it (a finger swept into an object curls round it when the contact is 
 6 cm of the root, and only pushes it when it is farther out). So the estimate need only be
 right along e to a few centimetres.
 
-What it reads: the env's contact flags (`state.encounter`, `state.contact_prev`), which stand
-for the touch the IMUs feel (a blind policy must learn to detect it), the base target (the sum
+What it reads: the env's contact flags (`state.encounter`, `state.contact_prev`), meant to
+stand for the touch the IMUs feel (a blind policy must learn to detect it; after a gentle
+search the first one is a 0.04 N graze that a trained reader of the observations detects no
+better than a clock: docs/results.md, session 14), the base target (the sum
 of the policy's own base commands), the previous action (its own) and, for the estimate from
 the arm (`from_arm`), the IMUs' orientations (the policy's observation). Never the object.
 Everything is a pure function of (state, memory, previous action): jit- and vmap-able.
