@@ -27,6 +27,8 @@ TRAIN_CONFIGS = [
     "cpu_gentle_mlp_sac",
     "cpu_gentle_iil_imit",
     "cpu_gentle_iil_imit_blind",
+    "cpu_stable_iil",
+    "cpu_firm_iil",
 ]
 
 
@@ -81,3 +83,27 @@ def test_shipped_rod_scenarios_validate():
     for path in sorted((ROOT / "experiments" / "scenarios").glob("*.yaml")):
         scenario = load_scenario(str(path))
         assert scenario.sim.n_saves >= 1
+
+
+def test_shipped_arm_configs_load_and_the_stable_objects_resist_a_firm_push():
+    from jaxiil.arm import config as arm_config
+
+    loaded = {
+        p.stem: arm_config.load(p)
+        for p in sorted((ROOT / "experiments" / "configs").glob("arm_*.yaml"))
+    }
+    assert {"arm_default", "arm_graspable_20s", "arm_stable_20s", "arm_firm_20s"} <= set(loaded)
+
+    # what arm_stable_20s.yaml's header claims, from statics: a horizontal push at 0.1 m must
+    # be over five times as strong to topple its lightest, narrowest object (F h > m g r) as for
+    # arm_graspable_20s.yaml's, and over 1 N to slide it (F > mu m g)
+    def topple_and_slide(obj):
+        m, r = min(obj.mass), min(obj.radius)
+        return m * 9.81 * r / 0.1, obj.ground_friction * m * 9.81
+
+    stable, light = loaded["arm_stable_20s"].object, loaded["arm_graspable_20s"].object
+    assert topple_and_slide(stable)[0] > 5 * topple_and_slide(light)[0]
+    assert topple_and_slide(stable)[1] > 1.0 > 0.3 > topple_and_slide(light)[1]
+    firm = loaded["arm_firm_20s"].task
+    assert firm.encounter_force == 0.3 and firm.contact_threshold == 0.01
+    assert loaded["arm_firm_20s"].object == stable  # the same objects: only the threshold differs

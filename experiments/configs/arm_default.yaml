@@ -57,6 +57,7 @@ task:
   lift_time: 2.0              # seconds of the rise
   hold_time: 1.0              # seconds held at the top; the object must stay up throughout
   contact_threshold: 0.01     # N on an element counting as contact with the object
+  encounter_force: 0.0        # N, a step's mean force on an element that starts the encounter; 0: the first contact
   settle_time: 2.0            # seconds simulated once to settle the cached rest state
 coverage:
   cells: 12                   # cells per side of the exploration grid

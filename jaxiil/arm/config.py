@@ -123,6 +123,7 @@ class TaskConfig:
     lift_time: float = 2.0
     hold_time: float = 1.0
     contact_threshold: float = 0.01
+    encounter_force: float = 0.0
     settle_time: float = 2.0
 
     @property
@@ -338,6 +339,10 @@ def _validate(cfg: ArmEnvConfig) -> None:
         )
     if task.hold_time < 0.0:
         raise InputError("task.hold_time: must be >= 0")
+    if task.encounter_force < 0.0:
+        raise InputError(
+            f"task.encounter_force: must be >= 0 (0: the first contact), got {task.encounter_force}"
+        )
     if cfg.coverage.cells < 1:
         raise InputError("coverage.cells: must be >= 1")
 

@@ -98,7 +98,8 @@ class EnvParams:
       workspace_lo, workspace_hi: base x, y bounds, (2,) each; base_speed: m/s at |a| = 1.
       base_start: (3,) start position of the base; base_directors: (3, 3) its frame.
       region_lo, region_hi: object placement bounds, (2,) each; clearance: m from the arm.
-      lift_height: m; contact_threshold: N per element counting as contact.
+      lift_height: m; contact_threshold: N per element counting as contact; encounter_force:
+        N of a step's mean force on an element that starts the encounter (0: the first contact).
       contact: the rod's penalty contact constants.
       gravity: (3,) m/s^2.
       weights: reward weights.
@@ -128,6 +129,7 @@ class EnvParams:
     clearance: jax.Array
     lift_height: jax.Array
     contact_threshold: jax.Array
+    encounter_force: jax.Array
     contact: rod.ContactParams
     gravity: jax.Array
     weights: rewards.RewardWeights
@@ -753,8 +755,13 @@ class BlindGraspEnv:
         # in contact: touched at any substep of the step; forces are the step's means
         contact = force_max > params.contact_threshold
         touching = jnp.any(contact)
-        first = touching & ~prev.encounter
-        encounter = prev.encounter | touching
+        # the encounter (the phase) from a push held over the step where encounter_force > 0,
+        # not a substep's peak: a graze peaks like a push, and only a push shows in the IMUs
+        # (docs/arm.md, "When the encounter starts")
+        pushed = jnp.any(force > params.encounter_force)
+        meeting = jnp.where(params.encounter_force > 0.0, pushed, touching)
+        first = meeting & ~prev.encounter
+        encounter = prev.encounter | meeting
         location = jnp.where(
             first, interaction.first_contact_location(force_max), prev.encounter_location
         )
@@ -1033,6 +1040,7 @@ def _default_params(cfg: ArmEnvConfig) -> EnvParams:
         clearance=f32(o.clearance),
         lift_height=f32(task.lift_height),
         contact_threshold=f32(task.contact_threshold),
+        encounter_force=f32(task.encounter_force),
         contact=rod.default_contact(),
         gravity=f32([0.0, 0.0, -9.81]),
         weights=rewards.weights_from_config(cfg.rewards),

@@ -72,6 +72,44 @@ def test_push_finds_contact_on_the_touching_elements_and_records_the_encounter_o
     assert all(float(i["encounter_location"]) == loc for i in infos[first:])
 
 
+def test_encounter_force_starts_the_encounter_at_the_first_step_pushed_that_hard(arm):
+    """`encounter_force` F > 0: the phase starts at the first step whose mean force on an
+    element exceeds F, however early a substep's peak crossed `contact_threshold`."""
+    base = with_object(arm.params, radius=0.035, height=0.14, mass=0.1, at=(0.075, 0.0))
+    push = jnp.array([-1.0, -1.0, 1.0, 0.0])
+
+    def run(force_limit, steps=8):
+        params = base.replace(encounter_force=jnp.float32(force_limit))
+        _, s = arm.reset(KEY, params)
+        out = []
+        for _ in range(steps):
+            _, s, _, _, _, info = arm.step(KEY, s, push, params)
+            out.append(
+                (
+                    int(info["phase"]),
+                    float(np.max(info["contact_force"])),
+                    bool(np.any(info["contact"])),
+                )
+            )
+        return [np.array(v) for v in zip(*out, strict=True)]
+
+    phase0, force, contact = run(0.0)
+    assert contact.any(), "the pushed object was never touched"
+    np.testing.assert_array_equal(phase0, np.cumsum(contact) > 0)  # the default: first contact
+    pushed_forces = np.sort(force[force > 0])
+    # a limit above the first touch's mean force and below the hardest push of the run
+    limit = 0.5 * (pushed_forces[0] + pushed_forces[-1])
+    assert pushed_forces[0] < limit < pushed_forces[-1]
+    phase, force_again, contact_again = run(limit)
+    # the physics does not see the limit; only when the encounter starts does
+    np.testing.assert_array_equal(force_again, force)
+    np.testing.assert_array_equal(contact_again, contact)
+    np.testing.assert_array_equal(phase, np.cumsum(force > limit) > 0)
+    assert np.argmax(phase) > np.argmax(phase0)  # later than the first contact
+    never, _, _ = run(1.0e4)
+    assert not never.any()
+
+
 def _ring(n_nodes, centre, radius, z, turns):
     phi = np.linspace(0.0, 2.0 * np.pi * turns, n_nodes)
     return np.stack(
