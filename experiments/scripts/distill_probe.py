@@ -7,8 +7,8 @@ at 0.3-0.4 a transition, the grasp guide's teacher at 0.08-0.12 (docs/results.md
 
 1. roll the run's frozen exploration reference out deterministically in fresh envs of the
    run's config (its own distribution), recording the network inputs, its actions, the
-   largest contact force and, after each episode's first contact, the grasp guide's
-   teacher's actions on the same states;
+   largest element contact force (a step's mean) and, after each episode's encounter, the
+   grasp guide's teacher's actions on the same states;
 2. replay the reference from a zero state along the recorded inputs (must give its own
    actions back: a check of the probe);
 3. train a fresh actor by supervised regression (whole episodes from the zero state, Adam)
@@ -47,7 +47,7 @@ from jaxiil.agents.networks import Networks, unroll
 
 def collect(cfg, reference, n_envs: int, seed: int, env_config: str | None = None):
     """The nets; inputs (T, N, input_dim); reference and teacher actions (T, N, act_dim); the
-    teacher's active mask and the largest contact force on an element, N (T, N).
+    teacher's active mask and the largest element contact force, a step's mean, N (T, N).
     `env_config`: an arm config file in place of the run's (the same search on other objects)."""
     kwargs = cfg.env.kwargs if env_config is None else {**cfg.env.kwargs, "config": env_config}
     env = make_env(cfg.env.name, kwargs)
@@ -174,8 +174,8 @@ def main() -> None:
         "--phase-threshold",
         type=float,
         default=None,
-        help="for --target phase: the phase flips at the first step whose largest "
-        "contact force on an element exceeds this, N (default: the env's own phase)",
+        help="for --target phase: the phase flips at the first step whose mean contact "
+        "force on an element exceeds this, N (default: the env's own phase)",
     )
     ap.add_argument(
         "--env-config",
