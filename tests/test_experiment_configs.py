@@ -106,4 +106,4 @@ def test_shipped_arm_configs_load_and_the_stable_objects_resist_a_firm_push():
     assert topple_and_slide(stable)[1] > 1.0 > 0.3 > topple_and_slide(light)[1]
     firm = loaded["arm_firm_20s"].task
     assert firm.encounter_force == 0.3 and firm.contact_threshold == 0.01
-    assert loaded["arm_firm_20s"].object == stable  # the same objects: only the threshold differs
+    assert loaded["arm_firm_20s"].object == stable  # the same objects: only the encounter differs

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -85,12 +86,8 @@ def actions_along(nets: Networks, params, xs: jax.Array) -> jax.Array:
     """Deterministic actions (T, N, act_dim) of an actor from the zero state along inputs."""
     carry = nets.zero_state((xs.shape[1],)).actor
     resets = jnp.zeros(xs.shape[:2], bool)
-    _, _, (mean, _) = unroll(partial_step(nets, params), carry, xs, resets)
+    _, _, (mean, _) = unroll(partial(nets.actor_step, params), carry, xs, resets)
     return distributions.mode(mean)
-
-
-def partial_step(nets: Networks, params):
-    return lambda carry, x: nets.actor_step(params, carry, x)
 
 
 def errors(pred, ref, teach, active) -> dict:
@@ -185,6 +182,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    if args.envs - max(1, args.envs // 5) < args.batch:
+        ap.error(f"--envs {args.envs} leaves fewer training episodes than --batch {args.batch}")
     from jaxiil.agents.program import read_run_config
 
     cfg = read_run_config(args.run)
