@@ -29,6 +29,7 @@ TRAIN_CONFIGS = [
     "cpu_gentle_iil_imit_blind",
     "cpu_stable_iil",
     "cpu_firm_iil",
+    "cpu_press_iil",
 ]
 
 
@@ -41,6 +42,32 @@ def test_training_configs_validate_and_name_a_registered_env(name, monkeypatch):
     cfg = load_config(ROOT / "experiments" / "configs" / f"{name}.yaml")
     assert cfg.env.name in envs._REGISTRY
     assert cfg.loop.num_envs >= 1
+
+
+def test_the_pressing_search_differs_from_the_firm_run_only_in_its_search(monkeypatch):
+    """cpu_press_iil.yaml is cpu_firm_iil.yaml with the search paid for its first firm push,
+    less than it pays for toppling the object, with as many updates as cpu_touch_iil.yaml's."""
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    press, firm, touch = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_press_iil", "cpu_firm_iil", "cpu_touch_iil")
+    )
+    press_rewards = dict(press.env.kwargs["rewards"])
+    firm_rewards = dict(firm.env.kwargs["rewards"])
+    bonus = press_rewards.pop("exploration_encounter")
+    assert 0.0 < bonus < press_rewards["exploration_knock_over"]
+    assert press_rewards == firm_rewards and "exploration_encounter" not in firm_rewards
+    assert press.env.kwargs["config"] == firm.env.kwargs["config"]
+    for section in ("network", "replay", "sac", "iil", "guide"):
+        assert getattr(press, section) == getattr(firm, section), section
+    same_length = dataclasses.replace(press.loop, exploration_iters=firm.loop.exploration_iters)
+    assert same_length == firm.loop
+    updates = press.loop.exploration_iters * press.loop.updates_per_iter
+    assert updates == touch.loop.exploration_iters * touch.loop.updates_per_iter
 
 
 def test_the_paper_config_uses_the_paper_network():

@@ -66,6 +66,7 @@ rewards:
   new_cell: 1.0               # exploration: per newly visited cell
   tip_oscillation: 1.0        # exploration: per m/s of tip velocity fluctuation (std over the step)
   exploration_knock_over: 0.0 # exploration: penalty when the object tips past 45 degrees (beyond the paper)
+  exploration_encounter: 0.0  # exploration: bonus once, at the step the encounter begins (beyond the paper)
   contact: 1.0                # grasp: times the share of elements in contact now and a step ago
   enclosure: 5.0              # grasp: per turn of new best wrap around the object
   force: 0.1                  # grasp: per newton of contact force above force_limit (each element)

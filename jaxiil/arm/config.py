@@ -167,6 +167,7 @@ class RewardConfig:
     new_cell: float = 1.0
     tip_oscillation: float = 1.0
     exploration_knock_over: float = 0.0  # beyond the paper: the search pays for toppling the object
+    exploration_encounter: float = 0.0  # beyond the paper: paid once, when the encounter begins
     contact: float = 1.0
     enclosure: float = 5.0
     force: float = 0.1

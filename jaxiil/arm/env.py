@@ -781,7 +781,7 @@ class BlindGraspEnv:
         half_h = 0.5 * params.lift_height
         success = done & (rise >= half_h) & (new.hold_min_rise >= half_h)
         w = params.weights
-        r_exp = rewards.exploration(w, new_cells, tip_osc, knocked_now)
+        r_exp = rewards.exploration(w, new_cells, tip_osc, knocked_now, first)
         r_grasp = rewards.grasp(w, contact, prev.contact_prev, force, gain, knocked_now, success)
         blown = (
             new.rod.blown_up

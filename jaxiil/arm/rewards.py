@@ -31,6 +31,7 @@ class RewardWeights:
     new_cell: jax.Array
     tip_oscillation: jax.Array
     exploration_knock_over: jax.Array
+    exploration_encounter: jax.Array
     contact: jax.Array
     enclosure: jax.Array
     force: jax.Array
@@ -49,12 +50,23 @@ def weights_from_config(cfg) -> RewardWeights:
     )
 
 
-def exploration(w: RewardWeights, new_cells, tip_oscillation, knocked_now=False) -> jax.Array:
-    """r_exp of one step, () float32 (knocked_now: () bool, the object fell over this step)."""
+def exploration(
+    w: RewardWeights, new_cells, tip_oscillation, knocked_now=False, encounter_now=False
+) -> jax.Array:
+    """r_exp of one step, () float32.
+
+    Args:
+      new_cells: () cells of the coverage grid first visited this step.
+      tip_oscillation: () m/s, the tip's velocity jitter relative to the base.
+      knocked_now: () bool, the object fell over this step.
+      encounter_now: () bool, the encounter began this step (once an episode: the first
+        contact, or the first firm push where `task.encounter_force` is set).
+    """
     r = (
         w.new_cell * new_cells
         - w.tip_oscillation * tip_oscillation
         - w.exploration_knock_over * knocked_now
+        + w.exploration_encounter * encounter_now
     )
     return r.astype(jnp.float32)
 

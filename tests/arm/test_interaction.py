@@ -74,12 +74,17 @@ def test_push_finds_contact_on_the_touching_elements_and_records_the_encounter_o
 
 def test_encounter_force_starts_the_encounter_at_the_first_step_pushed_that_hard(arm):
     """`encounter_force` F > 0: the phase starts at the first step whose mean force on an
-    element exceeds F, however early a substep's peak crossed `contact_threshold`."""
+    element exceeds F, however early a substep's peak crossed `contact_threshold`; with
+    `exploration_encounter` B, that step's exploration reward, and only that step's, is B
+    higher (paid once, at the push, not at the graze before it)."""
     base = with_object(arm.params, radius=0.035, height=0.14, mass=0.1, at=(0.075, 0.0))
     push = jnp.array([-1.0, -1.0, 1.0, 0.0])
 
-    def run(force_limit, steps=8):
+    def run(force_limit, bonus=0.0, steps=8):
         params = base.replace(encounter_force=jnp.float32(force_limit))
+        params = params.replace(
+            weights=params.weights.replace(exploration_encounter=jnp.float32(bonus))
+        )
         _, s = arm.reset(KEY, params)
         out = []
         for _ in range(steps):
@@ -89,25 +94,34 @@ def test_encounter_force_starts_the_encounter_at_the_first_step_pushed_that_hard
                     int(info["phase"]),
                     float(np.max(info["contact_force"])),
                     bool(np.any(info["contact"])),
+                    float(info["reward_exploration"]),
                 )
             )
         return [np.array(v) for v in zip(*out, strict=True)]
 
-    phase0, force, contact = run(0.0)
+    phase0, force, contact, r_exp = run(0.0)
     assert contact.any(), "the pushed object was never touched"
     np.testing.assert_array_equal(phase0, np.cumsum(contact) > 0)  # the default: first contact
     pushed_forces = np.sort(force[force > 0])
     # a limit above the first touch's mean force and below the hardest push of the run
     limit = 0.5 * (pushed_forces[0] + pushed_forces[-1])
     assert pushed_forces[0] < limit < pushed_forces[-1]
-    phase, force_again, contact_again = run(limit)
+    phase, force_again, contact_again, r_exp_again = run(limit)
     # the physics does not see the limit; only when the encounter starts does
     np.testing.assert_array_equal(force_again, force)
     np.testing.assert_array_equal(contact_again, contact)
+    np.testing.assert_array_equal(r_exp_again, r_exp)
     np.testing.assert_array_equal(phase, np.cumsum(force > limit) > 0)
     assert np.argmax(phase) > np.argmax(phase0)  # later than the first contact
-    never, _, _ = run(1.0e4)
+    never, *_ = run(1.0e4)
     assert not never.any()
+    # the search's bonus lands on the onset step of the phase it is given, nothing else moves
+    for limit_i, phase_i in ((limit, phase), (0.0, phase0)):
+        phase_b, force_b, _, r_exp_b = run(limit_i, bonus=3.0)
+        np.testing.assert_array_equal(force_b, force)
+        np.testing.assert_array_equal(phase_b, phase_i)
+        expected = r_exp + 3.0 * (np.arange(len(phase_i)) == np.argmax(phase_i))
+        np.testing.assert_allclose(r_exp_b, expected, atol=1e-5)
 
 
 def _ring(n_nodes, centre, radius, z, turns):

@@ -34,6 +34,13 @@ def test_the_exploration_knock_over_penalty_is_off_by_default_and_costs_its_weig
     assert float(rewards.exploration(careful, 2, 0.0, jnp.asarray(False))) == pytest.approx(2.0)
 
 
+def test_the_exploration_encounter_bonus_is_off_by_default_and_pays_its_weight():
+    assert float(rewards.exploration(W, 2, 0.0, False, jnp.asarray(True))) == pytest.approx(2.0)
+    pressing = rewards.weights_from_config(RewardConfig(exploration_encounter=4.0))
+    assert float(rewards.exploration(pressing, 2, 0.0, False, jnp.asarray(True))) == 6.0
+    assert float(rewards.exploration(pressing, 2, 0.0, False, jnp.asarray(False))) == 2.0
+
+
 def test_grasp_terms():
     assert _grasp() == 0.0
     # stable contact: only elements touching now and a step ago, as a share of the arm
