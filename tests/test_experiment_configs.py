@@ -30,6 +30,7 @@ TRAIN_CONFIGS = [
     "cpu_stable_iil",
     "cpu_firm_iil",
     "cpu_press_iil",
+    "cpu_oracle_iil",
 ]
 
 
@@ -68,6 +69,21 @@ def test_the_pressing_search_differs_from_the_firm_run_only_in_its_search(monkey
     assert same_length == firm.loop
     updates = press.loop.exploration_iters * press.loop.updates_per_iter
     assert updates == touch.loop.exploration_iters * touch.loop.updates_per_iter
+
+
+def test_the_phase_oracle_run_differs_from_its_control_only_in_the_oracle(monkeypatch):
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    oracle, control = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_oracle_iil", "cpu_stable_iil")
+    )
+    options = dict(oracle.env.kwargs)
+    assert options.pop("sensors") == {"phase_oracle": True}
+    assert options == dict(control.env.kwargs)
+    for section in ("network", "replay", "sac", "iil", "guide", "loop"):
+        assert getattr(oracle, section) == getattr(control, section), section
 
 
 def test_the_paper_config_uses_the_paper_network():

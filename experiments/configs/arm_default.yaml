@@ -38,6 +38,7 @@ base:
 sensors:
   imu_fractions: [0.2, 0.45, 0.7, 0.95]   # IMU positions along the arm, base to tip (fractions of length)
   raw: false                  # also put the IMU chips' readings in info at every sample (imu_raw)
+  phase_oracle: false         # diagnostic, never for a robot: the privileged phase appended to the observation
 object:
   shape: cylinder             # cylinder (training) | box | bottle | spheres | capsule (generalisation)
   radius: 0.035               # size across: cylinder radius, half the box side, ... (range ok)

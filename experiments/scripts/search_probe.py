@@ -2,11 +2,13 @@
 guide's teacher (docs/results.md, session 9).
 
 Rolls the run's frozen exploration reference out deterministically in fresh envs of the run's
-config; from each episode's first touch on, the teacher of `--teacher` (a `guide.policy`) acts
-instead. Prints how often the search touched the object, how often the object was knocked over
-within 3 control steps of that touch and how far it had moved by then (the search's own
-doing: the teacher has had at most 3 steps), the teacher's success, and for the two-touch
-teachers the error of their first estimate of the object's place.
+config; from each episode's encounter on, the teacher of `--teacher` (a `guide.policy`) acts
+instead. Prints how often the search touched the object (its first contact, and its encounter:
+the same step unless `task.encounter_force` sets a firm push), how high the first contact was,
+how often the object fell before any encounter, how often it was knocked over within 3 control
+steps of the encounter and how far it had moved by then (the search's own doing: the teacher
+has had at most 3 steps), the teacher's success, and for the two-touch teachers the error of
+their first estimate of the object's place.
 
     python experiments/scripts/search_probe.py --run RUN [--teacher finger_touch_arm]
         [--envs 128] [--seed 11] [--json]
@@ -56,12 +58,22 @@ def probe(run: Path, teacher: str, n_envs: int, seed: int) -> dict:
 
     start = np.asarray(state.obj.position[:, :2])
     first = np.full(n_envs, -1)
+    touched_at = np.full(n_envs, -1)  # the first contact (a substep's peak), push or graze
+    touch_height = np.full(n_envs, np.nan)  # m, mean height of the elements touching then
     knocked_at = np.full(n_envs, -1)
     error = np.full(n_envs, np.nan)
     places = []
     for k in range(env.config.task.episode_steps):  # one episode: the envs end together
         carry, obs, state, memory, prev, info = step(carry, obs, state, memory, prev)
         first[(first < 0) & np.asarray(info["encounter"])] = k
+        contact = np.asarray(info["contact"])  # (envs, n)
+        fresh_touch = (touched_at < 0) & contact.any(axis=1)
+        if fresh_touch.any():
+            x = np.asarray(state.rod.x)  # (envs, 3, n + 1); the state is the step's end
+            z = 0.5 * (x[:, 2, 1:] + x[:, 2, :-1])
+            height = np.sum(z * contact, axis=1) / np.maximum(contact.sum(axis=1), 1)
+            touch_height[fresh_touch] = height[fresh_touch]
+            touched_at[fresh_touch] = k
         knocked_at[(knocked_at < 0) & np.asarray(info["knocked_over"])] = k
         places.append(np.asarray(state.obj.position[:, :2]))
         if hasattr(memory, "estimate"):  # a two-touch teacher: its estimate once it is made
@@ -75,15 +87,22 @@ def probe(run: Path, teacher: str, n_envs: int, seed: int) -> dict:
     soon = np.clip(first + SOON, 0, len(places) - 1)
     moved = np.linalg.norm(places[soon, np.arange(n_envs)] - start, axis=1)
     knocked_soon = (knocked_at >= 0) & (knocked_at <= first + SOON) & touched
+    knocked = knocked_at >= 0
+    knocked_first = knocked & (~touched | (knocked_at < first))  # toppled before any encounter
     out = {
         "run": str(run),
         "teacher": teacher,
         "episodes": n_envs,
+        "contact": float((touched_at >= 0).mean()),
+        "median_first_contact_height_m": (
+            float(np.nanmedian(touch_height)) if np.isfinite(touch_height).any() else None
+        ),
         "encounter": float(touched.mean()),
+        "knocked_before_the_encounter": float(knocked_first.mean()),
         "median_first_touch_step": float(np.median(first[touched])) if touched.any() else None,
         "knocked_within_3_steps": float(knocked_soon.mean()),
         "median_moved_by_then_m": float(np.median(moved[touched])) if touched.any() else None,
-        "knocked_by_the_end": float((knocked_at >= 0).mean()),
+        "knocked_by_the_end": float(knocked.mean()),
         "success": float(success.mean()),
     }
     if np.isfinite(error).any():

@@ -89,6 +89,31 @@ def mapper_entry(mapper_path: str | Path) -> tuple[dict[str, Any], dict[str, np.
     return spec.header(), mapper_arrays(params)
 
 
+def _refuse_oracle(run_dir: Path) -> None:
+    """A policy that was given the privileged phase (`sensors.phase_oracle`) cannot run blind:
+    refuses to export one (the arm config read from the run's recorded copy of its file)."""
+    from jaxiil.agents.config import config_from_dict
+    from jaxiil.arm.register import NAMES, arm_env_config
+
+    path = run_dir / "config.json"
+    if not path.is_file():
+        return
+    cfg = config_from_dict(json.loads(path.read_text()))
+    if cfg.env.name not in NAMES:
+        return
+    options = dict(cfg.env.kwargs)
+    file = options.pop("config", None)
+    recorded = run_dir / "env_files.json"
+    copies = json.loads(recorded.read_text()) if recorded.is_file() else {}
+    if file in copies:
+        file = str(run_dir / copies[file]["copy"])
+    if arm_env_config(file, **options).sensors.phase_oracle:
+        raise InputError(
+            f"{run_dir}: trained with sensors.phase_oracle (the privileged phase in its input), "
+            "a diagnostic no robot can feed; it is not exported"
+        )
+
+
 def export_policy(
     run_dir: str | Path,
     out_path: str | Path,
@@ -104,7 +129,8 @@ def export_policy(
 
     Raises:
         InputError: no run or checkpoint there, a feedforward actor (the deployed format is
-            recurrent), or a mapper of another observation size.
+            recurrent), a run trained with the phase oracle, or a mapper of another
+            observation size.
     """
     from jaxiil.agents.checkpoint import restore_actor
     from jaxiil.deploy.policy_format import write_policy_npz
@@ -122,6 +148,7 @@ def export_policy(
             f"{run_dir}: the actor is feedforward (gru_sizes: []); "
             "docs/policy_format.md holds recurrent actors only"
         )
+    _refuse_oracle(run_dir)
     params, step = restore_actor(run_dir / stage / "checkpoints")
     source = {"run": str(run_dir), "stage": stage, "step": step, "jaxiil": __version__}
     header = policy_header(network, source)

@@ -177,8 +177,10 @@ def _setup(env, base_params, p: Placements, n_steps: int):
 
 def _record(obs, state, action, latent, info, alive):
     """What a record keeps of one step (see the module docstring), for one env."""
+    from jaxiil.arm import imu
+
     return {
-        "obs": obs,
+        "obs": obs[: imu.OBS_SIZE],  # the IMUs (a phase oracle's extra input is in `phase`)
         "actions": action,
         "latents": latent,
         "positions": state.rod.x.T,  # (n+1, 3) at the start of the step

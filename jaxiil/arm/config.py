@@ -94,6 +94,10 @@ class SensorConfig:
 
     imu_fractions: tuple[float, float, float, float] = (0.2, 0.45, 0.7, 0.95)
     raw: bool = False
+    # diagnostic only, never for a robot: the observation also carries the privileged phase
+    # (0 before the encounter, 1 from the step it begins), so a run can tell what the policy
+    # would learn if it could perceive the encounter (docs/arm.md, "The phase oracle")
+    phase_oracle: bool = False
 
 
 @dataclass(frozen=True)

@@ -285,11 +285,18 @@ class BlindGraspEnv:
     # ---- static sizes -------------------------------------------------------------------
     @property
     def observation_size(self) -> int:
-        return imu.OBS_SIZE
+        """36 (four IMU rotation matrices), 37 with `sensors.phase_oracle` (the phase last)."""
+        return imu.OBS_SIZE + int(self.config.sensors.phase_oracle)
 
     @property
     def action_size(self) -> int:
         return 4
+
+    @property
+    def control_hz(self) -> float:
+        """The policy's rate: run directories and exported policies record it (the deploy
+        program notes a trial run at another rate)."""
+        return float(self.config.task.control_hz)
 
     @property
     def privileged_size(self) -> int:
@@ -389,7 +396,14 @@ class BlindGraspEnv:
         )
         # strong dtypes, so the state step returns has the same types (no retrace)
         state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), state)
-        return imu.observation(rod_state, self.imu_elements), state
+        return self._observe(rod_state, state.encounter), state
+
+    def _observe(self, rod_state, encounter) -> jax.Array:
+        """The observation (observation_size,): the IMUs, then the phase with the oracle."""
+        obs = imu.observation(rod_state, self.imu_elements)
+        if self.config.sensors.phase_oracle:
+            obs = jnp.concatenate([obs, encounter.astype(obs.dtype)[None]])
+        return obs
 
     def _grid(self, params: EnvParams):
         return coverage.grid_geometry(
@@ -805,7 +819,7 @@ class BlindGraspEnv:
         r_grasp = jnp.where(blown, zero, r_grasp)
         terminated = done & ~blown
         truncated = blown
-        obs_before = imu.observation(new.rod, self.imu_elements)
+        obs_before = self._observe(new.rod, encounter)
         # the new episode's key is split from this step's (docs/env_contract.md)
         reset_obs, reset_state = self.reset(reset_key(key), params)
         end = terminated | truncated

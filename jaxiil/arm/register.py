@@ -30,11 +30,17 @@ def blind_grasp(config: str | None = None, **sections: Any):
     Raises:
       InputError: an unreadable file, an unknown section or key, or a bad value.
     """
-    from jaxiil.arm import config as arm_config
     from jaxiil.arm.env import make_env
 
+    return make_env(arm_env_config(config, **sections))
+
+
+def arm_env_config(config: str | None = None, **sections: Any):
+    """The validated ArmEnvConfig `blind_grasp` builds its env from, without building it."""
+    from jaxiil.arm import config as arm_config
+
     base = arm_config.to_dict(arm_config.load(config)) if config else {}
-    return make_env(arm_config.from_dict(arm_config.merge(base, sections)))
+    return arm_config.from_dict(arm_config.merge(base, sections))
 
 
 for _name in NAMES:

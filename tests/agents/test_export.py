@@ -83,6 +83,31 @@ def test_export_of_a_trained_run(tmp_path):
     )
 
 
+def test_export_refuses_a_policy_trained_with_the_phase_oracle(tmp_path):
+    """The oracle's input (the privileged phase) has no sensor on the robot: whether it is set
+    in the run's env options or in the arm file it recorded (read from the run's copy)."""
+    cfg = make_cfg(loop={"exploration_iters": 3})
+    program.train(cfg, tmp_path / "run", ("exploration",))
+    run = tmp_path / "run"
+    config = json.loads((run / "config.json").read_text())
+    config["env"] = {"name": "blind_grasp", "sensors": {"phase_oracle": True}}
+    (run / "config.json").write_text(json.dumps(config))
+    with pytest.raises(InputError, match="phase_oracle"):
+        export_policy(run, tmp_path / "p.npz")
+    (run / "env_files").mkdir(exist_ok=True)
+    (run / "env_files" / "0_arm_oracle.yaml").write_text("sensors:\n  phase_oracle: true\n")
+    (run / "env_files.json").write_text(
+        json.dumps({"gone/arm_oracle.yaml": {"copy": "env_files/0_arm_oracle.yaml"}})
+    )
+    config["env"] = {"name": "blind_grasp", "config": "gone/arm_oracle.yaml"}
+    (run / "config.json").write_text(json.dumps(config))
+    with pytest.raises(InputError, match="phase_oracle"):
+        export_policy(run, tmp_path / "p.npz")
+    config["env"] = {"name": "blind_grasp", "sensors": {"phase_oracle": False}}
+    (run / "config.json").write_text(json.dumps(config))
+    assert export_policy(run, tmp_path / "p.npz").is_file()  # blind: exported
+
+
 def test_export_refuses_what_it_cannot_write(tmp_path):
     with pytest.raises(InputError, match="does not exist"):
         export_policy(tmp_path / "nope", tmp_path / "p.npz")

@@ -43,6 +43,22 @@ def test_same_key_same_episode_and_objects_clear_of_the_arm(arm):
     )
 
 
+def test_the_env_reports_the_policy_rate_the_run_and_its_export_record(arm):
+    """network.json's control_hz (and so the exported policy's header) is the env's own rate:
+    it was 1 Hz, the learner's fallback, for every arm run before session 15."""
+    from types import SimpleNamespace
+
+    from jaxiil.agents.config import TrainConfig
+    from jaxiil.agents.networks import Networks
+    from jaxiil.agents.program import network_config
+
+    assert arm.env.control_hz == arm.cfg.task.control_hz == 5.0
+    cfg = TrainConfig()
+    nets = Networks(arm.env.observation_size, arm.env.action_size, cfg.network)
+    ctx = SimpleNamespace(cfg=cfg, nets=nets, env=arm.env, stage="iil")
+    assert network_config(ctx)["control_hz"] == 5.0
+
+
 def test_step_returns_the_contract(arm):
     obs, s = arm.reset(KEY, arm.params)
     assert obs.shape == (36,) and obs.dtype == jnp.float32

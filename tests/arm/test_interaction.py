@@ -276,3 +276,35 @@ def test_an_arm_that_never_touches_the_object_fails_the_lift(arm):
     assert not any(bool(i["encounter"]) for i in infos)
     assert abs(float(infos[-1]["object_rise"])) < 1e-3
     assert not bool(infos[-1]["success"])
+
+
+def test_the_phase_oracle_appends_the_env_phase_and_changes_nothing_else(arm):
+    """`sensors.phase_oracle` (a diagnostic): the observation gains one last entry, the phase
+    of the step just taken (0 at reset), and the 36 IMU numbers, the physics and the rewards
+    stay those of the blind env, step for step."""
+    from jaxiil.arm import config as arm_config
+    from jaxiil.arm import env as arm_env
+
+    from .conftest import TEST_CONFIG
+
+    oracle_env = arm_env.make_env(
+        arm_config.from_dict({**TEST_CONFIG, "sensors": {"phase_oracle": True}})
+    )
+    assert oracle_env.observation_size == arm.env.observation_size + 1 == 37
+    params = with_object(arm.params, radius=0.035, height=0.14, mass=0.1, at=(0.075, 0.0))
+    push = jnp.array([-1.0, -1.0, 1.0, 0.0])
+    reset, step = jax.jit(oracle_env.reset), jax.jit(oracle_env.step)
+    obs_o, s_o = reset(KEY, params)
+    obs_b, s_b = arm.reset(KEY, params)
+    assert obs_o.shape == (37,) and float(obs_o[-1]) == 0.0
+    np.testing.assert_array_equal(obs_o[:36], obs_b)
+    phases = []
+    for _ in range(6):
+        obs_o, s_o, r_o, *_, info_o = step(KEY, s_o, push, params)
+        obs_b, s_b, r_b, *_, info_b = arm.step(KEY, s_b, push, params)
+        np.testing.assert_array_equal(obs_o[:36], obs_b)
+        assert float(r_o) == float(r_b)
+        assert float(obs_o[-1]) == float(info_o["phase"]) == float(info_b["phase"])
+        np.testing.assert_array_equal(info_o["terminal_obs"][:36], info_b["terminal_obs"])
+        phases.append(int(info_o["phase"]))
+    assert phases[0] == 0 and phases[-1] == 1  # the push met the object within the steps
