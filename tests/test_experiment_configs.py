@@ -128,7 +128,7 @@ def test_shipped_rod_scenarios_validate():
         assert scenario.sim.n_saves >= 1
 
 
-def test_shipped_arm_configs_load_and_the_stable_objects_resist_a_firm_push():
+def test_shipped_arm_configs_load_and_the_stable_objects_resist_a_firm_push_low_down():
     from jaxiil.arm import config as arm_config
 
     loaded = {
@@ -147,6 +147,10 @@ def test_shipped_arm_configs_load_and_the_stable_objects_resist_a_firm_push():
     stable, light = loaded["arm_stable_20s"].object, loaded["arm_graspable_20s"].object
     assert topple_and_slide(stable)[0] > 5 * topple_and_slide(light)[0]
     assert topple_and_slide(stable)[1] > 1.0 > 0.3 > topple_and_slide(light)[1]
+    # ... and the caution its header adds (session 15): pushed at the raised finger's height
+    # (~0.24 m and up), even the heaviest, widest of them topples under the 0.3 N push
+    heaviest = max(stable.mass) * 9.81 * max(stable.radius) / 0.24
+    assert 0.15 < heaviest < 0.3
     firm = loaded["arm_firm_20s"].task
     assert firm.encounter_force == 0.3 and firm.contact_threshold == 0.01
     assert loaded["arm_firm_20s"].object == stable  # the same objects: only the encounter differs

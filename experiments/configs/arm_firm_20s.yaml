@@ -5,7 +5,9 @@
 # does. On these objects a network reading the observation history tells such a push within 5
 # control steps in 65 % of the episodes that have one, where no clock can; the first contact
 # it reads no better than a clock (experiments/scripts/distill_probe.py --phase-threshold 0.3;
-# docs/results.md, session 14).
+# docs/results.md, session 14). A caution (session 15): the searches meet these objects with the
+# raised finger at ~0.24-0.28 m, where they topple at 0.08-0.18 N, so most fall before the push
+# that starts the encounter here (experiments/scripts/search_probe.py).
 # Keys not given here take the defaults (see arm_default.yaml for every key).
 arm:
   n_elem: 10

@@ -4,7 +4,9 @@
 # F h > m g r: at h = 0.1 m, 0.24-0.44 N here (r 2-3 cm) against 0.04-0.44 N for the 20-150 g
 # objects of arm_graspable_20s.yaml; sliding takes 1.2-1.5 N (0.1-0.74 N there). On these, a
 # push over 0.3 N is read from the IMUs (experiments/scripts/distill_probe.py;
-# docs/results.md, session 14).
+# docs/results.md, session 14). But only low down: a learned search meets them with the raised
+# finger at ~0.24-0.28 m, where they topple at 0.08-0.18 N, and most fall before a 0.3 N push
+# (experiments/scripts/search_probe.py; docs/results.md, session 15).
 # Keys not given here take the defaults (see arm_default.yaml for every key).
 arm:
   n_elem: 10
