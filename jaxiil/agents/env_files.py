@@ -55,16 +55,26 @@ def record(env_options: dict, run_dir: Path) -> None:
     checkpoint.write_json_atomic(run_dir / RECORD, entries)
 
 
-def check(run_dir: Path) -> None:
-    """Raise InputError if a file the run recorded is gone or differs from what it trained on."""
+def _entries(run_dir: Path) -> dict:
+    """The run's record (empty for a run from before the record, or one that names no file)."""
     path = Path(run_dir) / RECORD
     if not path.is_file():
-        return  # a run from before the record, or one that names no file
+        return {}
     try:
-        entries = json.loads(path.read_text())
+        return json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise InputError(f"{path}: not valid JSON ({err.msg})") from None
-    for name, entry in entries.items():
+
+
+def recorded_copy(run_dir: Path, name: str) -> str:
+    """The run's own copy of the env file `name`, or `name` itself where none was recorded."""
+    entry = _entries(run_dir).get(name)
+    return str(Path(run_dir) / entry["copy"]) if entry else name
+
+
+def check(run_dir: Path) -> None:
+    """Raise InputError if a file the run recorded is gone or differs from what it trained on."""
+    for name, entry in _entries(run_dir).items():
         copy = Path(run_dir) / entry["copy"]
         if not Path(name).is_file():
             raise InputError(

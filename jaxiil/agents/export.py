@@ -92,6 +92,7 @@ def mapper_entry(mapper_path: str | Path) -> tuple[dict[str, Any], dict[str, np.
 def _refuse_oracle(run_dir: Path) -> None:
     """A policy that was given the privileged phase (`sensors.phase_oracle`) cannot run blind:
     refuses to export one (the arm config read from the run's recorded copy of its file)."""
+    from jaxiil.agents import env_files
     from jaxiil.agents.config import config_from_dict
     from jaxiil.arm.register import NAMES, arm_env_config
 
@@ -103,10 +104,8 @@ def _refuse_oracle(run_dir: Path) -> None:
         return
     options = dict(cfg.env.kwargs)
     file = options.pop("config", None)
-    recorded = run_dir / "env_files.json"
-    copies = json.loads(recorded.read_text()) if recorded.is_file() else {}
-    if file in copies:
-        file = str(run_dir / copies[file]["copy"])
+    if file is not None:
+        file = env_files.recorded_copy(run_dir, file)
     if arm_env_config(file, **options).sensors.phase_oracle:
         raise InputError(
             f"{run_dir}: trained with sensors.phase_oracle (the privileged phase in its input), "
