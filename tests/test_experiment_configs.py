@@ -31,6 +31,8 @@ TRAIN_CONFIGS = [
     "cpu_firm_iil",
     "cpu_press_iil",
     "cpu_oracle_iil",
+    "cpu_oracle_iil_imit",
+    "cpu_sturdy_iil",
 ]
 
 
@@ -84,6 +86,39 @@ def test_the_phase_oracle_run_differs_from_its_control_only_in_the_oracle(monkey
     assert options == dict(control.env.kwargs)
     for section in ("network", "replay", "sac", "iil", "guide", "loop"):
         assert getattr(oracle, section) == getattr(control, section), section
+
+
+def test_the_oracle_imitation_run_differs_from_the_oracle_run_only_in_the_grasp_weight(monkeypatch):
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    imit, oracle = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_oracle_iil_imit", "cpu_oracle_iil")
+    )
+    assert imit.iil.grasp_weight == 0.05 and oracle.iil.grasp_weight == 1.0
+    assert dataclasses.replace(imit.iil, grasp_weight=1.0) == oracle.iil
+    assert imit.env == oracle.env
+    for section in ("network", "replay", "sac", "guide", "loop"):
+        assert getattr(imit, section) == getattr(oracle, section), section
+
+
+def test_the_sturdy_run_differs_from_the_firm_run_only_in_its_arm_file(monkeypatch):
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    sturdy, firm = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_sturdy_iil", "cpu_firm_iil")
+    )
+    options, firm_options = dict(sturdy.env.kwargs), dict(firm.env.kwargs)
+    assert options.pop("config") == "experiments/configs/arm_sturdy_20s.yaml"
+    assert firm_options.pop("config") == "experiments/configs/arm_firm_20s.yaml"
+    assert options == firm_options
+    for section in ("network", "replay", "sac", "iil", "guide", "loop"):
+        assert getattr(sturdy, section) == getattr(firm, section), section
 
 
 def test_the_paper_config_uses_the_paper_network():
@@ -154,3 +189,16 @@ def test_shipped_arm_configs_load_and_the_stable_objects_resist_a_firm_push_low_
     firm = loaded["arm_firm_20s"].task
     assert firm.encounter_force == 0.3 and firm.contact_threshold == 0.01
     assert loaded["arm_firm_20s"].object == stable  # the same objects: only the encounter differs
+
+    # arm_sturdy_20s.yaml's header (session 16): pushed at the raised finger's height (0.26 m),
+    # its lightest, narrowest object needs more than the 0.2 N push that starts its encounter,
+    # where every one of arm_stable_20s.yaml's topples below it; sliding needs over 2 N
+    sturdy = loaded["arm_sturdy_20s"]
+    weakest = min(sturdy.object.mass) * 9.81 * min(sturdy.object.radius) / 0.26
+    assert weakest > sturdy.task.encounter_force == 0.2
+    assert max(stable.mass) * 9.81 * max(stable.radius) / 0.26 < 0.2
+    assert sturdy.object.ground_friction * min(sturdy.object.mass) * 9.81 > 2.0
+    assert (
+        sturdy.arm == loaded["arm_stable_20s"].arm
+        and sturdy.tendons == loaded["arm_stable_20s"].tendons
+    )

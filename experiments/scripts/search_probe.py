@@ -11,7 +11,10 @@ has had at most 3 steps), the teacher's success, and for the two-touch teachers 
 their first estimate of the object's place.
 
     python experiments/scripts/search_probe.py --run RUN [--teacher finger_touch_arm]
-        [--envs 128] [--seed 11] [--json]
+        [--envs 128] [--seed 11] [--env-config ARM_YAML] [--json]
+
+`--env-config` rolls the same search out on another arm file's objects (and its
+`task.encounter_force`) in place of the run's.
 """
 
 from __future__ import annotations
@@ -35,9 +38,10 @@ from jaxiil.agents.program import read_run_config
 SOON = 3  # control steps after the touch still counted as the search's doing
 
 
-def probe(run: Path, teacher: str, n_envs: int, seed: int) -> dict:
+def probe(run: Path, teacher: str, n_envs: int, seed: int, env_config: str | None = None) -> dict:
     cfg = read_run_config(run)
-    env = make_env(cfg.env.name, cfg.env.kwargs)
+    kwargs = cfg.env.kwargs if env_config is None else {**cfg.env.kwargs, "config": env_config}
+    env = make_env(cfg.env.name, kwargs)
     params = env.default_params
     guide = make_guide(GuideConfig(policy=teacher, envs=1.0), env, n_envs)
     nets = Networks(int(env.observation_size), int(env.action_size), cfg.network)
@@ -91,6 +95,7 @@ def probe(run: Path, teacher: str, n_envs: int, seed: int) -> dict:
     knocked_first = knocked & (~touched | (knocked_at < first))  # toppled before any encounter
     out = {
         "run": str(run),
+        "env_config": env_config,
         "teacher": teacher,
         "episodes": n_envs,
         "contact": float((touched_at >= 0).mean()),
@@ -121,9 +126,12 @@ def main() -> None:
     )
     ap.add_argument("--envs", type=int, default=128)
     ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument(
+        "--env-config", default=None, help="an arm config YAML in place of the run's (its objects)"
+    )
     ap.add_argument("--json", action="store_true", help="print JSON instead of lines")
     args = ap.parse_args()
-    res = probe(args.run, args.teacher, args.envs, args.seed)
+    res = probe(args.run, args.teacher, args.envs, args.seed, args.env_config)
     if args.json:
         print(json.dumps(res, indent=2))
         return
