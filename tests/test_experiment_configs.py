@@ -33,6 +33,7 @@ TRAIN_CONFIGS = [
     "cpu_oracle_iil",
     "cpu_oracle_iil_imit",
     "cpu_sturdy_iil",
+    "cpu_sturdy_iil_imit",
 ]
 
 
@@ -88,21 +89,26 @@ def test_the_phase_oracle_run_differs_from_its_control_only_in_the_oracle(monkey
         assert getattr(oracle, section) == getattr(control, section), section
 
 
-def test_the_oracle_imitation_run_differs_from_the_oracle_run_only_in_the_grasp_weight(monkeypatch):
+@pytest.mark.parametrize(
+    "imitation, base",
+    [("cpu_oracle_iil_imit", "cpu_oracle_iil"), ("cpu_sturdy_iil_imit", "cpu_sturdy_iil")],
+)
+def test_the_imitation_runs_differ_from_their_base_only_in_the_grasp_weight(
+    imitation, base, monkeypatch
+):
     import dataclasses
 
     from jaxiil.agents.config import load_config
 
     monkeypatch.chdir(ROOT)
-    imit, oracle = (
-        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
-        for n in ("cpu_oracle_iil_imit", "cpu_oracle_iil")
+    imit, full = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml") for n in (imitation, base)
     )
-    assert imit.iil.grasp_weight == 0.05 and oracle.iil.grasp_weight == 1.0
-    assert dataclasses.replace(imit.iil, grasp_weight=1.0) == oracle.iil
-    assert imit.env == oracle.env
+    assert imit.iil.grasp_weight == 0.05 and full.iil.grasp_weight == 1.0
+    assert dataclasses.replace(imit.iil, grasp_weight=1.0) == full.iil
+    assert imit.env == full.env
     for section in ("network", "replay", "sac", "guide", "loop"):
-        assert getattr(imit, section) == getattr(oracle, section), section
+        assert getattr(imit, section) == getattr(full, section), section
 
 
 def test_the_sturdy_run_differs_from_the_firm_run_only_in_its_arm_file(monkeypatch):
