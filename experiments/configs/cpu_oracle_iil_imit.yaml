@@ -2,7 +2,11 @@
 # cpu_gentle_iil_imit.yaml did for the blind actor: with the phase in its input the oracle IIP
 # imitates both teachers (Eq. 2 at 0.003-0.005, the teacher's term at 0.017), its lifts peak
 # mid-run and fall late while the critic loss rises. This asks whether the Q gradient of Eq. 3
-# is what pulls the actor off the teacher late in the run. The iil stage trains against
+# is what pulls the actor off the teacher late in the run.
+# Result (seeds 1-2, 3500 iterations; grid_checkpoints.py --last 10): 223/1440 and 155/1440 lifted
+# (13.1 % pooled) against 20/1440 and 28/1440 with lambda_grasp 1 (1.7 %). The wraps are as
+# frequent either way; what the full SAC term cost was the hold: 7-14 % of the wraps lifted with
+# it, 76-91 % without (docs/results.md, session 16). The iil stage trains against
 # cpu_oracle_iil.yaml's reference of the same seed (its exploration folder copied):
 #   jaxiil train --config experiments/configs/cpu_oracle_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_oracle_iil_imit.yaml --seed 1 --stage iil --out RUN

@@ -1,5 +1,5 @@
 # cpu_sturdy_iil.yaml with the SAC term of the actor's loss cut to a twentieth (session 16), as
-# cpu_oracle_iil_imit.yaml does for the oracle actor, where it raised the grid's lifts 11-fold:
+# cpu_oracle_iil_imit.yaml does for the oracle actor, where it raised the grid's lifts 8-fold:
 # on objects whose 0.2 N push the IMUs show, does the blind actor, too, follow its teachers once
 # the Q gradient no longer pulls it off them? The iil stage trains against cpu_touch_iil.yaml's
 # reference of the same seed (its folder copied):
