@@ -2,9 +2,9 @@
 # encounter at a 0.2 N push (arm_sturdy_20s.yaml, session 16). The IMUs show that push (read
 # within 2 steps in 79 % of the episodes that have one) and the objects survive it, where on
 # arm_firm_20s.yaml most toppled before the 0.3 N push that started the encounter.
-# Result (seeds 1-2, 3500 iterations): the teacher lifts 16-26 % of its episodes (3 % on the firm
+# Result (seeds 1-3, 3500 iterations): the teacher lifts 16-26 % of its episodes (3 % on the firm
 # task), but the imitation terms end where the firm runs' did (Eq. 2 0.14-0.30, the teacher's
-# term 0.046-0.065), and the grid lifts 30/1430 and 11/1430 (docs/results.md, session 16). The iil stage
+# term 0.046-0.079), and the grid lifts 30, 11 and 23 of 1430 (docs/results.md, session 16). The iil stage
 # trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil.yaml --seed 1 --stage iil --out RUN

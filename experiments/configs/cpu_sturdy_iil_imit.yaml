@@ -2,9 +2,9 @@
 # cpu_oracle_iil_imit.yaml does for the oracle actor, where it raised the grid's lifts 8-fold:
 # on objects whose 0.2 N push the IMUs show, does the blind actor, too, follow its teachers once
 # the Q gradient no longer pulls it off them?
-# Result (seeds 1-2, 3500 iterations; grid_checkpoints.py --last 10): 66/1430 and 16/1430 lifted,
-# against 30/1430 and 11/1430 for cpu_sturdy_iil.yaml: twice as often on seed 1, within the
-# noise on seed 2. The imitation terms stay where cpu_sturdy_iil.yaml's do (docs/results.md,
+# Result (seeds 1-3, 3500 iterations; grid_checkpoints.py --last 10): 66, 16 and 16 of 1430
+# lifted, against 30, 11 and 23 for cpu_sturdy_iil.yaml: twice as often on seed 1, within the
+# noise on seeds 2 and 3. The imitation terms stay where cpu_sturdy_iil.yaml's do (docs/results.md,
 # session 16). The iil stage trains against cpu_touch_iil.yaml's
 # reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
