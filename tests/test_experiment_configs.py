@@ -34,6 +34,8 @@ TRAIN_CONFIGS = [
     "cpu_oracle_iil_imit",
     "cpu_sturdy_iil",
     "cpu_sturdy_iil_imit",
+    "cpu_oracle_iil_imit_cold",
+    "cpu_sturdy_iil_imit_cold",
 ]
 
 
@@ -109,6 +111,27 @@ def test_the_imitation_runs_differ_from_their_base_only_in_the_grasp_weight(
     assert imit.env == full.env
     for section in ("network", "replay", "sac", "guide", "loop"):
         assert getattr(imit, section) == getattr(full, section), section
+
+
+@pytest.mark.parametrize(
+    "cold, base",
+    [
+        ("cpu_oracle_iil_imit_cold", "cpu_oracle_iil_imit"),
+        ("cpu_sturdy_iil_imit_cold", "cpu_sturdy_iil_imit"),
+    ],
+)
+def test_the_cold_runs_differ_from_their_base_only_in_the_target_entropy(cold, base, monkeypatch):
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    low, high = (load_config(ROOT / "experiments" / "configs" / f"{n}.yaml") for n in (cold, base))
+    assert low.sac.target_entropy_scale == 3.0 and high.sac.target_entropy_scale == 1.0
+    assert dataclasses.replace(low.sac, target_entropy_scale=1.0) == high.sac
+    assert low.env == high.env
+    for section in ("network", "replay", "iil", "guide", "loop"):
+        assert getattr(low, section) == getattr(high, section), section
 
 
 def test_the_sturdy_run_differs_from_the_firm_run_only_in_its_arm_file(monkeypatch):

@@ -11,7 +11,7 @@ has had at most 3 steps), the teacher's success, and for the two-touch teachers 
 their first estimate of the object's place.
 
     python experiments/scripts/search_probe.py --run RUN [--teacher finger_touch_arm]
-        [--envs 128] [--seed 11] [--env-config ARM_YAML] [--json]
+        [--envs 128] [--curl 0.65] [--seed 11] [--env-config ARM_YAML] [--json]
 
 `--env-config` rolls the same search out on another arm file's objects (and its
 `task.encounter_force`) in place of the run's.
@@ -38,12 +38,15 @@ from jaxiil.agents.program import read_run_config
 SOON = 3  # control steps after the touch still counted as the search's doing
 
 
-def probe(run: Path, teacher: str, n_envs: int, seed: int, env_config: str | None = None) -> dict:
+def probe(
+    run: Path, teacher: str, n_envs: int, seed: int, env_config: str | None = None,
+    curl: float = 0.65,
+) -> dict:
     cfg = read_run_config(run)
     kwargs = cfg.env.kwargs if env_config is None else {**cfg.env.kwargs, "config": env_config}
     env = make_env(cfg.env.name, kwargs)
     params = env.default_params
-    guide = make_guide(GuideConfig(policy=teacher, envs=1.0), env, n_envs)
+    guide = make_guide(GuideConfig(policy=teacher, envs=1.0, curl=curl), env, n_envs)
     nets = Networks(int(env.observation_size), int(env.action_size), cfg.network)
     actor, _ = restore_actor(run / "exploration" / "checkpoints")
     keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
@@ -125,13 +128,14 @@ def main() -> None:
         choices=["finger_oracle", "finger_blind", "finger_touch", "finger_touch_arm"],
     )
     ap.add_argument("--envs", type=int, default=128)
+    ap.add_argument("--curl", type=float, default=0.65, help="guide.curl: the curl's final command")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument(
         "--env-config", default=None, help="an arm config YAML in place of the run's (its objects)"
     )
     ap.add_argument("--json", action="store_true", help="print JSON instead of lines")
     args = ap.parse_args()
-    res = probe(args.run, args.teacher, args.envs, args.seed, args.env_config)
+    res = probe(args.run, args.teacher, args.envs, args.seed, args.env_config, args.curl)
     if args.json:
         print(json.dumps(res, indent=2))
         return

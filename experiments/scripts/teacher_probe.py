@@ -9,7 +9,8 @@ Prints,
 per teacher, the success rate over all episodes and over those whose contact came early enough
 for the whole plan (the elbow `approach_steps` after it, the curl done before the lift).
 
-    python experiments/scripts/teacher_probe.py [--envs 256] [--approach 12] [--seed 7] [--json]
+    python experiments/scripts/teacher_probe.py [--envs 256] [--approach 12] [--curl 0.65]
+        [--seed 7] [--json]
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from jaxiil.arm.register import blind_grasp
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "arm_graspable.yaml"
 
 
-def probe(env, teacher: str, n_envs: int, approach: int, seed: int) -> dict:
+def probe(env, teacher: str, n_envs: int, approach: int, seed: int, curl: float = 0.65) -> dict:
     params, cfg = env.default_params, env.config
     search = jnp.asarray(
         baselines.raster_actions(cfg, 0.08, n_steps=cfg.task.episode_steps), jnp.float32
@@ -41,7 +42,8 @@ def probe(env, teacher: str, n_envs: int, approach: int, seed: int) -> dict:
         "touch": "finger_touch",
         "touch_arm": "finger_touch_arm",
     }[teacher]
-    guide = make_guide(GuideConfig(policy=policy, envs=1.0, approach_steps=approach), env, n_envs)
+    section = GuideConfig(policy=policy, envs=1.0, approach_steps=approach, curl=curl)
+    guide = make_guide(section, env, n_envs)
     memory = guide.initial_memory(n_envs)
     keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
     _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
@@ -78,6 +80,7 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=256)
     ap.add_argument("--approach", type=int, default=12, help="guide.approach_steps")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--curl", type=float, default=0.65, help="guide.curl: the curl's final command")
     ap.add_argument("--config", default=str(CONFIG), help="the env's YAML (finger routing)")
     ap.add_argument(
         "--teachers",
@@ -88,7 +91,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()
     env = blind_grasp(config=args.config)
-    rows = [probe(env, t, args.envs, args.approach, args.seed) for t in args.teachers]
+    rows = [probe(env, t, args.envs, args.approach, args.seed, args.curl) for t in args.teachers]
     if args.json:
         print(json.dumps(rows, indent=2))
         return

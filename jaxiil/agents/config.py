@@ -115,6 +115,8 @@ class GuideConfig:
     the steps it chose (`imitate: guided`), or on every step after a contact in every env,
     the IIP's own labelled with the teacher's action (`imitate: all`, DAgger).
     Evaluation never runs the guide, and the training metrics leave the guided envs out.
+    `curl` is tendon 2's command at the end of every teacher's curl (scripted.FingerGrasp.curl,
+    touch_grasp.TouchGrasp.curl): how tight the finger closes round the object.
     """
 
     policy: GuidePolicy = "none"
@@ -122,6 +124,7 @@ class GuideConfig:
     imitation_weight: float = 1.0
     imitate: GuideImitate = "guided"
     approach_steps: int = 12
+    curl: float = 0.65
 
 
 @dataclass(frozen=True)
@@ -233,6 +236,7 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "guide.envs": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "guide.imitation_weight": ("must be >= 0", lambda v: v >= 0),
     "guide.approach_steps": _POSITIVE_INT,
+    "guide.curl": ("must be in [-1, 1]", lambda v: -1.0 <= v <= 1.0),
     "finetune.anchor_weight": ("must be >= 0", lambda v: v >= 0),
     "replay.capacity": _POSITIVE_INT,
     "replay.burn_in": _NONNEG_INT,

@@ -123,12 +123,12 @@ def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
     arm_state = getattr(env, "arm_state", lambda state: state)
     env = getattr(env, "arm_env", env)
     if cfg.policy in ("finger_touch", "finger_touch_arm"):
-        touch = touch_grasp.touch_teacher(env, **touch_grasp.VARIANTS[cfg.policy])
+        touch = touch_grasp.touch_teacher(env, curl=cfg.curl, **touch_grasp.VARIANTS[cfg.policy])
         teach = lambda state, *rest: touch(arm_state(state), *rest)  # noqa: E731
         return Guide(envs, teach, touch_grasp.TouchMemory.empty())
     if cfg.policy == "finger_blind":
-        blind = scripted.blind_contact_teacher(env, cfg.approach_steps)
+        blind = scripted.blind_contact_teacher(env, cfg.approach_steps, curl=cfg.curl)
         teach = lambda state, *rest: blind(arm_state(state), *rest)  # noqa: E731
         return Guide(envs, teach, scripted.BlindMemory.empty())
-    oracle = scripted.contact_teacher(env, cfg.approach_steps)
+    oracle = scripted.contact_teacher(env, cfg.approach_steps, curl=cfg.curl)
     return Guide(envs, lambda state, memory, prev, reset: (*oracle(arm_state(state)), memory))

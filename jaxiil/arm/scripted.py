@@ -21,6 +21,17 @@ the elbow's direction e in the world), and tendon 2 curls the finger round towar
                            and drop the elbow)
     then                   both held, through the env's lift test (its base commands ignored)
 
+How tight the finger must close depends on the object's width: after a 12-step approach, at
+0.15 kg on arm_stable_20s.yaml's arm, the default curl 0.65 lifted none of 32 objects of 2 cm
+and 72-84 % of those of 2.25-3 cm; curl 0.7 lifted 72-91 % of every width from 2 to 3 cm, and
+0.75 or more lifted less and knocked the widest over (session 17,
+experiments/scripts/grasp_plan_sweep.py).
+That gain is the clean approach's only: as a teacher after a search, 0.7 lifted no more
+(after teacher_probe.py's raster search on that file, 256 episodes: 40.2 % at 0.65, 40.6 % at
+0.7, 27.3 % at 0.75; after cpu_oracle_iil.yaml's learned search, search_probe.py: 33.6 % and
+26.6 %), since the objects a search touches early are lifted 77 % of the time either way. The
+default stays at 0.65; a guide sets its own (`guide.curl`).
+
 Everything is a pure function of (step index, state): jit- and vmap-able.
 
 Where it works (experiments/configs/arm_graspable.yaml, n_elem 10, dt 2e-4): the finger rises
@@ -199,9 +210,10 @@ def after_contact(plan: FingerGrasp, step_size, control_dt, task_steps: int, sta
     return act(plan, step_size, since, state), state.encounter
 
 
-def contact_teacher(env, approach_steps: int = 12):
-    """`after_contact` for an env as `(state) -> (action, active)` for one env (vmap it)."""
-    p = finger_grasp(env, approach_steps=approach_steps)
+def contact_teacher(env, approach_steps: int = 12, **plan):
+    """`after_contact` for an env as `(state) -> (action, active)` for one env (vmap it); any
+    other field of the plan overridden by `plan` (e.g. `curl`)."""
+    p = finger_grasp(env, approach_steps=approach_steps, **plan)
     cfg = env.config
     if p.elbow_steps + p.curl_steps > cfg.task.task_steps:
         raise InputError(
@@ -239,9 +251,10 @@ class BlindMemory:
         return BlindMemory(jnp.zeros(2, jnp.float32), jnp.zeros((), bool))
 
 
-def blind_contact_teacher(env, approach_steps: int = 12, ahead: float = CONTACT_AHEAD):
+def blind_contact_teacher(env, approach_steps: int = 12, ahead: float = CONTACT_AHEAD, **plan):
     """The contact teacher acting on what a blind policy could know: `(state, memory,
-    prev_action, reset) -> (action, active, memory)` for one env (vmap it).
+    prev_action, reset) -> (action, active, memory)` for one env (vmap it); `plan` as in
+    `contact_teacher`.
 
     At the first step after the contact it fixes its estimate of the object, `ahead` metres
     beyond the base target along the direction of the previous base command (the one that
@@ -258,7 +271,7 @@ def blind_contact_teacher(env, approach_steps: int = 12, ahead: float = CONTACT_
     which the policy knows only through its own commands): those are what a blind policy can
     infer, not what it observes directly.
     """
-    privileged = contact_teacher(env, approach_steps)
+    privileged = contact_teacher(env, approach_steps, **plan)
 
     def teach(state, memory: BlindMemory, prev_action, reset):
         memory = jax.tree.map(lambda m, e: jnp.where(reset, e, m), memory, BlindMemory.empty())

@@ -30,6 +30,7 @@ from .conftest import make_cfg
         ({"envs": 1.5}, "guide.envs"),
         ({"imitation_weight": -1.0}, "guide.imitation_weight"),
         ({"approach_steps": 0}, "guide.approach_steps"),
+        ({"curl": 1.5}, "guide.curl"),
         ({"share": 0.5}, "unknown key guide.share"),
     ],
 )
@@ -269,3 +270,34 @@ def test_the_two_touch_guide_carries_its_memory_through_the_steps_and_acts_from_
     np.testing.assert_array_equal(np.asarray(step.actions[1]), np.asarray(policy[1]))
     step = guide.apply(both, policy, step.memory, policy, jnp.array([True, False]))
     np.testing.assert_array_equal(np.asarray(step.memory.mode), [tg.SEARCH, tg.REPOSITION])
+
+
+@pytest.mark.parametrize("policy", ["finger_oracle", "finger_blind"])
+def test_guide_curl_sets_how_tight_the_teachers_finger_closes(policy):
+    """`guide.curl` is tendon 2's command once the teacher's curl is done (the default 0.65,
+    the plan's own); the elbow and the timing do not change with it."""
+    from jaxiil.arm import scripted
+    from jaxiil.arm.register import blind_grasp
+
+    env = blind_grasp(config=str(GRASPABLE.with_name("arm_graspable_20s.yaml")))
+    task_steps, dt = env.config.task.task_steps, env.config.task.control_dt
+    _, state = env.reset(jax.random.key(0), env.default_params)
+    # touched at step 1: by the last step before the lift the whole plan has run
+    done = state.replace(
+        step=jnp.asarray(task_steps - 1, jnp.int32),
+        encounter=jnp.asarray(True),
+        encounter_time=jnp.asarray(dt),
+    )
+    batch = jax.tree.map(lambda x: x[None], done)
+    plan = scripted.finger_grasp(env)
+
+    def final(section):
+        guide = make_guide(make_cfg(guide={"policy": policy, "envs": 1.0, **section}).guide, env, 1)
+        step = guide.apply(batch, jnp.zeros((1, 4)), guide.initial_memory(1), jnp.ones((1, 4)),
+                           jnp.zeros(1, bool))
+        assert bool(step.teacher_active[0])
+        return np.asarray(step.teacher_action[0])
+
+    default, tight = final({}), final({"curl": 0.7})
+    np.testing.assert_allclose(default[:2], [plan.elbow_final, 0.65], atol=1e-6)
+    np.testing.assert_allclose(tight[:2], [plan.elbow_final, 0.7], atol=1e-6)
