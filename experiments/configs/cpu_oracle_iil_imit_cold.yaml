@@ -3,6 +3,10 @@
 # training episodes lift almost never (35 and 9 of ~11,670): the spread the temperature keeps at
 # entropy -4 loses the pinch, so Eq. 3's critic hardly ever sees a lift. This asks whether a
 # policy that samples closer to its mean lifts in training, and what that does to the grid.
+# Result (seeds 1-2, 3500 iterations; grid_checkpoints.py --last 10): its own training episodes
+# lift 206 and 129 of ~5830 in the run's second half (29 and 5 at -4), and the grid 246/1440 and
+# 178/1440 (14.7 % pooled) against 223/1440 and 155/1440 (13.1 %): up on both seeds, each within
+# the noise. The spread was not what held the grid back (docs/results.md, session 17).
 # The iil stage trains against cpu_oracle_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_oracle_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_oracle_iil_imit_cold.yaml --seed 1 --stage iil --out RUN

@@ -1,6 +1,9 @@
 # cpu_sturdy_iil_imit.yaml with a target entropy three times lower (-12 instead of -4, session 17),
 # as cpu_oracle_iil_imit_cold.yaml does for the oracle IIP: does a blind policy that samples
 # closer to its mean lift in its own training episodes, and does the grid follow?
+# Result (seed 1, 3500 iterations; grid_checkpoints.py --last 10): 64/1430 lifted against 66/1430
+# at -4, and 3 of 5832 of its own training episodes in the second half: the blind actor's mean
+# hardly lifts, so sampling closer to it changes nothing (docs/results.md, session 17).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_imit_cold.yaml --seed 1 --stage iil --out RUN

@@ -83,8 +83,13 @@ def probe(
             touched_at[fresh_touch] = k
         knocked_at[(knocked_at < 0) & np.asarray(info["knocked_over"])] = k
         places.append(np.asarray(state.obj.position[:, :2]))
-        if hasattr(memory, "estimate"):  # a two-touch teacher: its estimate once it is made
+        if hasattr(memory, "mode"):  # a two-touch teacher: its estimate once it is made
             fresh = (np.asarray(memory.mode) == 1) & (np.asarray(memory.since) == 1)
+        elif hasattr(memory, "fixed"):  # the one-touch blind teacher: fixed at the contact
+            fresh = np.asarray(memory.fixed) & np.isnan(error)
+        else:
+            fresh = None
+        if fresh is not None:
             error[fresh] = np.linalg.norm(
                 np.asarray(memory.estimate)[fresh] - places[-1][fresh], axis=1
             )
