@@ -36,6 +36,7 @@ TRAIN_CONFIGS = [
     "cpu_sturdy_iil_imit",
     "cpu_oracle_iil_imit_cold",
     "cpu_sturdy_iil_imit_cold",
+    "cpu_sturdy_iil_touch",
 ]
 
 
@@ -132,6 +133,23 @@ def test_the_cold_runs_differ_from_their_base_only_in_the_target_entropy(cold, b
     assert low.env == high.env
     for section in ("network", "replay", "iil", "guide", "loop"):
         assert getattr(low, section) == getattr(high, section), section
+
+
+def test_the_touch_run_differs_from_the_sturdy_imitation_run_only_in_its_teacher(monkeypatch):
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    touch, imit = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_sturdy_iil_touch", "cpu_sturdy_iil_imit")
+    )
+    assert touch.guide.policy == "finger_touch_arm" and imit.guide.policy == "finger_oracle"
+    assert dataclasses.replace(touch.guide, policy="finger_oracle") == imit.guide
+    assert touch.env == imit.env
+    for section in ("network", "replay", "sac", "iil", "loop"):
+        assert getattr(touch, section) == getattr(imit, section), section
 
 
 def test_the_sturdy_run_differs_from_the_firm_run_only_in_its_arm_file(monkeypatch):
