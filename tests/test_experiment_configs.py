@@ -37,6 +37,7 @@ TRAIN_CONFIGS = [
     "cpu_oracle_iil_imit_cold",
     "cpu_sturdy_iil_imit_cold",
     "cpu_sturdy_iil_touch",
+    "cpu_sturdy_iil_imit_graze",
 ]
 
 
@@ -150,6 +151,29 @@ def test_the_touch_run_differs_from_the_sturdy_imitation_run_only_in_its_teacher
     assert touch.env == imit.env
     for section in ("network", "replay", "sac", "iil", "loop"):
         assert getattr(touch, section) == getattr(imit, section), section
+
+
+def test_the_graze_control_differs_from_the_sturdy_run_only_in_when_the_encounter_starts(
+    monkeypatch,
+):
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+    from jaxiil.arm import config as arm_config
+
+    monkeypatch.chdir(ROOT)
+    graze, push = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_sturdy_iil_imit_graze", "cpu_sturdy_iil_imit")
+    )
+    for section in ("network", "replay", "sac", "iil", "guide", "loop"):
+        assert getattr(graze, section) == getattr(push, section), section
+    assert {**graze.env.kwargs, "config": None} == {**push.env.kwargs, "config": None}
+    arm_graze, arm_push = (arm_config.load(c.env.kwargs["config"]) for c in (graze, push))
+    assert arm_graze.task.encounter_force == 0.0 and arm_push.task.encounter_force == 0.2
+    assert dataclasses.replace(arm_graze.task, encounter_force=0.2) == arm_push.task
+    for section in ("arm", "tendons", "base", "object", "sensors", "coverage", "rewards"):
+        assert getattr(arm_graze, section) == getattr(arm_push, section), section
 
 
 def test_the_sturdy_run_differs_from_the_firm_run_only_in_its_arm_file(monkeypatch):
