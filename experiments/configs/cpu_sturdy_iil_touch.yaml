@@ -7,6 +7,9 @@
 # episodes) it lifts 19.1 %, finger_oracle 28.5 %. With the SAC term cut to a twentieth the
 # actor's mean follows its teachers (cpu_oracle_iil_imit.yaml), which the touch teachers of
 # sessions 9-11 never had.
+# Result (seeds 1-3, 3500 iterations; grid_checkpoints.py --last 10): 115, 29 and 55 of 1430
+# lifted, against 66, 16 and 16 with finger_oracle (4.6 % pooled against 2.3 %), though this
+# teacher lifts less in training (13-17 % against 16-25 %; docs/results.md, session 17).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch.yaml --seed 1 --stage iil --out RUN
