@@ -1,6 +1,10 @@
 # cpu_sturdy_iil_imit.yaml on arm_sturdy_graze_20s.yaml (session 17): the same objects, the
 # phase from the first contact instead of a 0.2 N push. The control session 16 lacked: did the
 # push the IMUs show matter to the blind actor, or only the sturdier objects?
+# Result (seeds 1-2, 3500 iterations; grid_checkpoints.py --last 10): 186/1430 (13.0 %) and
+# 32/1430 lifted, against 66/1430 and 16/1430 with the phase at the push (7.6 % pooled against
+# 2.9 %); the teacher lifts 50 % and 46 % of its training episodes, against 25 % and 16 %
+# (docs/results.md, session 17).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_imit_graze.yaml --seed 1 --stage iil --out RUN

@@ -7,7 +7,7 @@ instead. Prints how often the search touched the object (its first contact, and 
 the same step unless `task.encounter_force` sets a firm push), how high the first contact was,
 how often the object fell before any encounter, how often it was knocked over within 3 control
 steps of the encounter and how far it had moved by then (the search's own doing: the teacher
-has had at most 3 steps), the teacher's success, and for the two-touch teachers the error of
+has had at most 3 steps), the teacher's success, and for the blind teachers the error of
 their first estimate of the object's place.
 
     python experiments/scripts/search_probe.py --run RUN [--teacher finger_touch_arm]
