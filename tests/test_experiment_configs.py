@@ -93,6 +93,23 @@ def test_the_phase_oracle_run_differs_from_its_control_only_in_the_oracle(monkey
         assert getattr(oracle, section) == getattr(control, section), section
 
 
+def differs_only_in(name, base, section, field, values, monkeypatch):
+    """Load two training configs and check that `section.field` is `values` (in name, in base)
+    and that nothing else of the configs differs."""
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    a, b = (load_config(ROOT / "experiments" / "configs" / f"{n}.yaml") for n in (name, base))
+    assert (getattr(getattr(a, section), field), getattr(getattr(b, section), field)) == values
+    assert dataclasses.replace(getattr(a, section), **{field: values[1]}) == getattr(b, section)
+    assert a.env == b.env
+    for other in ("network", "replay", "sac", "iil", "guide", "loop"):
+        if other != section:
+            assert getattr(a, other) == getattr(b, other), other
+
+
 @pytest.mark.parametrize(
     "imitation, base",
     [("cpu_oracle_iil_imit", "cpu_oracle_iil"), ("cpu_sturdy_iil_imit", "cpu_sturdy_iil")],
@@ -100,19 +117,7 @@ def test_the_phase_oracle_run_differs_from_its_control_only_in_the_oracle(monkey
 def test_the_imitation_runs_differ_from_their_base_only_in_the_grasp_weight(
     imitation, base, monkeypatch
 ):
-    import dataclasses
-
-    from jaxiil.agents.config import load_config
-
-    monkeypatch.chdir(ROOT)
-    imit, full = (
-        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml") for n in (imitation, base)
-    )
-    assert imit.iil.grasp_weight == 0.05 and full.iil.grasp_weight == 1.0
-    assert dataclasses.replace(imit.iil, grasp_weight=1.0) == full.iil
-    assert imit.env == full.env
-    for section in ("network", "replay", "sac", "guide", "loop"):
-        assert getattr(imit, section) == getattr(full, section), section
+    differs_only_in(imitation, base, "iil", "grasp_weight", (0.05, 1.0), monkeypatch)
 
 
 @pytest.mark.parametrize(
@@ -123,34 +128,14 @@ def test_the_imitation_runs_differ_from_their_base_only_in_the_grasp_weight(
     ],
 )
 def test_the_cold_runs_differ_from_their_base_only_in_the_target_entropy(cold, base, monkeypatch):
-    import dataclasses
-
-    from jaxiil.agents.config import load_config
-
-    monkeypatch.chdir(ROOT)
-    low, high = (load_config(ROOT / "experiments" / "configs" / f"{n}.yaml") for n in (cold, base))
-    assert low.sac.target_entropy_scale == 3.0 and high.sac.target_entropy_scale == 1.0
-    assert dataclasses.replace(low.sac, target_entropy_scale=1.0) == high.sac
-    assert low.env == high.env
-    for section in ("network", "replay", "iil", "guide", "loop"):
-        assert getattr(low, section) == getattr(high, section), section
+    differs_only_in(cold, base, "sac", "target_entropy_scale", (3.0, 1.0), monkeypatch)
 
 
 def test_the_touch_run_differs_from_the_sturdy_imitation_run_only_in_its_teacher(monkeypatch):
-    import dataclasses
-
-    from jaxiil.agents.config import load_config
-
-    monkeypatch.chdir(ROOT)
-    touch, imit = (
-        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
-        for n in ("cpu_sturdy_iil_touch", "cpu_sturdy_iil_imit")
-    )
-    assert touch.guide.policy == "finger_touch_arm" and imit.guide.policy == "finger_oracle"
-    assert dataclasses.replace(touch.guide, policy="finger_oracle") == imit.guide
-    assert touch.env == imit.env
-    for section in ("network", "replay", "sac", "iil", "loop"):
-        assert getattr(touch, section) == getattr(imit, section), section
+    differs_only_in(
+        "cpu_sturdy_iil_touch", "cpu_sturdy_iil_imit", "guide", "policy",
+        ("finger_touch_arm", "finger_oracle"), monkeypatch,
+    )  # fmt: skip
 
 
 def test_the_graze_control_differs_from_the_sturdy_run_only_in_when_the_encounter_starts(
