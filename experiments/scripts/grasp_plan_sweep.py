@@ -60,10 +60,8 @@ def sweep(env, cells: list[dict], n_envs: int, seed: int, approach: int = 18) ->
     from jaxiil.arm import scripted
 
     cfg = env.config
+    scripted.policy(env, approach_steps=approach)  # refuses a plan longer than the task
     plan = scripted.finger_grasp(env, approach_steps=approach)
-    phases = plan.approach_steps + plan.elbow_steps + plan.curl_steps
-    if phases > cfg.task.task_steps:
-        raise SystemExit(f"the plan takes {phases} control steps, the task {cfg.task.task_steps}")
     step_size = cfg.base.speed * cfg.task.control_dt
     per_env = lambda key: np.repeat([c[key] for c in cells], n_envs).astype(np.float32)  # noqa: E731
     radius, mass, friction = per_env("radius"), per_env("mass"), per_env("friction")
