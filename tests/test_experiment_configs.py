@@ -38,6 +38,7 @@ TRAIN_CONFIGS = [
     "cpu_sturdy_iil_imit_cold",
     "cpu_sturdy_iil_touch",
     "cpu_sturdy_iil_imit_graze",
+    "cpu_sturdy_iil_touch_graze",
 ]
 
 
@@ -131,15 +132,30 @@ def test_the_cold_runs_differ_from_their_base_only_in_the_target_entropy(cold, b
     differs_only_in(cold, base, "sac", "target_entropy_scale", (3.0, 1.0), monkeypatch)
 
 
-def test_the_touch_run_differs_from_the_sturdy_imitation_run_only_in_its_teacher(monkeypatch):
+@pytest.mark.parametrize(
+    "touch, base",
+    [
+        ("cpu_sturdy_iil_touch", "cpu_sturdy_iil_imit"),
+        ("cpu_sturdy_iil_touch_graze", "cpu_sturdy_iil_imit_graze"),
+    ],
+)
+def test_the_touch_runs_differ_from_the_sturdy_imitation_runs_only_in_their_teacher(
+    touch, base, monkeypatch
+):
     differs_only_in(
-        "cpu_sturdy_iil_touch", "cpu_sturdy_iil_imit", "guide", "policy",
-        ("finger_touch_arm", "finger_oracle"), monkeypatch,
-    )  # fmt: skip
+        touch, base, "guide", "policy", ("finger_touch_arm", "finger_oracle"), monkeypatch
+    )
 
 
-def test_the_graze_control_differs_from_the_sturdy_run_only_in_when_the_encounter_starts(
-    monkeypatch,
+@pytest.mark.parametrize(
+    "graze_name, push_name",
+    [
+        ("cpu_sturdy_iil_imit_graze", "cpu_sturdy_iil_imit"),
+        ("cpu_sturdy_iil_touch_graze", "cpu_sturdy_iil_touch"),
+    ],
+)
+def test_the_graze_runs_differ_from_the_sturdy_runs_only_in_when_the_encounter_starts(
+    graze_name, push_name, monkeypatch
 ):
     import dataclasses
 
@@ -149,7 +165,7 @@ def test_the_graze_control_differs_from_the_sturdy_run_only_in_when_the_encounte
     monkeypatch.chdir(ROOT)
     graze, push = (
         load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
-        for n in ("cpu_sturdy_iil_imit_graze", "cpu_sturdy_iil_imit")
+        for n in (graze_name, push_name)
     )
     for section in ("network", "replay", "sac", "iil", "guide", "loop"):
         assert getattr(graze, section) == getattr(push, section), section
