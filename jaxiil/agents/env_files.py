@@ -5,6 +5,9 @@ run's config.json keeps only that path. Evaluating or resuming the run after the
 would silently use another task. So the first invocation on a run directory records each named
 file's SHA-256 in `env_files.json` and a copy under `env_files/`; later readers of the run
 (`jaxiil train --resume`, `eval`/`analyze --run`, `gap adapt --run`) check the file against it.
+A file whose bytes changed but whose YAML reads the same as the run's copy (a comment or the
+layout edited, as the experiment configs' headers are when results come in) is the same task
+and passes.
 """
 
 from __future__ import annotations
@@ -39,6 +42,16 @@ def referenced_files(options: Any) -> list[str]:
 
 def _digest(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _same_yaml(a: Path, b: Path) -> bool:
+    """Whether two files parse to the same YAML data (False where either does not parse)."""
+    import yaml
+
+    try:
+        return yaml.safe_load(a.read_text()) == yaml.safe_load(b.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return False
 
 
 def record(env_options: dict, run_dir: Path) -> None:
@@ -81,7 +94,7 @@ def check(run_dir: Path) -> None:
                 f"{run_dir}: the env config file {name} it was trained with is missing here "
                 f"(run from the directory it was trained in; the run's copy: {copy})"
             )
-        if _digest(name) != entry["sha256"]:
+        if _digest(name) != entry["sha256"] and not _same_yaml(Path(name), copy):
             raise InputError(
                 f"{run_dir}: the env config file {name} changed since the run was trained "
                 f"(the run's copy: {copy}); restore it or evaluate from a directory holding it"

@@ -38,6 +38,23 @@ def test_a_changed_env_file_is_caught_on_resume_and_on_reading_the_run(tmp_path)
         env_files.check(run)
 
 
+def test_an_edited_comment_or_layout_is_the_same_task_and_passes(tmp_path):
+    arm = tmp_path / "arm.yaml"
+    arm.write_text("object: {mass: 0.1}  # kg\n")
+    cfg = config_from_dict({"env": {"name": "blind_grasp", "config": str(arm)}})
+    run = tmp_path / "run"
+    program._check_run_config(cfg, run)
+    arm.write_text("# a header written after the run\nobject:\n  mass: 0.1\n")
+    env_files.check(run)  # the same data: fine
+    program._check_run_config(cfg, run)
+    arm.write_text("# a header written after the run\nobject:\n  mass: 0.10001\n")
+    with pytest.raises(InputError, match=r"arm.yaml changed since the run was trained"):
+        env_files.check(run)
+    arm.write_text("object: {mass: 0.1\n")  # no longer YAML: a change, not a crash
+    with pytest.raises(InputError, match=r"arm.yaml changed since the run was trained"):
+        env_files.check(run)
+
+
 def test_a_run_without_a_record_or_without_files_passes(tmp_path):
     env_files.check(tmp_path)  # a run from before the record
     cfg = config_from_dict({"env": {"name": "point_mass"}})
