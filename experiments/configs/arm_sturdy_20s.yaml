@@ -4,8 +4,9 @@
 # cylinder once F h > m g r; arm_stable_20s.yaml's 0.12-0.15 kg objects go at 0.08-0.18 N there.
 # These are the heaviest the privileged grasp still lifts, at the width it grips
 # (experiments/scripts/lift_capacity.py: after a raster search it lifts a 0.25 kg cylinder of
-# r = 3 cm in 94 % of the early contacts, 0.3 kg in 28 %, and almost none at r = 2 cm or 3.5 cm,
-# whatever the mass): 0.22-0.28 kg, r 2.8-3.2 cm, which take 0.23-0.34 N at 0.26 m. So the
+# r = 3 cm in 94 % of the early contacts, 0.3 kg in 28 %, and almost none at r = 3.5 cm, nor at
+# 2 cm with the plan's default curl, 0.65; curl 0.7 lifts 2 cm objects too, session 17's
+# grasp_plan_sweep.py): 0.22-0.28 kg, r 2.8-3.2 cm, which take 0.23-0.34 N at 0.26 m. So the
 # encounter (`task.encounter_force`, a step's mean force on an element) starts at 0.2 N, below
 # that. After cpu_touch_iil.yaml's search, a network reading the IMU history tells that push
 # within 2 control steps in 79 % of the episodes that have one, against 39 % for a clock
