@@ -7,7 +7,8 @@ object when it meets it at a height h. A standing cylinder of mass m and radius 
 height h, tips about its rim once F h > m g r, whatever its height or where its centre of mass
 lies. The encounter of `task.encounter_force` wants a push the IMUs show (0.3 N, session 14)
 that the object survives; the lift wants an object the finger can hold. This asks where both
-hold.
+hold. Every object runs in one batch on one compiled step (per-env `EnvParams.ranges`, as in
+grasp_plan_sweep.py), each on the same placements.
 
     python experiments/scripts/lift_capacity.py [--config experiments/configs/arm_stable_20s.yaml]
         [--masses 0.15 0.25] [--radii 0.025] [--frictions 0.75] [--heights 0.26 0.1]
@@ -51,26 +52,44 @@ def main() -> None:
     if any(not v >= 0.0 for v in args.frictions):
         ap.error(f"--frictions: every value must be >= 0, got {args.frictions}")
 
-    sys.path.insert(0, str(HERE))  # teacher_probe.py, beside this file
+    sys.path.insert(0, str(HERE))  # teacher_probe.py and grasp_plan_sweep.py, beside this file
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from grasp_plan_sweep import cell_params
     from teacher_probe import probe
 
     from jaxiil.arm.register import blind_grasp
 
-    rows = []
-    for mass, radius, friction in itertools.product(args.masses, args.radii, args.frictions):
-        obj = {"mass": mass, "radius": radius, "friction": friction}
-        env = blind_grasp(config=args.config, object=obj)
-        r = probe(env, "oracle", args.envs, args.approach, args.seed)
-        rows.append(
-            {
-                **obj,
-                "topple_force": {f"{h:g}": topple_force(mass, radius, h) for h in args.heights},
-                "episodes": r["episodes"],
-                "success": r["success"],
-                "early_contacts": r["early_contacts"],
-                "success_given_early": r["success_given_early"],
-            }
-        )
+    # Every object in one batch on one compiled step: per-env EnvParams.ranges fixed at the
+    # cell's values, each cell on the same placements (teacher_probe.probe's `cells`).
+    env = blind_grasp(config=args.config)
+    objects = [
+        {"mass": m, "radius": r, "friction": f}
+        for m, r, f in itertools.product(args.masses, args.radii, args.frictions)
+    ]
+    per_env = lambda key: jnp.asarray(  # noqa: E731
+        np.repeat([o[key] for o in objects], args.envs), jnp.float32
+    )
+    params = jax.vmap(cell_params, in_axes=(None, 0, 0, 0))(
+        env.default_params, per_env("radius"), per_env("mass"), per_env("friction")
+    )
+    probed = probe(
+        env, "oracle", args.envs, args.approach, args.seed, params=params, cells=len(objects)
+    )
+    rows = [
+        {
+            **obj,
+            "topple_force": {
+                f"{h:g}": topple_force(obj["mass"], obj["radius"], h) for h in args.heights
+            },
+            "episodes": r["episodes"],
+            "success": r["success"],
+            "early_contacts": r["early_contacts"],
+            "success_given_early": r["success_given_early"],
+        }
+        for obj, r in zip(objects, probed, strict=True)
+    ]
     if args.json:
         print(json.dumps({"config": args.config, "rows": rows}, indent=2))
         return

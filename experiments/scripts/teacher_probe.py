@@ -31,8 +31,27 @@ from jaxiil.arm.register import blind_grasp
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "arm_graspable.yaml"
 
 
-def probe(env, teacher: str, n_envs: int, approach: int, seed: int, curl: float = 0.65) -> dict:
-    params, cfg = env.default_params, env.config
+def probe(
+    env,
+    teacher: str,
+    n_envs: int,
+    approach: int,
+    seed: int,
+    curl: float = 0.65,
+    params=None,
+    cells: int = 1,
+) -> dict | list[dict]:
+    """One episode per env: the raster search, then `teacher` from the first contact.
+
+    Args:
+      params: None for the env's defaults, or per-env EnvParams (leaves [cells * n_envs, ...]):
+        `cells` groups of `n_envs` envs, each group on the same `n_envs` placements (the keys
+        repeat), as if each group were its own run of the probe.
+    Returns:
+      one row (dict) when `cells` is 1, else a list of one row per group.
+    """
+    cfg = env.config
+    batch = cells * n_envs
     search = jnp.asarray(
         baselines.raster_actions(cfg, 0.08, n_steps=cfg.task.episode_steps), jnp.float32
     )
@@ -43,31 +62,49 @@ def probe(env, teacher: str, n_envs: int, approach: int, seed: int, curl: float 
         "touch_arm": "finger_touch_arm",
     }[teacher]
     section = GuideConfig(policy=policy, envs=1.0, approach_steps=approach, curl=curl)
-    guide = make_guide(section, env, n_envs)
-    memory = guide.initial_memory(n_envs)
-    keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
-    _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-    no_reset = jnp.zeros((n_envs,), bool)
+    guide = make_guide(section, env, batch)
+    memory = guide.initial_memory(batch)
+    keys = jnp.tile(jax.random.split(jax.random.PRNGKey(seed), n_envs), (cells, 1))
+    params_axis = None if params is None else 0
+    if params is None:
+        params = env.default_params
+    _, state = jax.vmap(env.reset, in_axes=(0, params_axis))(keys, params)
+    no_reset = jnp.zeros((batch,), bool)
 
     @jax.jit
     def step(state, memory, prev):
         a_search = search[jnp.minimum(state.step, search.shape[0] - 1)]
         g = guide.apply(state, a_search, memory, prev, no_reset)  # the teacher, once touched
-        _, state, _, _, _, info = env.step_batch(keys, state, g.actions, params, kernel="auto")
+        _, state, _, _, _, info = env.step_batch(
+            keys, state, g.actions, params, params_axis=params_axis, kernel="auto"
+        )
         return state, g.memory, g.actions, info
 
-    prev = jnp.zeros((n_envs, 4))
-    first = np.full(n_envs, -1)
+    prev = jnp.zeros((batch, 4))
+    first = np.full(batch, -1)
     for k in range(cfg.task.episode_steps):  # one episode: the envs end together
         state, memory, prev, info = step(state, memory, prev)
         touched = np.asarray(info["encounter"])
         first[(first < 0) & touched] = k
-    success = np.asarray(info["success"])
     latest = cfg.task.task_steps - approach - 12  # elbow 6 + curl 6 steps (FingerGrasp)
+    rows = [
+        row(teacher, first_i, success_i, latest)
+        for first_i, success_i in zip(
+            first.reshape(cells, n_envs),
+            np.asarray(info["success"]).reshape(cells, n_envs),
+            strict=True,
+        )
+    ]
+    return rows[0] if cells == 1 else rows
+
+
+def row(teacher: str, first: np.ndarray, success: np.ndarray, latest: int) -> dict:
+    """The probe's figures for one group of episodes: `first` [n] the step of the first contact
+    (-1: none), `success` [n] whether the object was lifted."""
     early = (first >= 0) & (first <= latest)
     return {
         "teacher": teacher,
-        "episodes": n_envs,
+        "episodes": int(first.size),
         "encounter": float(np.mean(first >= 0)),
         "success": float(success.mean()),
         "early_contacts": int(early.sum()),
