@@ -39,6 +39,7 @@ TRAIN_CONFIGS = [
     "cpu_sturdy_iil_touch",
     "cpu_sturdy_iil_imit_graze",
     "cpu_sturdy_iil_touch_graze",
+    "cpu_sturdy_iil_touch_graze_init",
 ]
 
 
@@ -145,6 +146,13 @@ def test_the_touch_runs_differ_from_the_sturdy_imitation_runs_only_in_their_teac
     differs_only_in(
         touch, base, "guide", "policy", ("finger_touch_arm", "finger_oracle"), monkeypatch
     )
+
+
+def test_the_init_run_differs_from_its_base_only_in_starting_from_the_reference(monkeypatch):
+    differs_only_in(
+        "cpu_sturdy_iil_touch_graze_init", "cpu_sturdy_iil_touch_graze", "iil",
+        "init_from_reference", (True, False), monkeypatch,
+    )  # fmt: skip
 
 
 @pytest.mark.parametrize(
