@@ -2,6 +2,11 @@
 # which the actor can imitate exactly) on arm_sturdy_graze_20s.yaml (the phase, and so the
 # teacher, from the first contact instead of a 0.2 N push). Each alone doubled the blind grid
 # figure over cpu_sturdy_iil_imit.yaml (session 17): do they add?
+# Result (seeds 1-3, 3500 iterations; grid_checkpoints.py --last 10): 133, 134 and 105 of 1430
+# lifted (8.7 % pooled), against 115, 29 and 55 with the phase at the push
+# (cpu_sturdy_iil_touch.yaml) and 186 and 32 (seeds 1-2) with the privileged teacher from the
+# first contact (cpu_sturdy_iil_imit_graze.yaml). The teacher lifts 27-33 % of its training
+# episodes, against 13-17 % from the push (docs/results.md, session 18).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze.yaml --seed 1 --stage iil --out RUN

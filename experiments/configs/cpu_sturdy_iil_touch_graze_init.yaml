@@ -4,6 +4,9 @@
 # others of sessions 16-17, the highest on the seeds that lift least. Started from the reference,
 # the IIP has its search at once (Eq. 2 about 0.007 over the first updates, session 14), and
 # Eq. 2 keeps it while the imitation and SAC terms teach the grasp after the contact.
+# Result (seed 2, 3500 iterations): it does not. Eq. 2 is 0.10 over the first 8 updates and 0.50
+# by iteration 16, as high as a fresh IIP's, while the entropy climbs from -3 to 2.1. The grid
+# lifts 111/1430 (7.8 %) against 134/1430 fresh (docs/results.md, session 18).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 2 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_init.yaml --seed 2 --stage iil --out RUN
