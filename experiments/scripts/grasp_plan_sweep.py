@@ -48,6 +48,14 @@ def cell_params(params, radius, mass, friction):
     )
 
 
+def object_params(env, radius, mass, friction):
+    """Per-env EnvParams, each env's object fixed: radius, mass, friction are [n] arrays."""
+    as_f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    return jax.vmap(cell_params, in_axes=(None, 0, 0, 0))(
+        env.default_params, as_f32(radius), as_f32(mass), as_f32(friction)
+    )
+
+
 def sweep(env, cells: list[dict], n_envs: int, seed: int, approach: int = 18) -> list[dict]:
     """Run the plan once per env, `n_envs` envs a cell; returns one row a cell.
 
@@ -69,9 +77,7 @@ def sweep(env, cells: list[dict], n_envs: int, seed: int, approach: int = 18) ->
     reach = jnp.asarray(per_env("reach"))
     curl = jnp.asarray(per_env("curl"))
     batch = len(cells) * n_envs
-    params = jax.vmap(cell_params, in_axes=(None, 0, 0, 0))(
-        env.default_params, jnp.asarray(radius), jnp.asarray(mass), jnp.asarray(friction)
-    )
+    params = object_params(env, radius, mass, friction)
     keys = jax.random.split(jax.random.PRNGKey(seed), batch)
     _, state = jax.vmap(env.reset)(keys, params)
 

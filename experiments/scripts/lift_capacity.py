@@ -53,10 +53,8 @@ def main() -> None:
         ap.error(f"--frictions: every value must be >= 0, got {args.frictions}")
 
     sys.path.insert(0, str(HERE))  # teacher_probe.py and grasp_plan_sweep.py, beside this file
-    import jax
-    import jax.numpy as jnp
     import numpy as np
-    from grasp_plan_sweep import cell_params
+    from grasp_plan_sweep import object_params
     from teacher_probe import probe
 
     from jaxiil.arm.register import blind_grasp
@@ -68,12 +66,8 @@ def main() -> None:
         {"mass": m, "radius": r, "friction": f}
         for m, r, f in itertools.product(args.masses, args.radii, args.frictions)
     ]
-    per_env = lambda key: jnp.asarray(  # noqa: E731
-        np.repeat([o[key] for o in objects], args.envs), jnp.float32
-    )
-    params = jax.vmap(cell_params, in_axes=(None, 0, 0, 0))(
-        env.default_params, per_env("radius"), per_env("mass"), per_env("friction")
-    )
+    per_env = lambda key: np.repeat([o[key] for o in objects], args.envs)  # noqa: E731
+    params = object_params(env, per_env("radius"), per_env("mass"), per_env("friction"))
     probed = probe(
         env, "oracle", args.envs, args.approach, args.seed, params=params, cells=len(objects)
     )
