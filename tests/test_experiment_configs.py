@@ -40,6 +40,7 @@ TRAIN_CONFIGS = [
     "cpu_sturdy_iil_imit_graze",
     "cpu_sturdy_iil_touch_graze",
     "cpu_sturdy_iil_touch_graze_init",
+    "cpu_sturdy_iil_touch_graze_root",
 ]
 
 
@@ -152,6 +153,13 @@ def test_the_init_run_differs_from_its_base_only_in_starting_from_the_reference(
     differs_only_in(
         "cpu_sturdy_iil_touch_graze_init", "cpu_sturdy_iil_touch_graze", "iil",
         "init_from_reference", (True, False), monkeypatch,
+    )  # fmt: skip
+
+
+def test_the_root_run_differs_from_its_base_only_in_the_sweep_start(monkeypatch):
+    differs_only_in(
+        "cpu_sturdy_iil_touch_graze_root", "cpu_sturdy_iil_touch_graze", "guide", "root",
+        (0.07, 0.05), monkeypatch,
     )  # fmt: skip
 
 

@@ -8,18 +8,24 @@ the same step unless `task.encounter_force` sets a firm push), how high the firs
 how often the object fell before any encounter, how often it was knocked over within 3 control
 steps of the encounter and how far it had moved by then (the search's own doing: the teacher
 has had at most 3 steps), the teacher's success, and for the blind teachers the error of
-their first estimate of the object's place.
+their first estimate of the object's place and the success at each size of that error. For the
+two-touch teachers it also says where their plan loses the object (session 19): in which of
+its modes the object was knocked over (and, in the reposition, how many steps into it), which
+mode the curl came from, and how many curls followed a second touch.
 
     python experiments/scripts/search_probe.py --run RUN [--teacher finger_touch_arm]
-        [--envs 128] [--curl 0.65] [--seed 11] [--env-config ARM_YAML] [--json]
+        [--envs 128] [--curl 0.65] [--seed 11] [--env-config ARM_YAML]
+        [--plan FIELD=VALUE ...] [--json]
 
 `--env-config` rolls the same search out on another arm file's objects (and its
-`task.encounter_force`) in place of the run's.
+`task.encounter_force`) in place of the run's. `--plan` tries another two-touch plan: any
+scalar field of jaxiil.arm.touch_grasp.TouchGrasp (`--plan root=0.07 keep_out=0.12`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -34,19 +40,21 @@ from jaxiil.agents.envs import make_env
 from jaxiil.agents.guide import make_guide
 from jaxiil.agents.networks import Networks
 from jaxiil.agents.program import read_run_config
+from jaxiil.arm import touch_grasp
 
 SOON = 3  # control steps after the touch still counted as the search's doing
+ERROR_BINS = ((0.0, 0.02), (0.02, 0.04), (0.04, 0.06), (0.06, np.inf))  # m, first estimates
 
 
 def probe(
     run: Path, teacher: str, n_envs: int, seed: int, env_config: str | None = None,
-    curl: float = 0.65,
+    curl: float = 0.65, plan: dict | None = None,
 ) -> dict:
     cfg = read_run_config(run)
     kwargs = cfg.env.kwargs if env_config is None else {**cfg.env.kwargs, "config": env_config}
     env = make_env(cfg.env.name, kwargs)
     params = env.default_params
-    guide = make_guide(GuideConfig(policy=teacher, envs=1.0, curl=curl), env, n_envs)
+    guide = make_guide(GuideConfig(policy=teacher, envs=1.0, curl=curl), env, n_envs, plan)
     nets = Networks(int(env.observation_size), int(env.action_size), cfg.network)
     actor, _ = restore_actor(run / "exploration" / "checkpoints")
     keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
@@ -68,6 +76,11 @@ def probe(
     touched_at = np.full(n_envs, -1)  # the first contact (a substep's peak), push or graze
     touch_height = np.full(n_envs, np.nan)  # m, mean height of the elements touching then
     knocked_at = np.full(n_envs, -1)
+    knocked_mode = np.full(n_envs, -1)  # a two-touch teacher's mode at the knock-over
+    knocked_since = np.full(n_envs, -1)  # control steps into that mode, the knock's included
+    curled_from = np.full(n_envs, -1)  # and the mode it curled from, with the sweep's length
+    sweep_length = np.full(n_envs, -1)
+    last_mode, last_since = np.zeros(n_envs, int), np.zeros(n_envs, int)
     error = np.full(n_envs, np.nan)
     places = []
     for k in range(env.config.task.episode_steps):  # one episode: the envs end together
@@ -81,7 +94,17 @@ def probe(
             height = np.sum(z * contact, axis=1) / np.maximum(contact.sum(axis=1), 1)
             touch_height[fresh_touch] = height[fresh_touch]
             touched_at[fresh_touch] = k
-        knocked_at[(knocked_at < 0) & np.asarray(info["knocked_over"])] = k
+        fresh_knock = (knocked_at < 0) & np.asarray(info["knocked_over"])
+        knocked_at[fresh_knock] = k
+        if hasattr(memory, "mode"):
+            mode = np.asarray(memory.mode)
+            knocked_mode[fresh_knock] = mode[fresh_knock]
+            knocked_since[fresh_knock] = np.asarray(memory.since)[fresh_knock]
+            curls = (mode == touch_grasp.CURL) & (last_mode != touch_grasp.CURL)
+            curled_from[curls] = last_mode[curls]
+            swept = curls & (last_mode == touch_grasp.SWEEP)
+            sweep_length[swept] = last_since[swept]
+            last_mode, last_since = mode, np.asarray(memory.since)
         places.append(np.asarray(state.obj.position[:, :2]))
         if hasattr(memory, "mode"):  # a two-touch teacher: its estimate once it is made
             fresh = (np.asarray(memory.mode) == 1) & (np.asarray(memory.since) == 1)
@@ -121,7 +144,41 @@ def probe(
     if np.isfinite(error).any():
         out["estimate_error_median_m"] = float(np.nanmedian(error))
         out["estimate_error_p90_m"] = float(np.nanquantile(error, 0.9))
+        # whether the teacher's failures follow its first estimate's error
+        for lo, hi in ERROR_BINS:
+            inside = (error >= lo) & (error < hi)
+            out[f"success_error_{100 * lo:.0f}_{100 * hi:.0f}cm"] = (
+                f"{int(success[inside].sum())}/{int(inside.sum())}"
+            )
+    if teacher in touch_grasp.VARIANTS:  # where the two-touch plan loses the object
+        names = ["search", "reposition", "raise", "sweep", "curl"]
+        out["knocked_in_mode"] = {n: int((knocked_mode == i).sum()) for i, n in enumerate(names)}
+        out["knocked_steps_into_the_reposition"] = sorted(
+            int(k) for k in knocked_since[knocked_mode == touch_grasp.REPOSITION]
+        )
+        out["curled_from"] = {n: int((curled_from == i).sum()) for i, n in enumerate(names)}
+        out["curled_after_a_second_touch"] = int(
+            ((sweep_length >= 1) & (sweep_length < touch_grasp.TouchGrasp.sweep_steps)).sum()
+        )
     return out
+
+
+def parse_plan(items: list[str]) -> dict:
+    """`FIELD=VALUE` strings as TouchGrasp overrides, each value of its field's type."""
+    defaults = {f.name: f.default for f in dataclasses.fields(touch_grasp.TouchGrasp)}
+    plan = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in defaults or isinstance(defaults[name], tuple):
+            settable = sorted(k for k, v in defaults.items() if not isinstance(v, tuple))
+            raise SystemExit(f"--plan {item!r}: expected FIELD=VALUE with FIELD one of {settable}")
+        kind = type(defaults[name])
+        try:
+            plan[name] = kind(value)
+        except ValueError:
+            message = f"--plan {item!r}: {name} takes a value of type {kind.__name__}"
+            raise SystemExit(message) from None
+    return plan
 
 
 def main() -> None:
@@ -138,9 +195,15 @@ def main() -> None:
     ap.add_argument(
         "--env-config", default=None, help="an arm config YAML in place of the run's (its objects)"
     )
+    ap.add_argument(
+        "--plan", nargs="*", default=[], metavar="FIELD=VALUE",
+        help="two-touch plan fields to override (touch_grasp.TouchGrasp), e.g. keep_out=0.12",
+    )
     ap.add_argument("--json", action="store_true", help="print JSON instead of lines")
     args = ap.parse_args()
-    res = probe(args.run, args.teacher, args.envs, args.seed, args.env_config, args.curl)
+    plan = parse_plan(args.plan)
+    res = probe(args.run, args.teacher, args.envs, args.seed, args.env_config, args.curl, plan)
+    res["plan"] = plan
     if args.json:
         print(json.dumps(res, indent=2))
         return

@@ -24,6 +24,7 @@ Schedule = Literal["linear", "cosine", "constant"]
 StartState = Literal["stored", "zero"]
 EnvKernel = Literal["auto", "xla", "native"]
 GuidePolicy = Literal["none", "finger_oracle", "finger_blind", "finger_touch", "finger_touch_arm"]
+TWO_TOUCH_TEACHERS = ("finger_touch", "finger_touch_arm")  # jaxiil.arm.touch_grasp's
 GuideImitate = Literal["guided", "all"]
 AnchorPhases = Literal["grasp", "all"]
 
@@ -116,7 +117,10 @@ class GuideConfig:
     the IIP's own labelled with the teacher's action (`imitate: all`, DAgger).
     Evaluation never runs the guide, and the training metrics leave the guided envs out.
     `curl` is tendon 2's command at the end of every teacher's curl (scripted.FingerGrasp.curl,
-    touch_grasp.TouchGrasp.curl): how tight the finger closes round the object.
+    touch_grasp.TouchGrasp.curl): how tight the finger closes round the object. `root` is the
+    two-touch teachers' own (touch_grasp.TouchGrasp.root): their sweep starts this far before
+    the first touch's estimate along the raised finger, so it is about how far out along the
+    finger the sweep meets the object; the other teachers refuse a value other than 0.05.
     """
 
     policy: GuidePolicy = "none"
@@ -125,6 +129,7 @@ class GuideConfig:
     imitate: GuideImitate = "guided"
     approach_steps: int = 12
     curl: float = 0.65
+    root: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -237,6 +242,7 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "guide.imitation_weight": ("must be >= 0", lambda v: v >= 0),
     "guide.approach_steps": _POSITIVE_INT,
     "guide.curl": ("must be in [-1, 1]", lambda v: -1.0 <= v <= 1.0),
+    "guide.root": ("must be in (0, 0.2] m", lambda v: 0.0 < v <= 0.2),
     "finetune.anchor_weight": ("must be >= 0", lambda v: v >= 0),
     "replay.capacity": _POSITIVE_INT,
     "replay.burn_in": _NONNEG_INT,
@@ -338,6 +344,11 @@ def _check_cross(cfg: TrainConfig) -> None:
         )
     if cfg.iil.floor > cfg.iil.start:
         raise InputError(f"iil.floor ({cfg.iil.floor}) must be <= iil.start ({cfg.iil.start})")
+    if cfg.guide.root != GuideConfig.root and cfg.guide.policy not in TWO_TOUCH_TEACHERS:
+        raise InputError(
+            f"guide.root ({cfg.guide.root}) is the sweep start of the two-touch teachers "
+            f"({', '.join(TWO_TOUCH_TEACHERS)}); guide.policy {cfg.guide.policy} has none"
+        )
     if cfg.network.log_std_min >= cfg.network.log_std_max:
         raise InputError("network.log_std_min must be < network.log_std_max")
     for key in ("gru_sizes", "mlp_hidden", "critic_gru_sizes", "critic_mlp_hidden"):

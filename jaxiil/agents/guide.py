@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxiil.agents.config import GuideConfig
+from jaxiil.agents.config import TWO_TOUCH_TEACHERS, GuideConfig
 from jaxiil.errors import InputError
 
 
@@ -106,8 +106,14 @@ class Guide:
         )
 
 
-def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
-    """The guide of a `guide` section for an env (None for policy "none" or no envs)."""
+def make_guide(
+    cfg: GuideConfig, env: Any, num_envs: int, plan: dict | None = None
+) -> Guide | None:
+    """The guide of a `guide` section for an env (None for policy "none" or no envs).
+
+    `plan` overrides fields of the two-touch teachers' plan (touch_grasp.TouchGrasp), for the
+    probes that try other plans; it is refused for the other teachers.
+    """
     envs = int(round(cfg.envs * num_envs))
     if cfg.policy == "none" or envs == 0:
         return None
@@ -122,8 +128,13 @@ def make_guide(cfg: GuideConfig, env: Any, num_envs: int) -> Guide | None:
     # whatever the wrapper adds to it
     arm_state = getattr(env, "arm_state", lambda state: state)
     env = getattr(env, "arm_env", env)
-    if cfg.policy in ("finger_touch", "finger_touch_arm"):
-        touch = touch_grasp.touch_teacher(env, curl=cfg.curl, **touch_grasp.VARIANTS[cfg.policy])
+    two_touch = cfg.policy in TWO_TOUCH_TEACHERS
+    if plan and not two_touch:
+        raise InputError(f"a plan override is for the two-touch teachers, not {cfg.policy}")
+    if two_touch:
+        fields = {"curl": cfg.curl, "root": cfg.root, **touch_grasp.VARIANTS[cfg.policy],
+                  **(plan or {})}
+        touch = touch_grasp.touch_teacher(env, **fields)
         teach = lambda state, *rest: touch(arm_state(state), *rest)  # noqa: E731
         return Guide(envs, teach, touch_grasp.TouchMemory.empty())
     if cfg.policy == "finger_blind":

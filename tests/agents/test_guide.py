@@ -31,6 +31,8 @@ from .conftest import make_cfg
         ({"imitation_weight": -1.0}, "guide.imitation_weight"),
         ({"approach_steps": 0}, "guide.approach_steps"),
         ({"curl": 1.5}, "guide.curl"),
+        ({"policy": "finger_touch", "root": 0.0}, "guide.root"),
+        ({"policy": "finger_oracle", "root": 0.07}, "guide.policy finger_oracle has none"),
         ({"share": 0.5}, "unknown key guide.share"),
     ],
 )
@@ -270,6 +272,57 @@ def test_the_two_touch_guide_carries_its_memory_through_the_steps_and_acts_from_
     np.testing.assert_array_equal(np.asarray(step.actions[1]), np.asarray(policy[1]))
     step = guide.apply(both, policy, step.memory, policy, jnp.array([True, False]))
     np.testing.assert_array_equal(np.asarray(step.memory.mode), [tg.SEARCH, tg.REPOSITION])
+
+
+def test_a_plan_override_reaches_the_two_touch_teacher_and_is_refused_for_the_others():
+    """`make_guide(..., plan=...)` (the probes' other plans): the reposition at half speed
+    moves the base half as far from the same first touch; the tendons are the same."""
+    from jaxiil.arm import touch_grasp as tg
+    from jaxiil.arm.register import blind_grasp
+
+    env = blind_grasp(config=str(GRASPABLE.with_name("arm_graspable_20s.yaml")))
+    _, state = env.reset(jax.random.key(0), env.default_params)
+    touched = jax.tree.map(lambda x: x[None], state.replace(encounter=jnp.asarray(True)))
+    section = make_cfg(guide={"policy": "finger_touch", "envs": 1.0}).guide
+
+    def first_action(plan):
+        guide = make_guide(section, env, 1, plan)
+        step = guide.apply(touched, jnp.zeros((1, 4)), guide.initial_memory(1),
+                           jnp.array([[0.0, 0.0, 1.0, 0.0]]), jnp.zeros(1, bool))
+        assert int(step.memory.mode[0]) == tg.REPOSITION
+        return np.asarray(step.teacher_action[0])
+
+    full, half = first_action(None), first_action({"reposition_speed": 0.5})
+    assert np.linalg.norm(full[2:]) > 0.1  # it does move the base
+    np.testing.assert_allclose(half[2:], 0.5 * full[2:], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(half[:2], full[:2])
+    oracle = make_cfg(guide={"policy": "finger_oracle", "envs": 1.0}).guide
+    with pytest.raises(InputError, match="plan override is for the two-touch teachers"):
+        make_guide(oracle, env, 1, {"keep_out": 0.1})
+
+
+def test_guide_root_moves_the_two_touch_sweep_start_and_defaults_to_the_plans_own():
+    """`guide.root` is touch_grasp.TouchGrasp.root: the same teacher as the plan override,
+    its default the plan's, and a farther start sends the reposition elsewhere."""
+    from jaxiil.arm import touch_grasp as tg
+    from jaxiil.arm.register import blind_grasp
+
+    assert make_cfg().guide.root == tg.TouchGrasp.root
+    env = blind_grasp(config=str(GRASPABLE.with_name("arm_graspable_20s.yaml")))
+    _, state = env.reset(jax.random.key(0), env.default_params)
+    touched = jax.tree.map(lambda x: x[None], state.replace(encounter=jnp.asarray(True)))
+
+    def first_action(section, plan=None):
+        cfg = make_cfg(guide={"policy": "finger_touch_arm", "envs": 1.0, **section}).guide
+        guide = make_guide(cfg, env, 1, plan)
+        step = guide.apply(touched, jnp.zeros((1, 4)), guide.initial_memory(1),
+                           jnp.array([[0.0, 0.0, 1.0, 0.0]]), jnp.zeros(1, bool))
+        return np.asarray(step.teacher_action[0]), np.asarray(step.memory.estimate[0])
+
+    (default, estimate), (farther, same) = first_action({}), first_action({"root": 0.07})
+    np.testing.assert_array_equal(same, estimate)  # the first touch's estimate is the same
+    np.testing.assert_array_equal(farther, first_action({}, {"root": 0.07})[0])
+    assert np.abs(farther[2:] - default[2:]).max() > 1e-3
 
 
 @pytest.mark.parametrize("policy", ["finger_oracle", "finger_blind"])
