@@ -78,9 +78,9 @@ def probe(
     knocked_at = np.full(n_envs, -1)
     knocked_mode = np.full(n_envs, -1)  # a two-touch teacher's mode at the knock-over
     knocked_since = np.full(n_envs, -1)  # control steps into that mode, the knock's included
-    curled_from = np.full(n_envs, -1)  # and the mode it curled from, with the sweep's length
-    sweep_length = np.full(n_envs, -1)
-    last_mode, last_since = np.zeros(n_envs, int), np.zeros(n_envs, int)
+    curled_from = np.full(n_envs, -1)  # and the mode it curled from
+    second_touch = np.zeros(n_envs, bool)  # the sweep ended on a touch (not on time)
+    last_mode, touching = np.zeros(n_envs, int), np.zeros(n_envs, bool)
     error = np.full(n_envs, np.nan)
     places = []
     for k in range(env.config.task.episode_steps):  # one episode: the envs end together
@@ -102,9 +102,10 @@ def probe(
             knocked_since[fresh_knock] = np.asarray(memory.since)[fresh_knock]
             curls = (mode == touch_grasp.CURL) & (last_mode != touch_grasp.CURL)
             curled_from[curls] = last_mode[curls]
-            swept = curls & (last_mode == touch_grasp.SWEEP)
-            sweep_length[swept] = last_since[swept]
-            last_mode, last_since = mode, np.asarray(memory.since)
+            # the teacher read the contact of the step before (state.contact_prev)
+            second_touch |= curls & (last_mode == touch_grasp.SWEEP) & touching
+            last_mode = mode
+        touching = contact.any(axis=1)
         places.append(np.asarray(state.obj.position[:, :2]))
         if hasattr(memory, "mode"):  # a two-touch teacher: its estimate once it is made
             fresh = (np.asarray(memory.mode) == 1) & (np.asarray(memory.since) == 1)
@@ -157,9 +158,7 @@ def probe(
             int(k) for k in knocked_since[knocked_mode == touch_grasp.REPOSITION]
         )
         out["curled_from"] = {n: int((curled_from == i).sum()) for i, n in enumerate(names)}
-        out["curled_after_a_second_touch"] = int(
-            ((sweep_length >= 1) & (sweep_length < touch_grasp.TouchGrasp.sweep_steps)).sum()
-        )
+        out["curled_after_a_second_touch"] = int(second_touch.sum())
     return out
 
 
