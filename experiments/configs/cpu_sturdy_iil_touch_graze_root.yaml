@@ -4,6 +4,9 @@
 # 5 cm plan lifted 46 (seed-1 reference, probe seeds 11 and 12) and 45 where it lifted 39
 # (seed 2): the curl knocks fewer objects over (13-15 against 24-26; docs/results.md,
 # session 19). Does the actor that imitates the better teacher lift more?
+# Result (seeds 1-3, 3500 iterations; grid_checkpoints.py --last 10): no. 104, 129 and 83 of
+# 1430 lifted (7.4 % pooled), against 133, 134 and 105 with the 5 cm plan, though the teacher
+# lifted 32-36 % of its training episodes against 27-33 %.
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_root.yaml --seed 1 --stage iil --out RUN
