@@ -1,19 +1,12 @@
 """experiments/scripts/distill_probe.py's phase bookkeeping (the probe itself needs a run)."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from .scripts import load_script
 
 
 def _script():
-    path = ROOT / "experiments" / "scripts" / "distill_probe.py"
-    spec = importlib.util.spec_from_file_location("distill_probe", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("distill_probe")
 
 
 # two episodes (columns) of 6 steps: the first touches at step 2 (a 0.05 N graze, then a

@@ -1,19 +1,12 @@
 """experiments/scripts/search_probe.py's `--plan` overrides (the probe itself needs a run)."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from .scripts import load_script
 
 
 def _script():
-    path = ROOT / "experiments" / "scripts" / "search_probe.py"
-    spec = importlib.util.spec_from_file_location("search_probe", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("search_probe")
 
 
 def test_a_plan_override_takes_its_fields_type_and_a_wrong_field_is_named():

@@ -1,19 +1,12 @@
 """experiments/scripts/summarize_cpu.py's binning of the training return."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from .scripts import load_script
 
 
 def _script():
-    path = ROOT / "experiments" / "scripts" / "summarize_cpu.py"
-    spec = importlib.util.spec_from_file_location("summarize_cpu", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("summarize_cpu")
 
 
 def test_binned_means_are_the_means_of_each_bin_and_nan_where_empty():
