@@ -81,13 +81,22 @@ def test_the_pressing_search_differs_from_the_firm_run_only_in_its_search(monkey
     assert updates == touch.loop.exploration_iters * touch.loop.updates_per_iter
 
 
-def test_the_phase_oracle_run_differs_from_its_control_only_in_the_oracle(monkeypatch):
+@pytest.mark.parametrize(
+    "oracle_name, control_name",
+    [
+        ("cpu_oracle_iil", "cpu_stable_iil"),
+        ("cpu_sturdy_iil_touch_graze_phase", "cpu_sturdy_iil_touch_graze"),
+    ],
+)
+def test_the_phase_oracle_runs_differ_from_their_control_only_in_the_oracle(
+    oracle_name, control_name, monkeypatch
+):
     from jaxiil.agents.config import load_config
 
     monkeypatch.chdir(ROOT)
     oracle, control = (
         load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
-        for n in ("cpu_oracle_iil", "cpu_stable_iil")
+        for n in (oracle_name, control_name)
     )
     options = dict(oracle.env.kwargs)
     assert options.pop("sensors") == {"phase_oracle": True}
@@ -180,8 +189,7 @@ def test_the_graze_runs_differ_from_the_sturdy_runs_only_in_when_the_encounter_s
 
     monkeypatch.chdir(ROOT)
     graze, push = (
-        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
-        for n in (graze_name, push_name)
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml") for n in (graze_name, push_name)
     )
     for section in ("network", "replay", "sac", "iil", "guide", "loop"):
         assert getattr(graze, section) == getattr(push, section), section

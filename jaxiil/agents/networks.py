@@ -283,3 +283,31 @@ def unroll(step: Callable, carry: Carry, xs: jax.Array, resets: jax.Array):
 
     final, (carries, ys) = jax.lax.scan(body, carry, (xs, resets))
     return final, carries, ys
+
+
+def widen_actor_input(params: Any, at: int, count: int = 1) -> Any:
+    """Actor parameters that take `count` more input components, inserted at index `at`, with
+    zero weights on them: the same function of the old inputs, blind to the new ones.
+
+    Why: a reference trained on the 36 IMU numbers is the frozen Eq. 2 target of an iil stage
+    whose env appends the privileged phase (`sensors.phase_oracle`, a diagnostic). Widened, it
+    keeps its own actions on every step whatever the phase, so the reference is the same policy
+    in the oracle run as in its blind control, and only the IIP reads the phase.
+
+    The layers that read the input are the first GRU's `w_x` (D, 3H); with no GRU the first
+    MLP layer's kernel (D, H); with neither, the `mean` and `log_std` kernels (D, act_dim).
+    """
+    inner = dict(params["params"])
+    if "gru0" in inner:
+        targets = [("gru0", "w_x")]
+    elif "mlp0" in inner:
+        targets = [("mlp0", "kernel")]
+    else:
+        targets = [("mean", "kernel"), ("log_std", "kernel")]
+    for layer, name in targets:
+        w = inner[layer][name]
+        if not 0 <= at <= w.shape[0]:
+            raise ValueError(f"input index {at} outside the layer's {w.shape[0]} inputs")
+        zeros = jnp.zeros((count,) + w.shape[1:], w.dtype)
+        inner[layer] = {**inner[layer], name: jnp.concatenate([w[:at], zeros, w[at:]], axis=0)}
+    return {**params, "params": inner}

@@ -30,6 +30,7 @@ from jaxiil import __version__
 from jaxiil.agents import checkpoint, env_files, metrics
 from jaxiil.agents.config import TrainConfig, config_from_dict, config_to_dict
 from jaxiil.agents.envs import make_env
+from jaxiil.agents.networks import widen_actor_input
 from jaxiil.agents.train import STAGES, Context, TrainState, compiled, init_state
 from jaxiil.errors import InputError
 
@@ -327,8 +328,14 @@ def _logged_eval(csv_path: Path, iteration: int) -> dict[str, float]:
     return ev if not all(np.isnan(v) for v in ev.values()) else {}
 
 
-def exploration_reference(run_dir: Path) -> Any:
-    """The frozen actor of a completed exploration stage of `run_dir`."""
+def exploration_reference(run_dir: Path, env: Any = None) -> Any:
+    """The frozen actor of a completed exploration stage of `run_dir`.
+
+    With `env`, the reference must read that env's observations. One difference is bridged: a
+    reference trained blind (the 36 IMU numbers) for an env that appends the privileged phase
+    (`sensors.phase_oracle`) is widened with zero weights on the phase
+    (`networks.widen_actor_input`), so it acts as it did, whatever the phase says.
+    """
     stage_dir = run_dir / "exploration"
     if not (stage_dir / "complete.json").exists():
         raise InputError(
@@ -336,7 +343,21 @@ def exploration_reference(run_dir: Path) -> Any:
             "`--stage exploration` (or `--stage both`) first"
         )
     params, _ = checkpoint.restore_actor(stage_dir / "checkpoints")
-    return params
+    net_path = stage_dir / "network.json"
+    if env is None or not net_path.exists():
+        return params
+    trained_on = int(json.loads(net_path.read_text())["obs_dim"])
+    obs_dim = int(env.observation_size)
+    if trained_on == obs_dim:
+        return params
+    sensors = getattr(getattr(env, "config", None), "sensors", None)
+    if obs_dim == trained_on + 1 and getattr(sensors, "phase_oracle", False):
+        return widen_actor_input(params, at=trained_on)
+    raise InputError(
+        f"{stage_dir}: the exploration reference reads {trained_on} observation components, "
+        f"the iil stage's env gives {obs_dim}; train the reference on this env "
+        "(`--stage exploration`) or copy one that reads the same observations"
+    )
 
 
 def train(
@@ -379,7 +400,7 @@ def train(
     results = {}
     for stage in stages:
         uses = stage == "iil" and cfg.uses_reference
-        reference = exploration_reference(run_dir) if uses else None
+        reference = exploration_reference(run_dir, env) if uses else None
         results[stage] = run_stage(cfg, env, stage, run_dir / stage, resume, reference, progress)
         # a later stage of the same invocation must continue its own checkpoints, if any
         resume = True

@@ -5,10 +5,11 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxiil.agents import distributions
 from jaxiil.agents.config import NetworkConfig
-from jaxiil.agents.networks import GRUCell, Networks, unroll
+from jaxiil.agents.networks import GRUCell, Networks, unroll, widen_actor_input
 
 
 def _nets(gru=(8, 6), critic_gru=(5,), prev_action=False):
@@ -117,3 +118,35 @@ def test_tanh_gaussian_log_prob_matches_sample_and_stays_finite():
     grid = jnp.linspace(-1 + 1e-5, 1 - 1e-5, 200001)[:, None]
     dens = jnp.exp(distributions.log_prob(grid, jnp.array([0.4]), jnp.array([-0.3])))
     assert abs(float(jnp.trapezoid(dens, grid[:, 0])) - 1.0) < 1e-3
+
+
+@pytest.mark.parametrize("gru, mlp", [((8, 6), (7,)), ((), (7,)), ((), ())])
+def test_a_widened_actor_ignores_the_new_input_and_keeps_its_actions(gru, mlp):
+    """Zero weights on an input inserted at the observation's end (before the previous action,
+    where `sensors.phase_oracle` puts the phase): over 6 steps the widened actor's means, log
+    stds and carries equal the original's along the same inputs, whatever the new one holds."""
+    cfg = NetworkConfig(gru_sizes=gru, mlp_hidden=mlp, prev_action=True)
+    narrow, wide = Networks(obs_dim=3, act_dim=2, cfg=cfg), Networks(obs_dim=4, act_dim=2, cfg=cfg)
+    params = narrow.init_actor(jax.random.key(1))
+    widened = widen_actor_input(params, at=3)
+    chex.assert_trees_all_equal_structs(widened, wide.init_actor(jax.random.key(2)))
+    chex.assert_trees_all_equal_shapes(widened, wide.init_actor(jax.random.key(2)))
+    rng = np.random.default_rng(3)
+    xs = jnp.asarray(rng.normal(size=(6, 5, narrow.input_dim)), jnp.float32)
+    phase = jnp.asarray(rng.normal(scale=5.0, size=(6, 5, 1)), jnp.float32)
+    xs_wide = jnp.concatenate([xs[..., :3], phase, xs[..., 3:]], axis=-1)
+    resets = jnp.zeros((6, 5), bool)
+    carry0 = narrow.zero_state((5,)).actor
+    out = unroll(lambda c, x: narrow.actor_step(params, c, x), carry0, xs, resets)
+    out_wide = unroll(lambda c, x: wide.actor_step(widened, c, x), carry0, xs_wide, resets)
+    chex.assert_trees_all_close(out, out_wide, atol=1e-6)
+    # and the new input is not read: moving it changes nothing, while moving an old one does
+    other = xs_wide.at[..., 3].add(1.0)
+    chex.assert_trees_all_close(
+        unroll(lambda c, x: wide.actor_step(widened, c, x), carry0, other, resets), out_wide
+    )
+    step = lambda c, x: wide.actor_step(widened, c, x)  # noqa: E731
+    _, _, (mean_moved, _) = unroll(step, carry0, xs_wide.at[..., 0].add(1.0), resets)
+    assert float(jnp.abs(mean_moved - out_wide[2][0]).max()) > 1e-4
+    with pytest.raises(ValueError, match="outside"):
+        widen_actor_input(params, at=narrow.input_dim + 1)

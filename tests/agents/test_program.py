@@ -134,3 +134,33 @@ def test_a_config_without_reference_trains_the_iil_stage_alone(tmp_path):
     rows = _csv(tmp_path / "nan/metrics.csv")
     assert all(math.isfinite(float(r["actor_loss"])) for r in rows if r["actor_loss"])
     assert all(np.isfinite(x).all() for x in jax.tree.leaves(out["state"].learner.actor_params))
+
+
+def _env_like(obs_dim: int, phase_oracle: bool):
+    """What exploration_reference reads of an env: its observation size and sensor options."""
+    from types import SimpleNamespace
+
+    sensors = SimpleNamespace(phase_oracle=phase_oracle)
+    return SimpleNamespace(observation_size=obs_dim, config=SimpleNamespace(sensors=sensors))
+
+
+def test_a_blind_reference_serves_an_iil_stage_that_reads_the_phase(tmp_path):
+    """A reference trained on the env's observations is widened for one more, the phase
+    oracle's (zero weight on it); any other mismatch is refused, naming both sizes."""
+    cfg = make_cfg(loop={"exploration_iters": 3})
+    run = tmp_path / "run"
+    program.train(cfg, run, ("exploration",))
+    env = make_env(cfg.env.name, cfg.env.kwargs)
+    obs_dim = int(env.observation_size)
+    params = program.exploration_reference(run, env)
+    same = program.exploration_reference(run, _env_like(obs_dim, phase_oracle=False))
+    jax.tree.map(np.testing.assert_array_equal, params, same)
+    wide = program.exploration_reference(run, _env_like(obs_dim + 1, phase_oracle=True))
+    w, w_wide = params["params"]["gru0"]["w_x"], wide["params"]["gru0"]["w_x"]
+    assert w_wide.shape == (w.shape[0] + 1, w.shape[1])
+    np.testing.assert_array_equal(w_wide[obs_dim], 0.0)  # the phase's row
+    np.testing.assert_array_equal(np.delete(np.asarray(w_wide), obs_dim, axis=0), w)
+    with pytest.raises(InputError, match=rf"reads {obs_dim} .* gives {obs_dim + 1}"):
+        program.exploration_reference(run, _env_like(obs_dim + 1, phase_oracle=False))
+    with pytest.raises(InputError, match=rf"reads {obs_dim} .* gives {obs_dim + 2}"):
+        program.exploration_reference(run, _env_like(obs_dim + 2, phase_oracle=True))
