@@ -28,7 +28,8 @@ from jaxiil.agents.networks import Networks
 
 
 def rollout(cfg, run: Path, n_envs: int, seed: int):
-    """(IIP actions, teacher actions, teacher active) stacked (steps, envs, ...) and success."""
+    """(IIP actions, teacher actions, teacher active) stacked (steps, envs, ...) and each env's
+    success (envs,) bool."""
     env = make_env(cfg.env.name, cfg.env.kwargs)
     params = env.default_params
     guide_cfg = cfg.guide if cfg.guide.policy != "none" else GuideConfig(policy="finger_oracle")
@@ -54,10 +55,25 @@ def rollout(cfg, run: Path, n_envs: int, seed: int):
         carry, obs, state, memory, prev, teach, active, info = step(carry, obs, state, memory, prev)
         out.append((np.asarray(prev), np.asarray(teach), np.asarray(active)))
     iip, teacher, active = (np.stack(x) for x in zip(*out, strict=True))
-    return iip, teacher, active, float(np.mean(info["success"]))
+    return iip, teacher, active, np.asarray(info["success"], bool)
+
+
+def base_cosine(a: np.ndarray, t: np.ndarray, min_speed: float = 0.1) -> float | None:
+    """Mean cosine between two base commands (n, 2) over the rows where both move faster than
+    `min_speed`: 1 when the IIP heads where its teacher does, 0 when unrelated. A mean command
+    that only shrinks (the IIP unsure when to turn) keeps it near 1; one that heads elsewhere
+    (unsure where to go) does not."""
+    va, vt = np.linalg.norm(a, axis=1), np.linalg.norm(t, axis=1)
+    both = (va > min_speed) & (vt > min_speed)
+    if not both.any():
+        return None
+    return float(np.mean(np.sum(a[both] * t[both], axis=1) / (va[both] * vt[both])))
 
 
 def summary(iip, teacher, active, success) -> dict:
+    """Per step since the contact (1 at it): the mean tendon commands and base speeds of both,
+    the cosine of their base commands, and the mean |IIP - teacher| over the lifted episodes and
+    the others. iip, teacher (T, N, 4); active (T, N) bool; success (N,) bool."""
     since = np.cumsum(active, axis=0)  # control steps since the contact, 1 at the first
     rows = []
     for d in (1, 4, 8, 12, 14, 16, 18, 20, 24):
@@ -73,13 +89,20 @@ def summary(iip, teacher, active, success) -> dict:
                 "teacher_tendons": t[:, :2].mean(0).round(3).tolist(),
                 "iip_base_speed": float(np.linalg.norm(a[:, 2:], axis=1).mean()),
                 "teacher_base_speed": float(np.linalg.norm(t[:, 2:], axis=1).mean()),
+                "base_cosine": base_cosine(a[:, 2:], t[:, 2:]),
             }
         )
-    diff = np.abs(iip - teacher)[active] if active.any() else np.full((1, iip.shape[-1]), np.nan)
+
+    def mean_abs(sel):
+        return np.abs(iip - teacher)[sel].mean(0).round(3).tolist() if sel.any() else None
+
+    lifted = np.broadcast_to(success, active.shape)
     return {
-        "success": success,
+        "success": float(np.mean(success)),
         "encounter": float(active.any(axis=0).mean()),
-        "mean_abs_difference": diff.mean(0).round(3).tolist(),
+        "mean_abs_difference": mean_abs(active),
+        "mean_abs_difference_lifted": mean_abs(active & lifted),
+        "mean_abs_difference_not_lifted": mean_abs(active & ~lifted),
         "by_steps_after_contact": rows,
     }
 
@@ -103,18 +126,25 @@ def main() -> None:
         print(json.dumps(res, indent=2))
         return
     pair = lambda v: ", ".join(f"{x:+.2f}" for x in v)  # noqa: E731
+    four = lambda v: "-" if v is None else ", ".join(f"{x:.2f}" for x in v)  # noqa: E731
     print(
         f"success {res['success']:.3f}, encounter {res['encounter']:.3f}; mean |IIP - teacher| "
         f"after the contact (tendon 1, tendon 2, base x, base y): "
-        f"{', '.join(f'{x:.2f}' for x in res['mean_abs_difference'])}"
+        f"{four(res['mean_abs_difference'])} (lifted: "
+        f"{four(res['mean_abs_difference_lifted'])}; not: "
+        f"{four(res['mean_abs_difference_not_lifted'])})"
     )
-    print("| steps after contact | n | IIP t1, t2 | teacher t1, t2 | IIP base speed | teacher |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print(
+        "| steps after contact | n | IIP t1, t2 | teacher t1, t2 | IIP base speed | teacher "
+        "| base cosine |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in res["by_steps_after_contact"]:
+        cos = "-" if r["base_cosine"] is None else f"{r['base_cosine']:+.2f}"
         print(
             f"| {r['steps_after_contact']} | {r['episodes']} | {pair(r['iip_tendons'])} | "
             f"{pair(r['teacher_tendons'])} | {r['iip_base_speed']:.2f} | "
-            f"{r['teacher_base_speed']:.2f} |"
+            f"{r['teacher_base_speed']:.2f} | {cos} |"
         )
 
 
