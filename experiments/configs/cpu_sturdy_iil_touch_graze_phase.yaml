@@ -9,6 +9,9 @@
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_phase.yaml --seed 1 --stage iil --out RUN
 # The grid evaluation gives the actor the phase too. `jaxiil export` refuses such a run.
+# Result (seeds 1-3, 3500 iterations; grid_checkpoints.py --last 10): 381, 231 and 296 of 1430
+# lifted (21.2 % pooled), against 133, 134 and 105 blind (8.7 %). It wraps 44 % of the objects it
+# meets against 19 %; a wrap lifts about as often (55 % against 53 %) (docs/results.md, session 20).
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
