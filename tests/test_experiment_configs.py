@@ -172,6 +172,13 @@ def test_the_root_run_differs_from_its_base_only_in_the_sweep_start(monkeypatch)
     )  # fmt: skip
 
 
+def test_the_base_estimate_run_differs_from_its_base_only_in_the_teacher(monkeypatch):
+    differs_only_in(
+        "cpu_sturdy_iil_touch_graze_base", "cpu_sturdy_iil_touch_graze", "guide", "policy",
+        ("finger_touch", "finger_touch_arm"), monkeypatch,
+    )  # fmt: skip
+
+
 @pytest.mark.parametrize(
     "graze_name, push_name",
     [
