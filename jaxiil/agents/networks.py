@@ -285,9 +285,9 @@ def unroll(step: Callable, carry: Carry, xs: jax.Array, resets: jax.Array):
     return final, carries, ys
 
 
-def widen_actor_input(params: Any, at: int, count: int = 1) -> Any:
-    """Actor parameters that take `count` more input components, inserted at index `at`, with
-    zero weights on them: the same function of the old inputs, blind to the new ones.
+def widen_actor_input(params: Any, at: int) -> Any:
+    """Actor parameters that take one more input component, inserted at index `at`, with zero
+    weights on it: the same function of the old inputs, blind to the new one.
 
     Why: a reference trained on the 36 IMU numbers is the frozen Eq. 2 target of an iil stage
     whose env appends the privileged phase (`sensors.phase_oracle`, a diagnostic). Widened, it
@@ -308,6 +308,6 @@ def widen_actor_input(params: Any, at: int, count: int = 1) -> Any:
         w = inner[layer][name]
         if not 0 <= at <= w.shape[0]:
             raise ValueError(f"input index {at} outside the layer's {w.shape[0]} inputs")
-        zeros = jnp.zeros((count,) + w.shape[1:], w.dtype)
+        zeros = jnp.zeros((1,) + w.shape[1:], w.dtype)
         inner[layer] = {**inner[layer], name: jnp.concatenate([w[:at], zeros, w[at:]], axis=0)}
     return {**params, "params": inner}

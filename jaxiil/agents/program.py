@@ -328,10 +328,10 @@ def _logged_eval(csv_path: Path, iteration: int) -> dict[str, float]:
     return ev if not all(np.isnan(v) for v in ev.values()) else {}
 
 
-def exploration_reference(run_dir: Path, env: Any = None) -> Any:
-    """The frozen actor of a completed exploration stage of `run_dir`.
+def exploration_reference(run_dir: Path, env: Any) -> Any:
+    """The frozen actor of a completed exploration stage of `run_dir`, for the iil stage on `env`.
 
-    With `env`, the reference must read that env's observations. One difference is bridged: a
+    The reference must read that env's observations. One difference is bridged: a
     reference trained blind (the 36 IMU numbers) for an env that appends the privileged phase
     (`sensors.phase_oracle`) is widened with zero weights on the phase
     (`networks.widen_actor_input`), so it acts as it did, whatever the phase says.
@@ -344,7 +344,7 @@ def exploration_reference(run_dir: Path, env: Any = None) -> Any:
         )
     params, _ = checkpoint.restore_actor(stage_dir / "checkpoints")
     net_path = stage_dir / "network.json"
-    if env is None or not net_path.exists():
+    if not net_path.exists():  # a run older than network.json: nothing to compare
         return params
     trained_on = int(json.loads(net_path.read_text())["obs_dim"])
     obs_dim = int(env.observation_size)
