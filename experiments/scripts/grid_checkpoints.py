@@ -10,8 +10,11 @@ success with its 95 % Wilson interval. The checkpoints of one run are not indepe
 of a policy; the pooled figure is a mean over the end of training, its interval the
 placements' noise only.
 
-    python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--grid 6 6]
-        [--seeds 4] [--out RUN/results] [--json]
+`--average K` adds one more row: the actor whose weights are the mean of the newest K
+checkpoints' (`jaxiil.agents.checkpoint.average_actors`), on the same placements.
+
+    python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--average K]
+        [--grid 6 6] [--seeds 4] [--out RUN/results] [--json]
 """
 
 from __future__ import annotations
@@ -36,7 +39,9 @@ def counts(records) -> dict:
     }
 
 
-def over_checkpoints(run: Path, last: int, spec: RolloutSpec, out: Path, stage: str) -> dict:
+def over_checkpoints(
+    run: Path, last: int, spec: RolloutSpec, out: Path, stage: str, average: int | None = None
+) -> dict:
     trained = load_stage(run, stage)
     steps = list(trained.steps[-last:])
     rr = RunRecords(str(out), log=print)
@@ -44,6 +49,13 @@ def over_checkpoints(run: Path, last: int, spec: RolloutSpec, out: Path, stage: 
     k = sum(r["success"] for r in rows.values())
     n = sum(r["episodes"] for r in rows.values())
     pooled = proportion(k, n)
+    extra = {}
+    if average is not None:
+        mean_actor = load_stage(run, stage, average=average)
+        extra["average"] = {
+            **counts(rr.episodes(mean_actor, spec)),  # InputError if fewer are kept
+            "steps": list(mean_actor.steps[-average:]),
+        }
     return {
         "run": str(run),
         "stage": stage,
@@ -54,6 +66,7 @@ def over_checkpoints(run: Path, last: int, spec: RolloutSpec, out: Path, stage: 
             "rate": pooled["rate"],
             "ci95": [pooled["low"], pooled["high"]],
         },
+        **extra,
     }
 
 
@@ -64,15 +77,21 @@ def main() -> None:
     ap.add_argument("--grid", type=int, nargs=2, default=[6, 6], metavar=("NX", "NY"))
     ap.add_argument("--seeds", type=int, default=4, help="episodes per placement cell")
     ap.add_argument("--rollout-seed", type=int, default=0, help="seed of the placements")
+    ap.add_argument(
+        "--average",
+        type=int,
+        metavar="K",
+        help="also roll out the mean of the newest K checkpoints' actor weights",
+    )
     ap.add_argument("--stage", choices=("iil", "exploration"), default="iil")
     ap.add_argument("--out", type=Path, help="results folder (default: RUN/results)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
-    if args.last < 1 or args.seeds < 1 or min(args.grid) < 1:
-        raise SystemExit("--last, --seeds and --grid must be positive")
+    if args.last < 1 or args.seeds < 1 or min(args.grid) < 1 or (args.average or 1) < 1:
+        raise SystemExit("--last, --average, --seeds and --grid must be positive")
     spec = RolloutSpec(grid=tuple(args.grid), seeds=args.seeds, seed=args.rollout_seed)
     out = args.out or args.run / "results"
-    result = over_checkpoints(args.run, args.last, spec, out, args.stage)
+    result = over_checkpoints(args.run, args.last, spec, out, args.stage, args.average)
     if args.json:
         print(json.dumps(result, indent=2))
         return
@@ -89,6 +108,13 @@ def main() -> None:
         f"| pooled | {p['success']}/{p['episodes']} = {100 * p['rate']:.1f} % "
         f"(95 % CI {100 * p['ci95'][0]:.1f}-{100 * p['ci95'][1]:.1f} %) | | |"
     )
+    if "average" in result:
+        a = result["average"]
+        print(
+            f"| mean of {a['steps'][0]}-{a['steps'][-1]} ({len(a['steps'])}) "
+            f"| {a['success']}/{a['episodes']} | {a['encounter']}/{a['episodes']} "
+            f"| {a['wrap']}/{a['encounter']} |"
+        )
 
 
 if __name__ == "__main__":

@@ -127,3 +127,69 @@ def restore_actor(directory: str | Path, step: int | None = None) -> tuple[Any, 
         return restored["actor"], int(step)
     finally:
         manager.close()
+
+
+def average_actors(
+    directory: str | Path, last: int, upto: int | None = None
+) -> tuple[Any, list[int]]:
+    """The mean of the actor parameters over the `last` kept checkpoints ending at `upto`.
+
+    The newest checkpoint of a run is one draw from an actor that keeps moving: on the
+    touch-graze runs neighbouring checkpoints (125 iterations apart) lift from 1 to 24 of the
+    same 143 grid episodes. Averaging the weights of the end of training (stochastic weight
+    averaging, Izmailov et al. 2018, arXiv:1803.05407) gives one actor in the middle of that
+    wandering; docs/results.md, session 21, measures what it is worth here. The checkpoints
+    averaged are those the run kept (`loop.keep_checkpoints`), with their own spacing
+    (`loop.checkpoint_every`).
+
+    Args:
+      directory: a stage's checkpoint directory.
+      last: how many kept checkpoints to average (1: that checkpoint alone).
+      upto: the newest step of the window (default: the newest kept).
+
+    Returns:
+      (params, steps): the averaged actor (each leaf the mean of its values, in its dtype)
+      and the steps averaged, oldest first.
+
+    Raises:
+      InputError: `last` < 1, `upto` not kept, or fewer than `last` checkpoints kept up to it.
+    """
+    if last < 1:
+        raise InputError(f"average over the last {last} checkpoints: expected 1 or more")
+    directory = Path(directory).absolute()
+    kept = _kept_steps(directory)
+    upto = kept[-1] if upto is None else upto
+    if upto not in kept:
+        raise InputError(f"{directory}: no checkpoint {upto}; kept: {', '.join(map(str, kept))}")
+    window = [s for s in kept if s <= upto][-last:]
+    if len(window) < last:
+        raise InputError(
+            f"{directory}: {last} checkpoints to average up to {upto}, but only "
+            f"{len(window)} kept ({', '.join(map(str, window))}); train with a larger "
+            "loop.keep_checkpoints or average fewer"
+        )
+    actors = [restore_actor(directory, s)[0] for s in window]
+    if last == 1:
+        return actors[0], window
+    # a running sum in float64 would change nothing at these sizes; the mean of float32 leaves
+    # is taken in float32 and kept in each leaf's dtype
+    params = jax.tree.map(lambda *leaves: sum(leaves[1:], leaves[0]) / len(leaves), *actors)
+    params = jax.tree.map(lambda avg, ref: avg.astype(ref.dtype), params, actors[0])
+    return params, window
+
+
+def _kept_steps(directory: Path) -> list[int]:
+    """The steps of the complete checkpoints in `directory`, oldest first."""
+    if not directory.is_dir():
+        raise InputError(f"no checkpoint directory {directory}")
+    manager = ocp.CheckpointManager(
+        directory,
+        options=ocp.CheckpointManagerOptions(create=False, enable_async_checkpointing=False),
+    )
+    try:
+        steps = sorted(int(s) for s in manager.all_steps())
+    finally:
+        manager.close()
+    if not steps:
+        raise InputError(f"no complete checkpoint in {directory}")
+    return steps

@@ -119,19 +119,22 @@ def export_policy(
     stage: str | None = None,
     mapper: str | Path | None = None,
     include_mapper: bool = True,
+    average_last: int = 1,
 ) -> Path:
     """Write the newest actor of a run as policy.npz, with its observation mapper if any.
 
     The actor is the run's fine-tuned one if any, else its iil stage's, else exploration's
     (or `stage`'s). The mapper is `mapper` if given, else the run's `mapper.npz` if present
-    (`jaxiil gap adapt` writes one); `include_mapper=False` leaves it out.
+    (`jaxiil gap adapt` writes one); `include_mapper=False` leaves it out. `average_last` > 1
+    writes the mean of the weights of the newest `average_last` checkpoints instead
+    (`checkpoint.average_actors`); the header's `source.steps` then lists them.
 
     Raises:
         InputError: no run or checkpoint there, a feedforward actor (the deployed format is
-            recurrent), a run trained with the phase oracle, or a mapper of another
-            observation size.
+            recurrent), a run trained with the phase oracle, a mapper of another
+            observation size, or fewer than `average_last` checkpoints kept.
     """
-    from jaxiil.agents.checkpoint import restore_actor
+    from jaxiil.agents.checkpoint import average_actors
     from jaxiil.deploy.policy_format import write_policy_npz
 
     run_dir = Path(run_dir)
@@ -148,8 +151,10 @@ def export_policy(
             "docs/policy_format.md holds recurrent actors only"
         )
     _refuse_oracle(run_dir)
-    params, step = restore_actor(run_dir / stage / "checkpoints")
-    source = {"run": str(run_dir), "stage": stage, "step": step, "jaxiil": __version__}
+    params, steps = average_actors(run_dir / stage / "checkpoints", average_last)
+    source = {"run": str(run_dir), "stage": stage, "step": steps[-1], "jaxiil": __version__}
+    if len(steps) > 1:
+        source["steps"] = steps
     header = policy_header(network, source)
     arrays = policy_arrays(params, network)
     if mapper is None and include_mapper and (run_dir / MAPPER_FILE).is_file():

@@ -1,7 +1,7 @@
 """`jaxiil export`: write a run's newest actor as policy.npz for the numpy deploy path.
 
 jaxiil export --run DIR --out policy.npz [--stage finetune|iil|exploration]
-              [--mapper mapper.npz | --no-mapper]
+              [--mapper mapper.npz | --no-mapper] [--average-last K]
 """
 
 from __future__ import annotations
@@ -21,6 +21,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="which stage's actor (default: finetune if fine-tuned, else iil if "
         "trained, else exploration)",
     )
+    parser.add_argument(
+        "--average-last",
+        type=int,
+        default=1,
+        metavar="K",
+        help="write the mean of the newest K checkpoints' actor weights (default: 1, the "
+        "newest alone); steadier than one checkpoint (docs/results.md, session 21)",
+    )
     group = parser.add_mutually_exclusive_group()
     group.add_argument(
         "--mapper",
@@ -37,7 +45,12 @@ def run(args: argparse.Namespace) -> int:
     from jaxiil.agents.export import export_policy
 
     path = export_policy(
-        args.run, args.out, args.stage, mapper=args.mapper, include_mapper=not args.no_mapper
+        args.run,
+        args.out,
+        args.stage,
+        mapper=args.mapper,
+        include_mapper=not args.no_mapper,
+        average_last=args.average_last,
     )
     print(f"wrote {path}")
     return 0

@@ -151,11 +151,12 @@ def _from_run(args: argparse.Namespace, grid, out: str):
     from jaxiil.analysis.from_run import RunRecords
     from jaxiil.analysis.rollout import load_stage, select_steps
 
-    stage = load_stage(args.run, args.stage)
+    stage = load_stage(args.run, args.stage, average=args.average_last)
     steps = select_steps(stage.steps, args.checkpoints)
     rr = RunRecords(out, fresh=args.fresh, log=progress)
     records = rr.episodes(stage, spec)
     checkpoints = {
-        step: rr.episodes(stage, spec, step=step, seeds=args.checkpoint_seeds) for step in steps
+        step: rr.episodes(stage.single(), spec, step=step, seeds=args.checkpoint_seeds)
+        for step in steps
     }
     return records, checkpoints, stage.env().config.task.task_time

@@ -59,6 +59,14 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
         "like 25,50 (default: all that the run kept)",
     )
     g.add_argument(
+        "--average-last",
+        type=int,
+        default=1,
+        metavar="K",
+        help="evaluate the mean of the newest K checkpoints' actor weights in place of the "
+        "newest alone (each run; the checkpoints over training stay single; default: 1)",
+    )
+    g.add_argument(
         "--checkpoint-seeds",
         type=int,
         default=1,
@@ -101,6 +109,7 @@ def run_spec(args: argparse.Namespace, grid: tuple[int, int] | None):
         ("--seeds", args.seeds),
         ("--checkpoint-seeds", args.checkpoint_seeds),
         ("--chunk", args.chunk),
+        ("--average-last", args.average_last),
     ):
         if value < 1:
             raise InputError(f"{flag}: expected a positive integer, got {value}")

@@ -230,8 +230,8 @@ def _from_run(args: argparse.Namespace, grid, out: str):
     from jaxiil.analysis.from_run import RunRecords
     from jaxiil.analysis.rollout import load_stage, select_steps
 
-    main = load_stage(args.run, args.stage)
-    others = [load_stage(path, args.stage, name) for name, path in compare]
+    main = load_stage(args.run, args.stage, average=args.average_last)
+    others = [load_stage(path, args.stage, name, args.average_last) for name, path in compare]
     names = [main.name] + [o.name for o in others]
     if len(set(names)) != len(names):
         raise InputError(
@@ -259,7 +259,7 @@ def _from_run(args: argparse.Namespace, grid, out: str):
         exploration["raster"] = rr.episodes(main, spec, scripted="raster")
     over = {
         s.name: {
-            step: rr.episodes(s, spec, step=step, seeds=args.checkpoint_seeds)
+            step: rr.episodes(s.single(), spec, step=step, seeds=args.checkpoint_seeds)
             for step in steps[s.name]
         }
         for s in [main, *others]

@@ -134,6 +134,9 @@ class RunRecords:
             "run": None if scripted else str(stage.run_dir.resolve()),
             "stage": None if scripted else stage.stage,
             "step": step,
+            # the mean of the kept actors ending at `step`; absent for one checkpoint alone, so
+            # record sets saved before averaging existed still match
+            **({"average": stage.average} if not scripted and stage.average > 1 else {}),
             "shape": ocfg.shape,
             "radius": list(r_range),
             "mass": list(m_range),
@@ -143,7 +146,9 @@ class RunRecords:
         }
         name = _slug(
             f"{policy_label}_{ocfg.shape}_r{r_range[0]:g}-{r_range[1]:g}"
-            f"_m{m_range[0]:g}-{m_range[1]:g}_step{step}_g{spec.grid[0]}x{spec.grid[1]}"
+            f"_m{m_range[0]:g}-{m_range[1]:g}_step{step}"
+            f"{'' if scripted or stage.average == 1 else f'avg{stage.average}'}"
+            f"_g{spec.grid[0]}x{spec.grid[1]}"
             f"_s{seeds}"
         )
         path = self.dir / f"{name}.npz"

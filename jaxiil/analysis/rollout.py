@@ -26,7 +26,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -376,13 +376,18 @@ def to_records(
 
 @dataclass(frozen=True, eq=False)
 class TrainedStage:
-    """One stage of a training run folder: its config, env, networks and checkpoints."""
+    """One stage of a training run folder: its config, env, networks and checkpoints.
+
+    `average` > 1 makes the actor of a step the mean of the weights of the `average` kept
+    checkpoints ending at it (`checkpoint.average_actors`) in place of that checkpoint alone.
+    """
 
     run_dir: Path
     stage: str
     cfg: Any  # jaxiil.agents.config.TrainConfig
     name: str
     steps: tuple[int, ...]
+    average: int = 1
 
     @property
     def checkpoint_dir(self) -> Path:
@@ -404,14 +409,20 @@ class TrainedStage:
             Networks(int(env.observation_size), int(env.action_size), self.cfg.network)
         )
 
+    def single(self) -> TrainedStage:
+        """This stage with each step's actor its own checkpoint (no averaging)."""
+        return replace(self, average=1)
+
     def params(self, step: int) -> Any:
-        from jaxiil.agents.checkpoint import restore_actor
+        from jaxiil.agents.checkpoint import average_actors, restore_actor
 
         if step not in self.steps:
             raise InputError(
                 f"{self.checkpoint_dir}: no checkpoint {step}; "
                 f"kept: {', '.join(map(str, self.steps))}"
             )
+        if self.average > 1:
+            return average_actors(self.checkpoint_dir, self.average, upto=step)[0]
         params, _ = restore_actor(self.checkpoint_dir, step)
         return params
 
@@ -425,11 +436,15 @@ def policy_name(cfg) -> str:
     return "IIP"
 
 
-def load_stage(run_dir: str | Path, stage: str = "iil", name: str | None = None) -> TrainedStage:
+def load_stage(
+    run_dir: str | Path, stage: str = "iil", name: str | None = None, average: int = 1
+) -> TrainedStage:
     """A trained run's stage, checked: config.json, the env name and complete checkpoints.
 
+    `average`: see `TrainedStage` (checked against the kept checkpoints when an actor is read).
+
     Raises:
-      InputError: not a run folder, or the stage has no checkpoint.
+      InputError: not a run folder, the stage has no checkpoint, or `average` < 1.
     """
     from jaxiil.agents.program import read_run_config
 
@@ -450,7 +465,9 @@ def load_stage(run_dir: str | Path, stage: str = "iil", name: str | None = None)
     )
     if not steps:
         raise InputError(f"--run {run_dir}: stage {stage!r} has no checkpoint in {ckpts}")
-    return TrainedStage(run_dir, stage, cfg, name or policy_name(cfg), steps)
+    if average < 1:
+        raise InputError(f"--average-last {average}: expected 1 or more checkpoints")
+    return TrainedStage(run_dir, stage, cfg, name or policy_name(cfg), steps, average)
 
 
 def select_steps(available: Sequence[int], spec: str) -> list[int]:

@@ -175,3 +175,41 @@ def test_a_state_with_empty_leaves_saves_and_restores(tmp_path):
     ckpt.close()
     _assert_same_state(state, restored)
     assert restored["tail"].shape == (4, 0, 3)
+
+
+def test_average_of_the_last_checkpoints_is_the_mean_of_their_actors(tmp_path):
+    """`average_actors` takes the kept checkpoints ending at `upto` and means each weight over
+    them; one checkpoint comes back unchanged; too few kept, or a step not kept, is named."""
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(3)
+    actors = {
+        step: {"gru": {"w": rng.normal(size=(3, 2)).astype(np.float32)}, "b": rng.normal(size=4)}
+        for step in (10, 20, 30, 40)
+    }
+    ckpt = checkpoint.Checkpointer(tmp_path / "ckpt", keep=3)  # 10 is dropped
+    for step, actor in actors.items():
+        ckpt.save(step, {"n": jnp.asarray(step)}, jax.tree.map(jnp.asarray, actor))
+    ckpt.close()
+    mean, steps = checkpoint.average_actors(tmp_path / "ckpt", 2, upto=30)
+    assert steps == [20, 30]
+    np.testing.assert_allclose(
+        np.asarray(mean["gru"]["w"]), (actors[20]["gru"]["w"] + actors[30]["gru"]["w"]) / 2,
+        rtol=1e-6,
+    )  # fmt: skip
+    assert mean["gru"]["w"].dtype == np.float32
+    mean, steps = checkpoint.average_actors(tmp_path / "ckpt", 3)
+    assert steps == [20, 30, 40]
+    np.testing.assert_allclose(
+        np.asarray(mean["b"]), np.mean([actors[s]["b"] for s in steps], axis=0), rtol=1e-6
+    )
+    alone, steps = checkpoint.average_actors(tmp_path / "ckpt", 1)
+    assert steps == [40] and np.array_equal(np.asarray(alone["gru"]["w"]), actors[40]["gru"]["w"])
+    with pytest.raises(InputError, match=r"only 2 kept \(20, 30\).*keep_checkpoints"):
+        checkpoint.average_actors(tmp_path / "ckpt", 3, upto=30)
+    with pytest.raises(InputError, match="no checkpoint 10; kept: 20, 30, 40"):
+        checkpoint.average_actors(tmp_path / "ckpt", 1, upto=10)
+    with pytest.raises(InputError, match="expected 1 or more"):
+        checkpoint.average_actors(tmp_path / "ckpt", 0)
+    with pytest.raises(InputError, match="no checkpoint directory"):
+        checkpoint.average_actors(tmp_path / "absent", 2)

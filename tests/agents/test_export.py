@@ -66,14 +66,18 @@ def test_numpy_policy_matches_flax_over_1000_steps(tmp_path, prev_action, activa
 
 
 def test_export_of_a_trained_run(tmp_path):
-    cfg = make_cfg(loop={"exploration_iters": 3})
+    """The newest actor, and with `average_last` the mean of the newest checkpoints' weights
+    (checkpoints at 3 and 6, `make_cfg`'s checkpoint_every 3 and keep 2)."""
+    cfg = make_cfg(loop={"exploration_iters": 6})
     program.train(cfg, tmp_path / "run", ("exploration",))
     out = export_policy(tmp_path / "run", tmp_path / "policy.npz")
     header, _ = read_policy_npz(out)
-    assert header["source"]["stage"] == "exploration" and header["source"]["step"] == 3
+    assert header["source"]["stage"] == "exploration" and header["source"]["step"] == 6
+    assert "steps" not in header["source"]
     assert header["gru_sizes"] == [16] and header["obs_dim"] == 2 and header["act_dim"] == 1
     network = json.loads((tmp_path / "run/exploration/network.json").read_text())
-    params, _ = restore_actor(tmp_path / "run/exploration/checkpoints")
+    ckpts = tmp_path / "run/exploration/checkpoints"
+    params, _ = restore_actor(ckpts)
     nets = Networks(network["obs_dim"], network["act_dim"], cfg.network)
     obs = np.asarray(jax.random.normal(jax.random.key(2), (50, 2)), np.float32)
     policy = NumpyPolicy.from_file(out)
@@ -81,6 +85,20 @@ def test_export_of_a_trained_run(tmp_path):
     np.testing.assert_allclose(
         policy.run(obs), _flax_actions(nets, params, jnp.asarray(obs)), atol=1e-5
     )
+    out = export_policy(tmp_path / "run", tmp_path / "mean.npz", average_last=2)
+    header, _ = read_policy_npz(out)
+    assert header["source"]["steps"] == [3, 6] and header["source"]["step"] == 6
+    mean = jax.tree.map(
+        lambda a, b: (a + b) / 2, restore_actor(ckpts, 3)[0], restore_actor(ckpts, 6)[0]
+    )
+    policy = NumpyPolicy.from_file(out)
+    policy.reset()
+    mean_actions = _flax_actions(nets, mean, jnp.asarray(obs))
+    np.testing.assert_allclose(policy.run(obs), mean_actions, atol=1e-5)
+    # the mean is its own actor: it acts unlike the newest checkpoint
+    assert np.abs(mean_actions - _flax_actions(nets, params, jnp.asarray(obs))).max() > 1e-3
+    with pytest.raises(InputError, match="only 2 kept"):
+        export_policy(tmp_path / "run", tmp_path / "p.npz", average_last=3)
 
 
 def test_export_refuses_a_policy_trained_with_the_phase_oracle(tmp_path):

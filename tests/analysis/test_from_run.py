@@ -251,9 +251,11 @@ def test_grid_over_checkpoints_pools_the_eval_grid(tiny_run, tmp_path, capsys):
     module_spec.loader.exec_module(script)
     out = tmp_path / "results"
     spec = RolloutSpec(grid=(2, 2), seeds=2, chunk=CHUNK)
-    result = script.over_checkpoints(tiny_run, 2, spec, out, "exploration")
+    result = script.over_checkpoints(tiny_run, 2, spec, out, "exploration", average=2)
     steps = list(ro.load_stage(tiny_run, "exploration").steps)
     assert list(result["checkpoints"]) == [str(s) for s in steps[-2:]]
+    assert result["average"]["steps"] == steps[-2:]
+    assert 0 <= result["average"]["success"] <= result["average"]["episodes"] == 8
     rows = result["checkpoints"].values()
     pooled = result["pooled"]
     assert pooled["episodes"] == sum(r["episodes"] for r in rows)
@@ -277,3 +279,21 @@ def test_grid_over_checkpoints_pools_the_eval_grid(tiny_run, tmp_path, capsys):
     assert cond["n_episodes"] == newest["episodes"]
     assert cond["rates"]["success"]["k"] == newest["success"]
     assert cond["rates"]["encounter"]["k"] == newest["encounter"]
+    # the mean of the two newest actors: eval --average-last 2 reuses the script's set of it,
+    # saved apart from the newest checkpoint's
+    code = cli.main(
+        ["eval", "--run", str(tiny_run), "--stage", "exploration", "--grid", "2", "2",
+         "--seeds", "2", "--checkpoints", "last", "--chunk", str(CHUNK), "--objects",
+         "--sizes", "--masses", "--no-raster", "--average-last", "2", "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    reused = [line for line in capsys.readouterr().out.splitlines() if "reusing" in line]
+    assert any(line.endswith(f"_step{steps[-1]}avg2_g2x2_s2.npz") for line in reused)
+    cond = json.loads((out / "metrics.json").read_text())["eval"]["conditions"]["IIP / cylinder"]
+    assert cond["rates"]["success"]["k"] == result["average"]["success"]
+    assert cond["rates"]["encounter"]["k"] == result["average"]["encounter"]
+    # more than the run kept: one line naming the setting to change
+    assert cli.main(["eval", "--run", str(tiny_run), "--stage", "exploration",
+                     "--average-last", "9", "--out", str(out)]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert "keep_checkpoints" in err and "\n" not in err, err
