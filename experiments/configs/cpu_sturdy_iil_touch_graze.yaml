@@ -6,7 +6,9 @@
 # lifted (8.7 % pooled), against 115, 29 and 55 with the phase at the push
 # (cpu_sturdy_iil_touch.yaml) and 186 and 32 (seeds 1-2) with the privileged teacher from the
 # first contact (cpu_sturdy_iil_imit_graze.yaml). The teacher lifts 27-33 % of its training
-# episodes, against 13-17 % from the push (docs/results.md, session 18).
+# episodes, against 13-17 % from the push (docs/results.md, session 18). The mean of the last six
+# checkpoints' weights (grid_checkpoints.py --average 6; jaxiil export --average-last 6) lifts
+# 19, 32 and 21 of 143 (16.8 %), and 16.0 % on fresh placements (session 21).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze.yaml --seed 1 --stage iil --out RUN

@@ -1,4 +1,8 @@
-# Session 20's next step, trained and not yet evaluated: cpu_sturdy_iil_touch_graze.yaml with the
+# Result (session 21, seeds 1-2, docs/results.md): the grid over the last 10 checkpoints 66 and
+# 87 of 1430 (5.3 % pooled), against 133 and 134 for cpu_sturdy_iil_touch_graze.yaml on the
+# same seeds and references. The teacher term is the same (0.08), but this teacher lifts less in
+# training (20-22 % of its episodes against 27-33 %). The arm-shape estimate stays.
+# Session 20's next step: cpu_sturdy_iil_touch_graze.yaml with the
 # two-touch teacher whose first estimate comes from the base's own motion (finger_touch: the base
 # target at the contact plus 2.5 cm along the command that made it) instead of the arm's shape.
 # With the phase given (cpu_sturdy_iil_touch_graze_phase.yaml) the actor followed its teacher

@@ -1,12 +1,14 @@
 """What a guided IIP does after a contact, beside what its grasp guide's teacher would do.
 
-Rolls a run's IIP out deterministically (its newest iil checkpoint) in fresh envs of the run's
+Rolls a run's IIP out deterministically (its newest iil checkpoint, or with `--average-last K`
+the mean of the newest K checkpoints' weights) in fresh envs of the run's
 config and, at every step after an episode's first contact, asks the teacher of the config's
 `guide` section for its action on the same state (the teacher only watches: the IIP acts).
 Prints the mean absolute difference per action, and the tendon commands and base speed of
 both by control steps since the contact (docs/results.md, session 6).
 
-    python experiments/scripts/imitation_gap.py --run RUN [--config CFG] [--envs 128] [--json]
+    python experiments/scripts/imitation_gap.py --run RUN [--config CFG] [--envs 128]
+        [--average-last K] [--json]
 """
 
 from __future__ import annotations
@@ -20,14 +22,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxiil.agents import distributions
-from jaxiil.agents.checkpoint import restore_actor
+from jaxiil.agents.checkpoint import average_actors
 from jaxiil.agents.config import GuideConfig, load_config
 from jaxiil.agents.envs import make_env
 from jaxiil.agents.guide import make_guide
 from jaxiil.agents.networks import Networks
 
 
-def rollout(cfg, run: Path, n_envs: int, seed: int):
+def rollout(cfg, run: Path, n_envs: int, seed: int, average_last: int = 1):
     """(IIP actions, teacher actions, teacher active) stacked (steps, envs, ...) and each env's
     success (envs,) bool."""
     env = make_env(cfg.env.name, cfg.env.kwargs)
@@ -35,7 +37,7 @@ def rollout(cfg, run: Path, n_envs: int, seed: int):
     guide_cfg = cfg.guide if cfg.guide.policy != "none" else GuideConfig(policy="finger_oracle")
     guide = make_guide(guide_cfg, env, n_envs)
     nets = Networks(int(env.observation_size), int(env.action_size), cfg.network)
-    actor, _ = restore_actor(run / "iil" / "checkpoints")
+    actor, _ = average_actors(run / "iil" / "checkpoints", average_last)
     keys = jax.random.split(jax.random.PRNGKey(seed), n_envs)
     obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     carry = nets.zero_state((n_envs,)).actor
@@ -113,6 +115,9 @@ def main() -> None:
     ap.add_argument("--config", help="its config (default: the run's config.json)")
     ap.add_argument("--envs", type=int, default=128)
     ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument(
+        "--average-last", type=int, default=1, metavar="K", help="mean of the newest K actors"
+    )
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()
     if args.config:
@@ -121,7 +126,7 @@ def main() -> None:
         from jaxiil.agents.program import read_run_config
 
         cfg = read_run_config(args.run)
-    res = summary(*rollout(cfg, args.run, args.envs, args.seed))
+    res = summary(*rollout(cfg, args.run, args.envs, args.seed, args.average_last))
     if args.json:
         print(json.dumps(res, indent=2))
         return
