@@ -115,10 +115,7 @@ def restore_actor(directory: str | Path, step: int | None = None) -> tuple[Any, 
     directory = Path(directory).absolute()
     if not directory.is_dir():
         raise FileNotFoundError(f"no checkpoint directory {directory}")
-    manager = ocp.CheckpointManager(
-        directory,
-        options=ocp.CheckpointManagerOptions(create=False, enable_async_checkpointing=False),
-    )
+    manager = _reader(directory)
     try:
         step = manager.latest_step() if step is None else step
         if step is None:
@@ -171,21 +168,27 @@ def average_actors(
     actors = [restore_actor(directory, s)[0] for s in window]
     if last == 1:
         return actors[0], window
-    # a running sum in float64 would change nothing at these sizes; the mean of float32 leaves
-    # is taken in float32 and kept in each leaf's dtype
-    params = jax.tree.map(lambda *leaves: sum(leaves[1:], leaves[0]) / len(leaves), *actors)
-    params = jax.tree.map(lambda avg, ref: avg.astype(ref.dtype), params, actors[0])
+    # the mean of float32 leaves is taken in float32 (a few checkpoints: no precision to lose)
+    # and kept in each leaf's dtype
+    params = jax.tree.map(
+        lambda *leaves: (sum(leaves[1:], leaves[0]) / len(leaves)).astype(leaves[0].dtype), *actors
+    )
     return params, window
+
+
+def _reader(directory: Path) -> ocp.CheckpointManager:
+    """A manager that reads `directory` and never writes to it (close it after use)."""
+    return ocp.CheckpointManager(
+        directory,
+        options=ocp.CheckpointManagerOptions(create=False, enable_async_checkpointing=False),
+    )
 
 
 def _kept_steps(directory: Path) -> list[int]:
     """The steps of the complete checkpoints in `directory`, oldest first."""
     if not directory.is_dir():
         raise InputError(f"no checkpoint directory {directory}")
-    manager = ocp.CheckpointManager(
-        directory,
-        options=ocp.CheckpointManagerOptions(create=False, enable_async_checkpointing=False),
-    )
+    manager = _reader(directory)
     try:
         steps = sorted(int(s) for s in manager.all_steps())
     finally:
