@@ -126,6 +126,7 @@ class RunRecords:
         env = self._env(stage, shape)
         ocfg = env.config.object
         step = None if scripted else (stage.steps[-1] if step is None else step)
+        average = 1 if scripted else stage.average  # checkpoints averaged into the actor
         seeds = spec.seeds if seeds is None else seeds
         r_range, m_range = _range(ocfg.radius, radius), _range(ocfg.mass, mass)
         region = (*ocfg.region_x, *ocfg.region_y)
@@ -136,7 +137,7 @@ class RunRecords:
             "step": step,
             # the mean of the kept actors ending at `step`; absent for one checkpoint alone, so
             # record sets saved before averaging existed still match
-            **({"average": stage.average} if not scripted and stage.average > 1 else {}),
+            **({"average": average} if average > 1 else {}),
             "shape": ocfg.shape,
             "radius": list(r_range),
             "mass": list(m_range),
@@ -147,7 +148,7 @@ class RunRecords:
         name = _slug(
             f"{policy_label}_{ocfg.shape}_r{r_range[0]:g}-{r_range[1]:g}"
             f"_m{m_range[0]:g}-{m_range[1]:g}_step{step}"
-            f"{'' if scripted or stage.average == 1 else f'avg{stage.average}'}"
+            f"{f'avg{average}' if average > 1 else ''}"
             f"_g{spec.grid[0]}x{spec.grid[1]}"
             f"_s{seeds}"
         )

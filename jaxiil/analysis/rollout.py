@@ -414,17 +414,10 @@ class TrainedStage:
         return replace(self, average=1)
 
     def params(self, step: int) -> Any:
-        from jaxiil.agents.checkpoint import average_actors, restore_actor
+        """The actor of `step` (InputError naming the kept steps if it is not one of them)."""
+        from jaxiil.agents.checkpoint import average_actors
 
-        if step not in self.steps:
-            raise InputError(
-                f"{self.checkpoint_dir}: no checkpoint {step}; "
-                f"kept: {', '.join(map(str, self.steps))}"
-            )
-        if self.average > 1:
-            return average_actors(self.checkpoint_dir, self.average, upto=step)[0]
-        params, _ = restore_actor(self.checkpoint_dir, step)
-        return params
+        return average_actors(self.checkpoint_dir, self.average, upto=step)[0]
 
 
 def policy_name(cfg) -> str:
@@ -444,7 +437,7 @@ def load_stage(
     `average`: see `TrainedStage` (checked against the kept checkpoints when an actor is read).
 
     Raises:
-      InputError: not a run folder, the stage has no checkpoint, or `average` < 1.
+      InputError: not a run folder, or the stage has no checkpoint.
     """
     from jaxiil.agents.program import read_run_config
 
@@ -465,8 +458,6 @@ def load_stage(
     )
     if not steps:
         raise InputError(f"--run {run_dir}: stage {stage!r} has no checkpoint in {ckpts}")
-    if average < 1:
-        raise InputError(f"--average-last {average}: expected 1 or more checkpoints")
     return TrainedStage(run_dir, stage, cfg, name or policy_name(cfg), steps, average)
 
 
