@@ -41,6 +41,7 @@ TRAIN_CONFIGS = [
     "cpu_sturdy_iil_touch_graze",
     "cpu_sturdy_iil_touch_graze_init",
     "cpu_sturdy_iil_touch_graze_root",
+    "cpu_sturdy_iil_touch_graze_decay",
 ]
 
 
@@ -177,6 +178,33 @@ def test_the_base_estimate_run_differs_from_its_base_only_in_the_teacher(monkeyp
         "cpu_sturdy_iil_touch_graze_base", "cpu_sturdy_iil_touch_graze", "guide", "policy",
         ("finger_touch", "finger_touch_arm"), monkeypatch,
     )  # fmt: skip
+
+
+def test_the_decay_run_is_its_base_with_a_late_decay_from_a_checkpoint_of_it(monkeypatch):
+    """cpu_sturdy_iil_touch_graze_decay.yaml is the touch-graze run with the rates falling over
+    its last 1,125 iterations, from a start at a checkpoint, so that it branches off that run."""
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    decay, base = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_sturdy_iil_touch_graze_decay", "cpu_sturdy_iil_touch_graze")
+    )
+    assert base.sac.lr_decay == "none" and decay.sac.lr_decay == "cosine"
+    plain = dataclasses.replace(
+        decay.sac, lr_decay="none", lr_decay_start=0, lr_decay_env_steps=None
+    )
+    assert plain == base.sac
+    assert dataclasses.replace(decay, sac=base.sac) == base
+    loop = decay.loop
+    per_iter = loop.num_envs * loop.steps_per_iter
+    start, length = decay.sac.lr_decay_start, decay.sac.lr_decay_env_steps
+    assert start % (loop.checkpoint_every * per_iter) == 0  # at a checkpoint
+    assert start + length == loop.iil_iters * per_iter  # the fall ends with the stage
+    # the base run keeps its newest checkpoints: the start is among those it leaves on disk
+    assert start // per_iter > loop.iil_iters - loop.keep_checkpoints * loop.checkpoint_every
 
 
 @pytest.mark.parametrize(

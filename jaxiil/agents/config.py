@@ -21,6 +21,7 @@ from jaxiil.errors import InputError
 
 Activation = Literal["relu", "tanh", "elu", "gelu"]
 Schedule = Literal["linear", "cosine", "constant"]
+LrDecay = Literal["none", "linear", "cosine"]
 StartState = Literal["stored", "zero"]
 EnvKernel = Literal["auto", "xla", "native"]
 GuidePolicy = Literal["none", "finger_oracle", "finger_blind", "finger_touch", "finger_touch_arm"]
@@ -79,6 +80,20 @@ class SACConfig:
     max_grad_norm: float = 10.0
     target_entropy_scale: float = 1.0
     reward_scale: float = 1.0
+    # a late decay of the actor's and the critics' learning rates (jaxiil.agents.lr_schedule),
+    # counted in each stage's own env steps: constant up to `lr_decay_start`, then falling
+    # (linear or cosine) over `lr_decay_env_steps` to `lr_final_scale` times the rate, and
+    # thereafter. The temperature's rate stays. "none": the rates stay constant throughout.
+    lr_decay: LrDecay = "none"
+    lr_decay_start: int = 0
+    lr_decay_env_steps: int | None = None
+    lr_final_scale: float = 0.1
+
+    @property
+    def lr_decay_begins(self) -> float:
+        """The stage env step from which the learning rates fall (inf without a decay): the
+        updates before it are the same whatever the decay keys say."""
+        return float("inf") if self.lr_decay == "none" else float(self.lr_decay_start)
 
 
 @dataclass(frozen=True)
@@ -232,6 +247,9 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "sac.init_alpha": ("must be > 0", lambda v: v > 0),
     "sac.batch_size": _POSITIVE_INT,
     "sac.max_grad_norm": ("must be > 0", lambda v: v > 0),
+    "sac.lr_decay_start": _NONNEG_INT,
+    "sac.lr_decay_env_steps": _POSITIVE_INT,
+    "sac.lr_final_scale": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "iil.start": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "iil.floor": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "iil.decay_updates": _POSITIVE_INT,
@@ -341,6 +359,11 @@ def _check_cross(cfg: TrainConfig) -> None:
         raise InputError(
             "iil.decay_updates and iil.decay_env_steps are both set: the schedule's length is "
             "counted in one of them; remove the other"
+        )
+    if cfg.sac.lr_decay != "none" and cfg.sac.lr_decay_env_steps is None:
+        raise InputError(
+            f"sac.lr_decay is {cfg.sac.lr_decay}: sac.lr_decay_env_steps (how many env steps "
+            "the learning rates take to fall) is required"
         )
     if cfg.iil.floor > cfg.iil.start:
         raise InputError(f"iil.floor ({cfg.iil.floor}) must be <= iil.start ({cfg.iil.start})")

@@ -45,7 +45,17 @@ _ALWAYS_RESUMABLE = frozenset({
 })  # fmt: skip
 
 
-def resume_changes(key: str, started: set[str]) -> bool:
+# the late learning-rate decay (jaxiil.agents.lr_schedule): the updates before its start are
+# the same whatever these say, so a run may take them up (or change them) until then
+_LR_DECAY_KEYS = frozenset({
+    "sac.lr_decay",
+    "sac.lr_decay_start",
+    "sac.lr_decay_env_steps",
+    "sac.lr_final_scale",
+})  # fmt: skip
+
+
+def resume_changes(key: str, started: set[str], before_decay: bool = False) -> bool:
     """Whether the dotted config key `key` may change when the stages in `started` hold
     checkpoints (the rule `jaxiil train --resume` applies).
 
@@ -53,11 +63,14 @@ def resume_changes(key: str, started: set[str]) -> bool:
       trained number depends on them; the CSV's eval rows follow the cadence in force);
     - `loop.exploration_iters` and the `iil` and `guide` sections: until the iil stage starts
       (the exploration stage never reads them; its length fixes the reference);
+    - the learning-rate decay keys (`sac.lr_decay*`): while `before_decay`, i.e. no started
+      stage has trained past the decay's start under the old config or the new one, so that
+      a run can be branched off at a checkpoint into a decay (docs/training.md);
     - everything else (env, networks, replay, SAC, the other loop sizes, the seed): until a
       stage starts, since both stages read them and config.json must describe what was
       trained.
     """
-    if key in _ALWAYS_RESUMABLE:
+    if key in _ALWAYS_RESUMABLE or (key in _LR_DECAY_KEYS and before_decay):
         return True
     if key == "loop.exploration_iters" or key.startswith(("iil.", "guide.")):
         return "iil" not in started
@@ -96,10 +109,17 @@ def _flat_dict(d: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _has_checkpoint(stage_dir: Path) -> bool:
+def _newest_checkpoint(stage_dir: Path) -> int | None:
+    """The iteration of the newest complete checkpoint in `stage_dir`, None without one."""
     ckpts = stage_dir / "checkpoints"
+    if not ckpts.is_dir():
+        return None
     # orbax names a complete checkpoint by its step alone (a partial one has a suffix)
-    return ckpts.is_dir() and any(p.name.isdigit() for p in ckpts.iterdir())
+    return max((int(p.name) for p in ckpts.iterdir() if p.name.isdigit()), default=None)
+
+
+def _has_checkpoint(stage_dir: Path) -> bool:
+    return _newest_checkpoint(stage_dir) is not None
 
 
 def started_stages(run_dir: Path) -> set[str]:
@@ -134,6 +154,11 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
     if path.exists():
         old, new = _flat_dict(json.loads(path.read_text())), _flat_dict(current)
         started = started_stages(run_dir)
+        try:
+            trained = config_from_dict(json.loads(path.read_text()))
+        except (InputError, json.JSONDecodeError):  # unreadable: no key may then change
+            trained = None
+        before_decay = trained is not None and _before_decay(trained, cfg, run_dir)
         # a key added by a later version (absent from an older run's config.json) at its
         # default value is what that run was trained with: not a change
         defaults = _flat_dict(json.loads(json.dumps(config_to_dict(TrainConfig()))))
@@ -142,7 +167,7 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
             for k in set(old) | set(new)
             if old.get(k) != new.get(k)
             and not (k not in old and k in defaults and new.get(k) == defaults[k])
-            and not resume_changes(k, started)
+            and not resume_changes(k, started, before_decay)
         )
         if changed:
             what = " and ".join(s for s in STAGES if s in started)
@@ -154,6 +179,15 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
         env_files.check(run_dir)
     checkpoint.write_json_atomic(path, current)
     env_files.record(cfg.env.kwargs, run_dir)
+
+
+def _before_decay(old: TrainConfig, new: TrainConfig, run_dir: Path) -> bool:
+    """Whether every started stage of `run_dir` stops (its newest checkpoint) at or before
+    the learning-rate decay's start under both configs: its updates saw the full rates."""
+    per_iter = old.loop.num_envs * old.loop.steps_per_iter
+    begins = min(old.sac.lr_decay_begins, new.sac.lr_decay_begins)
+    done = [_newest_checkpoint(run_dir / stage) or 0 for stage in STAGES]
+    return max(done) * per_iter <= begins
 
 
 def _shard(state: TrainState, cfg: TrainConfig) -> TrainState:

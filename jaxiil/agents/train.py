@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxiil.agents import distributions, iil, replay
+from jaxiil.agents import distributions, iil, lr_schedule, replay
 from jaxiil.agents.config import GuideConfig, IILConfig, LoopConfig, TrainConfig, config_to_dict
 from jaxiil.agents.guide import Guide, make_guide
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
@@ -506,7 +506,8 @@ def sgd_step(
     """One gradient update of critics, actor and temperature on a batch; then the targets.
 
     `anchor_params`: the fine-tuning anchor's frozen actor (`ctx.uses_anchor`), else None.
-    `env_steps`: () int, the stage's env steps so far, for a schedule counted in env steps.
+    `env_steps`: () int, the stage's env steps so far, for a schedule counted in env steps
+    (the iil share's, the learning rates' `sac.lr_decay`).
 
     The three losses share one no-gradient pass (`prepare`) with the parameters before the
     update; the actor loss therefore sees the critics before their update (as in Brax's SAC).
@@ -533,13 +534,17 @@ def sgd_step(
     (_, c_metrics), grads = jax.value_and_grad(critic_loss, has_aux=True)(
         learner.critic_params, learner.target_critic_params, pre, learner.log_alpha, batch, k_critic
     )
+    if ctx.cfg.sac.lr_decay != "none" and env_steps is None:
+        raise ValueError("sac.lr_decay is set: sgd_step needs env_steps")
     upd, critic_opt = ctx.critic_tx.update(grads, learner.critic_opt, learner.critic_params)
+    upd = lr_schedule.scale_updates(ctx.cfg.sac, upd, env_steps)
     critic_params = optax.apply_updates(learner.critic_params, upd)
 
     (_, (a_metrics, logp)), grads = jax.value_and_grad(actor_loss, has_aux=True)(
         learner.actor_params, learner.critic_params, pre, learner.log_alpha, batch, masks, k_actor
     )
     upd, actor_opt = ctx.actor_tx.update(grads, learner.actor_opt, learner.actor_params)
+    upd = lr_schedule.scale_updates(ctx.cfg.sac, upd, env_steps)
     actor_params = optax.apply_updates(learner.actor_params, upd)
 
     (_, t_metrics), grad = jax.value_and_grad(alpha_loss, has_aux=True)(
