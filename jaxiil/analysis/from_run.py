@@ -83,9 +83,19 @@ class RunRecords:
             self._policies[key] = stage.policy(env)
         return self._policies[key]
 
-    def _cached(self, path: Path, rollout_meta: dict) -> EpisodeRecords | None:
+    def _cached(
+        self, path: Path, rollout_meta: dict, checkpoint: Path | None = None
+    ) -> EpisodeRecords | None:
+        """The saved set at `path` if its meta is `rollout_meta` and it is newer than the
+        `checkpoint` folder it rolled out: a run trained again in place (a branch, a step
+        deleted and retrained) writes a checkpoint of the same step, which the meta alone
+        cannot tell from the old one."""
         if self.fresh or not path.is_file():
             return None
+        if checkpoint is not None and checkpoint.is_dir():
+            if path.stat().st_mtime < checkpoint.stat().st_mtime:
+                self.log(f"{path} is older than {checkpoint}: rolling out again")
+                return None
         try:
             records = load_records(path)
         except InputError:
@@ -153,7 +163,8 @@ class RunRecords:
             f"_s{seeds}"
         )
         path = self.dir / f"{name}.npz"
-        cached = self._cached(path, rollout_meta)
+        newest = None if scripted else stage.checkpoint_dir / str(step)
+        cached = self._cached(path, rollout_meta, newest)
         if cached is not None:
             return cached
         placements = ro.grid_placements(region, spec.grid, seeds, r_range, m_range, spec.seed)

@@ -297,3 +297,36 @@ def test_grid_over_checkpoints_pools_the_eval_grid(tiny_run, tmp_path, capsys):
                      "--average-last", "9", "--out", str(out)]) == 2  # fmt: skip
     err = capsys.readouterr().err.strip()
     assert "keep_checkpoints" in err and "\n" not in err, err
+
+
+def test_a_checkpoint_trained_again_in_place_is_rolled_out_again(tiny_run, tmp_path):
+    """The record cache keys a set by its run, step and placements; a checkpoint of the same
+    step written later (the step deleted and retrained, a branch made in place) is newer than
+    the set, which is then rolled out again instead of served."""
+    import os
+    import shutil
+
+    from jaxiil.analysis.from_run import RolloutSpec, RunRecords
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    messages = []
+    rr = RunRecords(tmp_path / "out", log=messages.append)
+    stage = ro.load_stage(run, "exploration")
+    spec = RolloutSpec(grid=(2, 2), seeds=2, chunk=CHUNK)
+    first = rr.episodes(stage, spec)
+    rr.episodes(stage, spec)
+    assert sum("reusing" in m for m in messages) == 1
+    newest = stage.checkpoint_dir / str(stage.steps[-1])
+    (saved,) = (tmp_path / "out" / "records").iterdir()
+    earlier = os.stat(newest).st_mtime - 60.0
+    os.utime(saved, (earlier, earlier))  # as a set saved before the checkpoint was
+    messages.clear()
+    again = rr.episodes(stage, spec)
+    assert any("is older than" in m for m in messages)
+    assert not any("reusing" in m for m in messages)
+    # the same actor here, so the same episodes: only the cache's answer differed
+    np.testing.assert_array_equal(first.success, again.success)
+    messages.clear()
+    rr.episodes(stage, spec)  # the set saved just now is newer than the checkpoint
+    assert sum("reusing" in m for m in messages) == 1
