@@ -152,11 +152,12 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
     path = run_dir / "config.json"
     current = json.loads(json.dumps(config_to_dict(cfg)))
     if path.exists():
-        old, new = _flat_dict(json.loads(path.read_text())), _flat_dict(current)
+        saved = json.loads(path.read_text())
+        old, new = _flat_dict(saved), _flat_dict(current)
         started = started_stages(run_dir)
         try:
-            trained = config_from_dict(json.loads(path.read_text()))
-        except (InputError, json.JSONDecodeError):  # unreadable: no key may then change
+            trained = config_from_dict(saved)
+        except InputError:  # a key this version no longer reads: the decay keys stay fixed too
             trained = None
         before_decay = trained is not None and _before_decay(trained, cfg, run_dir)
         # a key added by a later version (absent from an older run's config.json) at its
