@@ -9,11 +9,11 @@
 #   cp -r RUN BRANCH && rm -r BRANCH/iil/checkpoints/{2500..3500..125}  (keep 2375)
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_decay.yaml --seed S \
 #     --stage iil --out BRANCH --resume
-# Result (seeds 1-4 branched off tg-s1..4; grid_checkpoints.py --last 6 --average 6): its last
-# six checkpoints lift 120, 105, 107 and 32 of 858 (10.6 % pooled) against 64, 112, 66 and 53
-# (8.6 %) at the constant rate: ahead on seeds 1 and 3, behind on seed 4. The mean of their
-# weights lifts 27, 15, 20 and 8 of 143 (12.2 %), under the constant rate's mean, 15.0 %
-# (docs/results.md, session 22): the decay and the average do not add.
+# Result (seeds 1-5 branched off tg-s1..5; grid_checkpoints.py --last 6 --average 6): its last
+# six checkpoints lift 120, 105, 107, 32 and 65 of 858 (10.0 % pooled) against 64, 112, 66, 53
+# and 47 (8.0 %) at the constant rate: ahead on seeds 1, 3 and 5, behind on seed 4. The mean of
+# their weights lifts 27, 15, 20, 8 and 12 of 143 (11.5 %), under the constant rate's mean,
+# 13.4 % (docs/results.md, session 22): the decay and the average do not add.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
