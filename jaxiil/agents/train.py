@@ -515,6 +515,8 @@ def sgd_step(
     Returns:
         the updated LearnerState and the update's metrics (scalars).
     """
+    if ctx.cfg.sac.lr_decay != "none" and env_steps is None:
+        raise ValueError("sac.lr_decay is set: sgd_step needs env_steps")
     prepare, critic_loss, actor_loss, alpha_loss = ctx.losses
     k_mask, k_critic, k_actor = jax.random.split(key, 3)
     if ctx.stage == "iil":
@@ -534,8 +536,6 @@ def sgd_step(
     (_, c_metrics), grads = jax.value_and_grad(critic_loss, has_aux=True)(
         learner.critic_params, learner.target_critic_params, pre, learner.log_alpha, batch, k_critic
     )
-    if ctx.cfg.sac.lr_decay != "none" and env_steps is None:
-        raise ValueError("sac.lr_decay is set: sgd_step needs env_steps")
     upd, critic_opt = ctx.critic_tx.update(grads, learner.critic_opt, learner.critic_params)
     upd = lr_schedule.scale_updates(ctx.cfg.sac, upd, env_steps)
     critic_params = optax.apply_updates(learner.critic_params, upd)
