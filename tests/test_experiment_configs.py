@@ -42,6 +42,7 @@ TRAIN_CONFIGS = [
     "cpu_sturdy_iil_touch_graze_init",
     "cpu_sturdy_iil_touch_graze_root",
     "cpu_sturdy_iil_touch_graze_decay",
+    "cpu_sturdy_iil_touch_graze_read",
 ]
 
 
@@ -333,3 +334,19 @@ def test_shipped_arm_configs_load_and_the_stable_objects_resist_a_firm_push_low_
         sturdy.arm == loaded["arm_stable_20s"].arm
         and sturdy.tendons == loaded["arm_stable_20s"].tendons
     )
+
+
+def test_the_reading_run_is_its_base_with_the_phase_head(monkeypatch):
+    """cpu_sturdy_iil_touch_graze_read.yaml is the touch-graze run with an auxiliary phase
+    reading loss, and nothing else: its reference (the exploration stage) is the base run's."""
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    read, base = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_sturdy_iil_touch_graze_read", "cpu_sturdy_iil_touch_graze")
+    )
+    assert base.iil.phase_reading_weight == 0.0 and read.iil.phase_reading_weight > 0
+    assert dataclasses.replace(read, iil=base.iil) == base

@@ -111,6 +111,9 @@ class IILConfig:
     exploration_weight: float = 1.0
     grasp_weight: float = 1.0
     init_from_reference: bool = False
+    # beyond the paper: weight of an auxiliary loss that teaches the IIP's last GRU state to
+    # predict the privileged phase (jaxiil.agents.phase_reading); 0: no such head
+    phase_reading_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -229,6 +232,11 @@ class TrainConfig:
         return self.finetune.anchor_weight > 0
 
     @property
+    def reads_phase(self) -> bool:
+        """Whether the iil stage's actor learns to read the phase (`iil.phase_reading_weight`)."""
+        return self.iil.phase_reading_weight > 0
+
+    @property
     def stages(self) -> tuple[str, ...]:
         """The stages a run of this config trains by default: the exploration reference only
         where the iil stage uses it (the SAC ablations train the iil stage alone)."""
@@ -256,6 +264,7 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "iil.decay_env_steps": _POSITIVE_INT,
     "iil.exploration_weight": ("must be >= 0", lambda v: v >= 0),
     "iil.grasp_weight": ("must be >= 0", lambda v: v >= 0),
+    "iil.phase_reading_weight": ("must be >= 0", lambda v: v >= 0),
     "guide.envs": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "guide.imitation_weight": ("must be >= 0", lambda v: v >= 0),
     "guide.approach_steps": _POSITIVE_INT,
@@ -371,6 +380,12 @@ def _check_cross(cfg: TrainConfig) -> None:
         raise InputError(
             f"guide.root ({cfg.guide.root}) is the sweep start of the two-touch teachers "
             f"({', '.join(TWO_TOUCH_TEACHERS)}); guide.policy {cfg.guide.policy} has none"
+        )
+    if cfg.reads_phase and not cfg.network.gru_sizes:
+        raise InputError(
+            f"iil.phase_reading_weight ({cfg.iil.phase_reading_weight}) reads the phase off the "
+            "actor's recurrent state, and network.gru_sizes is empty (a feedforward actor has "
+            "none): set it to 0 or give the actor GRU layers"
         )
     if cfg.network.log_std_min >= cfg.network.log_std_max:
         raise InputError("network.log_std_min must be < network.log_std_max")

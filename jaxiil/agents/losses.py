@@ -22,6 +22,11 @@ N_a`, pi_bar_0 the frozen starting actor run along the window from its own store
 state (as the reference of Eq. 2), m_anchor the valid transitions after the first contact
 (`anchor_phases: grasp`) or all valid ones (`all`).
 
+With `iil.phase_reading_weight` > 0 (beyond the paper; jaxiil.agents.phase_reading) the iil
+stage's actor loss gains `lambda_phase <valid BCE(w . h_t + b, phase_t)>`: a logistic head on the
+actor's last GRU state h_t, trained with the actor (backpropagation through time), predicts the
+privileged phase that the actor is never given.
+
 With `network.critic_privileged` (beyond the paper; jaxiil.arm.privileged) every Q head also
 takes the true state's features: Q(h_t, s_t, a_t) in the regression and the actor loss, and
 Q'(h'_{t+1}, s_{t+1}, a') in the target, s_{t+1} the state after the step (before an auto-reset).
@@ -49,7 +54,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxiil.agents import distributions
+from jaxiil.agents import distributions, phase_reading
 from jaxiil.agents.config import TrainConfig
 from jaxiil.agents.networks import Networks, RecurrentState, reset_carry, unroll
 from jaxiil.agents.replay import Transition
@@ -232,6 +237,8 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         (cfg.iil.exploration_weight, cfg.iil.grasp_weight) if stage == "iil" else (0.0, 1.0)
     )
     w_imit = cfg.guide.imitation_weight if (stage == "iil" and cfg.uses_guide) else 0.0
+    # the phase head trains in the iil stage only (train.Context.reads_phase)
+    w_phase = cfg.iil.phase_reading_weight if (stage == "iil" and cfg.reads_phase) else 0.0
     # the anchor runs in either stage: a fine-tuning continues whichever its checkpoint names
     w_anchor = cfg.finetune.anchor_weight
     with_anchor = cfg.uses_anchor
@@ -330,7 +337,10 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
     ):
         m_exp, m_grasp = masks
         alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
-        mean, log_std = trained_unroll(nets.actor_step, actor_params, pre.actor_in, batch)
+        step = partial(nets.actor_step, actor_params)
+        _, carries, (mean, log_std) = unroll(
+            step, pre.actor_in, batch.xs[burn:], batch.resets[burn:]
+        )
         action, logp = distributions.sample(key, mean, log_std)
         # the critics as they were before this update (their encodings come from `prepare`)
         frozen_critics = jax.lax.stop_gradient(critic_params)
@@ -354,6 +364,12 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             loss = loss + w_imit * imit
             metrics["actor_imitation_loss"] = imit
             metrics["imitated_share"] = masked_mean(batch.imitate, batch.valid)
+        if w_phase > 0:
+            # the phase read off the last GRU state the MLP head acts on (beyond the paper)
+            logit = phase_reading.logits(actor_params, carries[-1])
+            reading, p_metrics = phase_reading.reading_loss(logit, batch.phase, batch.valid)
+            loss = loss + w_phase * reading
+            metrics.update(p_metrics)
         if with_anchor:
             # the fine-tuning anchor: the starting actor's own deterministic action, a
             # trust region that keeps what the guide's imitation held during training

@@ -41,6 +41,9 @@ UPDATE_COLUMNS = (
     "imitated_share",
     "actor_anchor_loss",  # anchored fine-tuning only (finetune.anchor_weight)
     "anchored_share",
+    "phase_reading_loss",  # the phase head's runs only (iil.phase_reading_weight)
+    "phase_read_before",  # share of the steps before / from the first contact read right
+    "phase_read_after",
     "guide_episodes",  # episodes of the envs the guide teaches, and their success rate
     "guide_success",
 )

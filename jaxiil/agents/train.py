@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxiil.agents import distributions, iil, lr_schedule, replay
+from jaxiil.agents import distributions, iil, lr_schedule, phase_reading, replay
 from jaxiil.agents.config import GuideConfig, IILConfig, LoopConfig, TrainConfig, config_to_dict
 from jaxiil.agents.guide import Guide, make_guide
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
@@ -165,6 +165,12 @@ class Context:
     def uses_anchor(self) -> bool:
         """Whether a fine-tuning anchor actor runs beside the actor (`TrainConfig.uses_anchor`)."""
         return self.cfg.uses_anchor
+
+    @property
+    def reads_phase(self) -> bool:
+        """Whether the actor carries and trains a phase head (`iil.phase_reading_weight`): in
+        the iil stage only, so a reference trained without one stays as it was."""
+        return self.stage == "iil" and self.cfg.reads_phase
 
 
 def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
@@ -719,6 +725,9 @@ def init_learner(ctx: Context, key: jax.Array, actor_params: Any = None) -> Lear
     nets = ctx.nets
     if actor_params is None:
         actor_params = nets.init_actor(k_actor)
+    if ctx.reads_phase:  # a fresh head, also on an actor started from the reference's weights
+        k_head = jax.random.fold_in(k_actor, 1)
+        actor_params = phase_reading.attach(actor_params, k_head, nets.cfg.gru_sizes[-1])
     critic_params = nets.init_critics(k_critic)
     log_alpha = jnp.log(jnp.asarray(ctx.cfg.sac.init_alpha, jnp.float32))
     return LearnerState(
