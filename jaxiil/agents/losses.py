@@ -237,8 +237,8 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         (cfg.iil.exploration_weight, cfg.iil.grasp_weight) if stage == "iil" else (0.0, 1.0)
     )
     w_imit = cfg.guide.imitation_weight if (stage == "iil" and cfg.uses_guide) else 0.0
-    # the phase head trains in the iil stage only (train.Context.reads_phase)
-    w_phase = cfg.iil.phase_reading_weight if (stage == "iil" and cfg.reads_phase) else 0.0
+    # the phase head trains in the iil stage only, the one that has it (train.Context.reads_phase)
+    w_phase = cfg.iil.phase_reading_weight if stage == "iil" else 0.0
     # the anchor runs in either stage: a fine-tuning continues whichever its checkpoint names
     w_anchor = cfg.finetune.anchor_weight
     with_anchor = cfg.uses_anchor
