@@ -37,3 +37,28 @@ def test_summary_rows_start_at_the_contact_and_split_the_gap_by_outcome():
     assert rows[1]["base_cosine"] == pytest.approx(1.0)  # env 1's IIP stands still: left out
     assert rows[1]["iip_base_speed"] == pytest.approx(0.2)
     assert rows[1]["teacher_base_speed"] == pytest.approx(0.65)
+
+
+def test_phase_reading_is_scored_by_steps_since_the_touch_beside_a_clock():
+    # 3 envs, 6 steps: env 0 has touched before step 2, env 1 before step 3, env 2 never
+    phase = np.zeros((6, 3), int)
+    phase[2:, 0] = 1
+    phase[3:, 1] = 1
+    perfect = gap.phase_reading_summary(phase, np.where(phase == 1, 1.0, -1.0))
+    rows = {r["steps_after_contact"]: r for r in perfect["by_steps_after_contact"]}
+    assert all(r["read_right"] == 1.0 for r in rows.values())
+    assert perfect["read_right_before_contact"] == 1.0
+    # the clock reads the majority: 0 up to step 2 (1 of 3 touched), 1 from step 3 (2 of 3)
+    assert rows[1]["episodes"] == 2 and rows[1]["clock_right"] == 0.5  # env 0 at step 2: wrong
+    assert rows[2]["clock_right"] == 1.0
+    assert perfect["clock_right_before_contact"] == pytest.approx(8 / 11)  # env 2, steps 3-5
+    # a head two steps late reads neither of the first two steps after the touch
+    late = np.full((6, 3), -1.0)
+    late[4:, 0] = 1.0
+    late[5:, 1] = 1.0
+    rows = {
+        r["steps_after_contact"]: r
+        for r in gap.phase_reading_summary(phase, late)["by_steps_after_contact"]
+    }
+    assert rows[1]["read_right"] == 0.0 and rows[2]["read_right"] == 0.0
+    assert rows[3]["read_right"] == 1.0 and rows[3]["episodes"] == 2

@@ -5,7 +5,10 @@ the mean of the newest K checkpoints' weights) in fresh envs of the run's
 config and, at every step after an episode's first contact, asks the teacher of the config's
 `guide` section for its action on the same state (the teacher only watches: the IIP acts).
 Prints the mean absolute difference per action, and the tendon commands and base speed of
-both by control steps since the contact (docs/results.md, session 6).
+both by control steps since the contact (docs/results.md, session 6). An IIP trained with a
+phase head (`iil.phase_reading_weight`, jaxiil.agents.phase_reading) also gets the share of
+steps its head reads right, by steps since the first contact, beside the best a clock does on
+the same episodes (docs/results.md, session 23).
 
     python experiments/scripts/imitation_gap.py --run RUN [--config CFG] [--envs 128]
         [--average-last K] [--json]
@@ -21,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxiil.agents import distributions
+from jaxiil.agents import distributions, phase_reading
 from jaxiil.agents.checkpoint import average_actors
 from jaxiil.agents.config import GuideConfig, load_config
 from jaxiil.agents.envs import make_env
@@ -30,8 +33,9 @@ from jaxiil.agents.networks import Networks
 
 
 def rollout(cfg, run: Path, n_envs: int, seed: int, average_last: int = 1):
-    """(IIP actions, teacher actions, teacher active) stacked (steps, envs, ...) and each env's
-    success (envs,) bool."""
+    """(IIP actions, teacher actions, teacher active) stacked (steps, envs, ...), each env's
+    success (envs,) bool, whether each env had touched before each step and the IIP's phase
+    head's logit at it (steps, envs) (the logit None for an IIP without a head)."""
     env = make_env(cfg.env.name, cfg.env.kwargs)
     params = env.default_params
     guide_cfg = cfg.guide if cfg.guide.policy != "none" else GuideConfig(policy="finger_oracle")
@@ -47,17 +51,26 @@ def rollout(cfg, run: Path, n_envs: int, seed: int, average_last: int = 1):
     @jax.jit
     def step(carry, obs, state, memory, prev):
         carry, (mean, _) = nets.actor_step(actor, carry, nets.policy_input(obs, prev))
+        # the head reads the state the action comes from, which has seen this step's
+        # observation and not the step's own contact: what it can know is whether the episode
+        # had touched before the step (trained on the phase after it, it differs only at the
+        # step of the touch, which nothing it has seen can show)
+        logit = phase_reading.logits(actor, carry[-1]) if reads else jnp.zeros((n_envs,))
+        phase_seen = state.encounter.astype(jnp.int32)
         action = distributions.mode(mean)
         g = guide.apply(state, action, memory, prev, jnp.zeros((n_envs,), bool))
         obs, state, _, _, _, info = env.step_batch(keys, state, action, params, kernel="auto")
-        return carry, obs, state, g.memory, action, g.teacher_action, g.teacher_active, info
+        out = (action, g.teacher_action, g.teacher_active, logit, phase_seen)
+        return carry, obs, state, g.memory, info, out
 
+    reads = phase_reading.COLLECTION in actor
     out = []
     for _ in range(env.config.task.episode_steps):  # one episode: the envs end together
-        carry, obs, state, memory, prev, teach, active, info = step(carry, obs, state, memory, prev)
-        out.append((np.asarray(prev), np.asarray(teach), np.asarray(active)))
-    iip, teacher, active = (np.stack(x) for x in zip(*out, strict=True))
-    return iip, teacher, active, np.asarray(info["success"], bool)
+        carry, obs, state, memory, info, step_out = step(carry, obs, state, memory, prev)
+        prev = step_out[0]
+        out.append(tuple(np.asarray(x) for x in step_out))
+    iip, teacher, active, logit, phase = (np.stack(x) for x in zip(*out, strict=True))
+    return iip, teacher, active, np.asarray(info["success"], bool), phase, logit if reads else None
 
 
 def base_cosine(a: np.ndarray, t: np.ndarray, min_speed: float = 0.1) -> float | None:
@@ -109,6 +122,38 @@ def summary(iip, teacher, active, success) -> dict:
     }
 
 
+def phase_reading_summary(phase: np.ndarray, logit: np.ndarray) -> dict:
+    """How well a phase head reads the touch, beside a clock, on the same episodes.
+
+    phase (T, N) int: whether the env had touched before each step (what its observations can
+    show); logit (T, N): the head's logit there. A step is read right where `logit > 0` matches
+    the phase. The clock reads step t as the phase most of the N episodes have at t, the best
+    any reader that sees only the time can do on them. By steps since the contact, 1 being the
+    first step whose observation follows the first touch."""
+    phase = phase.astype(bool)
+    right = (logit > 0) == phase
+    clock = (phase.mean(axis=1, keepdims=True) > 0.5) == phase
+    since = np.cumsum(phase, axis=0)
+    rows = []
+    for d in (1, 2, 3, 5, 8, 12, 20):
+        sel = since == d
+        if sel.any():
+            rows.append(
+                {
+                    "steps_after_contact": d,
+                    "episodes": int(sel.sum()),
+                    "read_right": float(right[sel].mean()),
+                    "clock_right": float(clock[sel].mean()),
+                }
+            )
+    before = ~phase
+    return {
+        "read_right_before_contact": float(right[before].mean()) if before.any() else None,
+        "clock_right_before_contact": float(clock[before].mean()) if before.any() else None,
+        "by_steps_after_contact": rows,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", required=True, type=Path, help="a jaxiil train run directory")
@@ -126,7 +171,10 @@ def main() -> None:
         from jaxiil.agents.program import read_run_config
 
         cfg = read_run_config(args.run)
-    res = summary(*rollout(cfg, args.run, args.envs, args.seed, args.average_last))
+    *acted, phase, logit = rollout(cfg, args.run, args.envs, args.seed, args.average_last)
+    res = summary(*acted)
+    if logit is not None:
+        res["phase_reading"] = phase_reading_summary(phase, logit)
     if args.json:
         print(json.dumps(res, indent=2))
         return
@@ -151,6 +199,19 @@ def main() -> None:
             f"{pair(r['teacher_tendons'])} | {r['iip_base_speed']:.2f} | "
             f"{r['teacher_base_speed']:.2f} | {cos} |"
         )
+    if "phase_reading" in res:
+        reading = res["phase_reading"]
+        print(
+            f"phase head: read right before the contact {reading['read_right_before_contact']:.2f} "
+            f"(clock {reading['clock_right_before_contact']:.2f})"
+        )
+        print("| steps after contact | n | head reads right | clock |")
+        print("| --- | --- | --- | --- |")
+        for r in reading["by_steps_after_contact"]:
+            print(
+                f"| {r['steps_after_contact']} | {r['episodes']} | {r['read_right']:.2f} | "
+                f"{r['clock_right']:.2f} |"
+            )
 
 
 if __name__ == "__main__":
