@@ -9,6 +9,11 @@
 # reference folders:
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_read.yaml --seed S \
 #     --stage iil --out RUN   (RUN holding a copy of the seed's reference, ref-sS/exploration)
+# Result (seeds 1-3; grid_checkpoints.py --last 6 --average 6): the head reads the touch well
+# above a clock (seed 2: 89 % of the episodes two steps after it, against 48 %; imitation_gap.py),
+# but the last six checkpoints lift 106, 78 and 62 of 858 (9.6 % pooled) against 64, 112 and 66
+# (9.4 %) without the head, and the mean of their weights 27, 15 and 20 of 143 (14.5 %) against
+# 19, 32 and 21 (16.8 %); neither imitation term falls (docs/results.md, session 23).
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
