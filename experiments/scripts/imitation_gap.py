@@ -47,6 +47,7 @@ def rollout(cfg, run: Path, n_envs: int, seed: int, average_last: int = 1):
     carry = nets.zero_state((n_envs,)).actor
     memory = guide.initial_memory(n_envs)
     prev = jnp.zeros((n_envs, nets.act_dim))
+    reads = phase_reading.COLLECTION in actor
 
     @jax.jit
     def step(carry, obs, state, memory, prev):
@@ -63,7 +64,6 @@ def rollout(cfg, run: Path, n_envs: int, seed: int, average_last: int = 1):
         out = (action, g.teacher_action, g.teacher_active, logit, phase_seen)
         return carry, obs, state, g.memory, info, out
 
-    reads = phase_reading.COLLECTION in actor
     out = []
     for _ in range(env.config.task.episode_steps):  # one episode: the envs end together
         carry, obs, state, memory, info, step_out = step(carry, obs, state, memory, prev)

@@ -32,7 +32,7 @@ COLLECTION = "phase_reader"
 
 def attach(actor_params: Any, key: jax.Array, hidden: int) -> Any:
     """The actor's parameters with a fresh phase head on its last GRU state of size `hidden`
-    (LeCun-normal kernel, zero bias: a logit near 0, p = 0.5, at the start)."""
+    (a normal kernel of variance 1/H, zero bias: a logit near 0, p = 0.5, at the start)."""
     if COLLECTION in actor_params:
         return actor_params
     kernel = jax.random.normal(key, (hidden,), jnp.float32) / jnp.sqrt(float(hidden))
