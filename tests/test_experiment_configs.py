@@ -43,6 +43,7 @@ TRAIN_CONFIGS = [
     "cpu_sturdy_iil_touch_graze_root",
     "cpu_sturdy_iil_touch_graze_decay",
     "cpu_sturdy_iil_touch_graze_read",
+    "cpu_sturdy_iil_touch_graze_gate",
 ]
 
 
@@ -350,3 +351,20 @@ def test_the_reading_run_is_its_base_with_the_phase_head(monkeypatch):
     )
     assert base.iil.phase_reading_weight == 0.0 and read.iil.phase_reading_weight > 0
     assert dataclasses.replace(read, iil=base.iil) == base
+
+
+def test_the_gated_run_is_the_reading_run_with_the_grasp_head(monkeypatch):
+    """cpu_sturdy_iil_touch_graze_gate.yaml is the reading run with iil.phase_gate, and
+    nothing else."""
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    gate, read = (
+        load_config(ROOT / "experiments" / "configs" / f"{n}.yaml")
+        for n in ("cpu_sturdy_iil_touch_graze_gate", "cpu_sturdy_iil_touch_graze_read")
+    )
+    assert gate.iil.phase_gate and not read.iil.phase_gate
+    assert dataclasses.replace(gate.iil, phase_gate=False) == read.iil
+    assert dataclasses.replace(gate, iil=read.iil) == read

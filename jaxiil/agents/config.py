@@ -114,6 +114,9 @@ class IILConfig:
     # beyond the paper: weight of an auxiliary loss that teaches the IIP's last GRU state to
     # predict the privileged phase (jaxiil.agents.phase_reading); 0: no such head
     phase_reading_weight: float = 0.0
+    # beyond the paper: a second action head for the grasp phase, mixed in by the phase head's
+    # reading (jaxiil.agents.phase_gate); needs phase_reading_weight > 0
+    phase_gate: bool = False
 
 
 @dataclass(frozen=True)
@@ -235,6 +238,12 @@ class TrainConfig:
     def reads_phase(self) -> bool:
         """Whether the iil stage's actor learns to read the phase (`iil.phase_reading_weight`)."""
         return self.iil.phase_reading_weight > 0
+
+    @property
+    def gates_phase(self) -> bool:
+        """Whether the iil stage's actor has a grasp head gated by its phase reading
+        (`iil.phase_gate`)."""
+        return self.iil.phase_gate
 
     @property
     def stages(self) -> tuple[str, ...]:
@@ -386,6 +395,12 @@ def _check_cross(cfg: TrainConfig) -> None:
             f"iil.phase_reading_weight ({cfg.iil.phase_reading_weight}) reads the phase off the "
             "actor's recurrent state, and network.gru_sizes is empty (a feedforward actor has "
             "none): set it to 0 or give the actor GRU layers"
+        )
+    if cfg.gates_phase and not cfg.reads_phase:
+        raise InputError(
+            "iil.phase_gate mixes in the grasp head by the phase head's reading, and "
+            "iil.phase_reading_weight is 0 (no phase head is trained): give it a weight > 0 "
+            "or set iil.phase_gate to false"
         )
     if cfg.network.log_std_min >= cfg.network.log_std_max:
         raise InputError("network.log_std_min must be < network.log_std_max")

@@ -3,7 +3,8 @@
 `policy_arrays(params, network)` maps the flax actor parameters to the documented arrays: the
 actor's GRU layers (`jaxiil.agents.networks.GRUCell`) already hold `w_x`, `b_x`, `w_h`, `b_hn`
 in the documented layout (gates r, z, n); the `mlp{j}`, `mean`, `log_std` Dense layers become
-(w, b) = (kernel, bias).
+(w, b) = (kernel, bias). A gated actor (`iil.phase_gate`) also gives its phase head and its
+grasp head (format version 2).
 `export_policy(run_dir, out_path)` reads a run's newest checkpoint and writes the file with
 `jaxiil.deploy.policy_format.write_policy_npz` (checked, atomic), with the run's observation
 mapper (`mapper.npz`, `jaxiil.reality.mapper`) in the `mapper` entry and `mapper/...` arrays
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from jaxiil import __version__
+from jaxiil.agents import phase_gate, phase_reading
 from jaxiil.errors import InputError
 
 
@@ -44,11 +46,25 @@ def policy_arrays(params: Any, network: dict[str, Any]) -> dict[str, np.ndarray]
         cell = p[f"gru{layer}"]
         for name in ("w_x", "b_x", "w_h", "b_hn"):
             arrays[f"actor/gru{layer}/{name}"] = f32(cell[name])
-    names = [f"mlp{j}" for j in range(len(network["mlp_hidden"]))] + ["mean", "log_std"]
-    for name in names:
-        arrays[f"actor/{name}/w"] = f32(p[name]["kernel"])
-        arrays[f"actor/{name}/b"] = f32(p[name]["bias"])
+    names = phase_gate.head_names(len(network["mlp_hidden"]))
+    heads = [("actor", p)]
+    if is_gated(params):
+        # the gated actor (iil.phase_gate): the phase head, whose reading is the gate, and the
+        # grasp head (the phase head of an ungated actor is training-only and left out)
+        reader = params[phase_reading.COLLECTION]
+        arrays["actor/phase_gate/w"] = f32(reader["kernel"])
+        arrays["actor/phase_gate/b"] = f32(reader["bias"])
+        heads.append(("actor/grasp", params[phase_gate.COLLECTION]))
+    for prefix, tree in heads:
+        for name in names:
+            arrays[f"{prefix}/{name}/w"] = f32(tree[name]["kernel"])
+            arrays[f"{prefix}/{name}/b"] = f32(tree[name]["bias"])
     return arrays
+
+
+def is_gated(params: Any) -> bool:
+    """Whether actor parameters carry a grasp head gated by the phase reading."""
+    return isinstance(params, dict) and phase_gate.COLLECTION in params
 
 
 def policy_header(network: dict[str, Any], source: dict[str, Any]) -> dict[str, Any]:
@@ -156,6 +172,8 @@ def export_policy(
     if len(steps) > 1:
         source["steps"] = steps
     header = policy_header(network, source)
+    if is_gated(params):
+        header["phase_gate"] = True  # format version 2
     arrays = policy_arrays(params, network)
     if mapper is None and include_mapper and (run_dir / MAPPER_FILE).is_file():
         mapper = run_dir / MAPPER_FILE

@@ -11,7 +11,8 @@ auxiliary-task form of privileged information (Lample & Chaplot 2017, arXiv:1609
 a DRQN to predict game features it could not be given at test time; Jaderberg et al. 2017,
 arXiv:1611.05397, auxiliary tasks on a recurrent agent's state). Nothing changes at run time:
 the head is never used to act, `jaxiil export` leaves it out, and the exported actor is the same
-network as any other.
+network as any other; unless `iil.phase_gate` makes the reading the gate of a second action head
+(jaxiil.agents.phase_gate), which is then exported with it.
 
 The head's parameters live in the actor's parameter tree under their own flax collection,
 `actor_params["phase_reader"] = {"kernel": (H,), "bias": ()}`, beside `"params"`: flax's

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxiil.agents import distributions, iil, lr_schedule, phase_reading, replay
+from jaxiil.agents import distributions, iil, lr_schedule, phase_gate, phase_reading, replay
 from jaxiil.agents.config import GuideConfig, IILConfig, LoopConfig, TrainConfig, config_to_dict
 from jaxiil.agents.guide import Guide, make_guide
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
@@ -171,6 +171,12 @@ class Context:
         """Whether the actor carries and trains a phase head (`iil.phase_reading_weight`): in
         the iil stage only, so a reference trained without one stays as it was."""
         return self.stage == "iil" and self.cfg.reads_phase
+
+    @property
+    def gates_phase(self) -> bool:
+        """Whether the actor has a grasp head gated by its phase reading (`iil.phase_gate`): in
+        the iil stage only, like the phase head it needs."""
+        return self.stage == "iil" and self.cfg.gates_phase
 
 
 def make_context(cfg: TrainConfig, env: Any, stage: str) -> Context:
@@ -728,6 +734,8 @@ def init_learner(ctx: Context, key: jax.Array, actor_params: Any = None) -> Lear
     if ctx.reads_phase:  # a fresh head, also on an actor started from the reference's weights
         k_head = jax.random.fold_in(k_actor, 1)
         actor_params = phase_reading.attach(actor_params, k_head, nets.cfg.gru_sizes[-1])
+    if ctx.gates_phase:  # the grasp head starts as a copy of the actor's own MLP head
+        actor_params = phase_gate.attach(actor_params, len(nets.cfg.mlp_hidden))
     critic_params = nets.init_critics(k_critic)
     log_alpha = jnp.log(jnp.asarray(ctx.cfg.sac.init_alpha, jnp.float32))
     return LearnerState(

@@ -66,7 +66,8 @@ def _run(args) -> int:
     policy = NumpyPolicy.from_file(args.policy)
     if args.check:
         print(f"config {args.config} and policy {args.policy} are fine "
-              f"(GRU {policy.header['gru_sizes']}, mapper: {policy.has_mapper})")
+              f"(GRU {policy.header['gru_sizes']}, mapper: {policy.has_mapper}, "
+              f"phase gate: {policy.header.get('phase_gate', False)})")
         return 0
     if args.out:
         out = Path(args.out)

@@ -1,7 +1,8 @@
 """The numpy forward pass of an exported policy (docs/policy_format.md), for the robot.
 
 Stacked GRU cells (the cell of `flax.linen.GRUCell`, gate order r, z, n), an MLP head and the
-deterministic action `tanh(mean)`, optionally after a recurrent observation mapper (whose
+deterministic action `tanh(mean)` (in a gated actor, format version 2, the mean of two heads
+mixed by the actor's phase reading), optionally after a recurrent observation mapper (whose
 output's 3x3 blocks are projected to rotations when its header entry has
 `project_rotations: true`, as `jaxiil gap adapt` writes it). All in
 float32, one observation at a time, the hidden states kept between calls.
@@ -103,6 +104,8 @@ class NumpyPolicy:
       header: the file's header (docs/policy_format.md).
       obs_dim, act_dim: observation (36) and action (4) sizes.
       control_hz: the rate the policy was trained at.
+      last_phase_reading: a gated actor's reading p = P(first contact made) at the last step
+        (None before the first step and for an actor without a gate).
     """
 
     def __init__(self, header: dict, arrays: dict[str, np.ndarray]):
@@ -120,6 +123,15 @@ class NumpyPolicy:
             for j in range(len(header.get("mlp_hidden", [])))
         ]
         self._mean = (arrays["actor/mean/w"], arrays["actor/mean/b"])
+        # a gated actor (format version 2): a grasp head, mixed in by the phase reading
+        self._gate = None
+        if header.get("phase_gate", False):
+            self._gate = (arrays["actor/phase_gate/w"], arrays["actor/phase_gate/b"])
+            self._grasp_mlp = [
+                (arrays[f"actor/grasp/mlp{j}/w"], arrays[f"actor/grasp/mlp{j}/b"])
+                for j in range(len(header.get("mlp_hidden", [])))
+            ]
+            self._grasp_mean = (arrays["actor/grasp/mean/w"], arrays["actor/grasp/mean/b"])
         mapper = header.get("mapper")
         self._mapper = None
         if mapper is not None:
@@ -150,6 +162,7 @@ class NumpyPolicy:
             self._mapper.reset()
         self._last_action = np.zeros(self.act_dim, np.float32)
         self.last_mapped_obs = None
+        self.last_phase_reading = None
 
     def map_obs(self, obs: np.ndarray) -> np.ndarray:
         """Advances the observation mapper by one step (identity without a mapper).
@@ -189,13 +202,23 @@ class NumpyPolicy:
         x = (mapped - self._offset) * self._scale
         if self.prev_action:
             x = np.concatenate([x, self._last_action])
-        x = self._actor(x)
-        for w, b in self._mlp:
-            x = self._act(x @ w + b)
-        w, b = self._mean
-        action = np.tanh(x @ w + b).astype(np.float32)
+        h = self._actor(x)
+        mean = self._head_mean(h, self._mlp, self._mean)
+        if self._gate is not None:
+            w, b = self._gate
+            p = float(_sigmoid(h @ w + b))
+            self.last_phase_reading = p
+            mean = (1.0 - p) * mean + p * self._head_mean(h, self._grasp_mlp, self._grasp_mean)
+        action = np.tanh(mean).astype(np.float32)
         self._last_action = action
         return action
+
+    def _head_mean(self, h: np.ndarray, mlp: list, mean: tuple) -> np.ndarray:
+        """An MLP head's pre-squash mean (act_dim,) on the last GRU state h."""
+        for w, b in mlp:
+            h = self._act(h @ w + b)
+        w, b = mean
+        return h @ w + b
 
     def run(self, obs_seq: np.ndarray) -> np.ndarray:
         """Steps through a sequence from the current hidden state (`reset()` first for a trial).

@@ -18,7 +18,9 @@ from ..atomic import atomic_open
 from ..errors import InputError
 
 FORMAT = "jaxiil-policy"
-VERSION = 1
+VERSION = 1  # an actor with one MLP head
+GATED_VERSION = 2  # version 1 plus a grasp head mixed in by the actor's phase reading
+VERSIONS = (VERSION, GATED_VERSION)
 ACTIVATIONS = ("relu", "tanh", "elu", "silu", "gelu")
 
 
@@ -51,10 +53,19 @@ def check_header(header: Any, path: str | os.PathLike | None = "<header>") -> di
         raise InputError(f"policy {path}: header must be a JSON object")
     if header.get("format") != FORMAT:
         raise InputError(f"policy {path}: format is {header.get('format')!r}, expected {FORMAT!r}")
-    if header.get("version") != VERSION:
+    version = header.get("version")
+    if version not in VERSIONS:
         raise InputError(
-            f"policy {path}: format version {header.get('version')!r} is not supported "
-            f"(this reader reads version {VERSION})"
+            f"policy {path}: format version {version!r} is not supported "
+            f"(this reader reads versions {', '.join(map(str, VERSIONS))})"
+        )
+    gated = header.get("phase_gate", False)
+    if not isinstance(gated, bool):
+        raise InputError(f"policy {path}: header 'phase_gate' must be true or false")
+    if gated != (version == GATED_VERSION):
+        raise InputError(
+            f"policy {path}: header 'phase_gate' is {str(gated).lower()} in a version {version} "
+            f"file (version {GATED_VERSION} is exactly the gated actor's)"
         )
     for key in ("obs_dim", "act_dim"):
         v = header.get(key)
@@ -105,12 +116,19 @@ def expected_shapes(header: dict) -> dict[str, tuple[int, ...]]:
     d_in = obs_dim + (act_dim if header.get("prev_action", False) else 0)
     shapes: dict[str, tuple[int, ...]] = {"obs_offset": (obs_dim,), "obs_scale": (obs_dim,)}
     shapes.update(_gru_shapes("actor", d_in, header["gru_sizes"]))
-    width = header["gru_sizes"][-1]
-    for j, out in enumerate(header.get("mlp_hidden", [])):
-        shapes[f"actor/mlp{j}/w"], shapes[f"actor/mlp{j}/b"] = (width, out), (out,)
-        width = out
-    for head in ("mean", "log_std"):
-        shapes[f"actor/{head}/w"], shapes[f"actor/{head}/b"] = (width, act_dim), (act_dim,)
+    state = header["gru_sizes"][-1]
+    heads = ["actor"]
+    if header.get("phase_gate", False):
+        heads.append("actor/grasp")
+        shapes["actor/phase_gate/w"], shapes["actor/phase_gate/b"] = (state,), ()
+    for prefix in heads:
+        width = state
+        for j, out in enumerate(header.get("mlp_hidden", [])):
+            shapes[f"{prefix}/mlp{j}/w"], shapes[f"{prefix}/mlp{j}/b"] = (width, out), (out,)
+            width = out
+        for head in ("mean", "log_std"):
+            shapes[f"{prefix}/{head}/w"] = (width, act_dim)
+            shapes[f"{prefix}/{head}/b"] = (act_dim,)
     mapper = header.get("mapper")
     if mapper is not None:
         shapes.update(_gru_shapes("mapper", obs_dim, mapper["gru_sizes"]))
@@ -158,7 +176,7 @@ def write_policy_npz(path: str | os.PathLike, header: dict, arrays: dict[str, An
     Args:
       path: the `.npz` to write.
       header: the header of docs/policy_format.md; `format` and `version` are filled in when
-        absent.
+        absent (version 2 for a gated actor, `phase_gate: true`, else 1).
       arrays: every array the header implies (float, cast to float32); extra keys are refused so
         that a typo in a key name is not silently dropped.
 
@@ -169,7 +187,8 @@ def write_policy_npz(path: str | os.PathLike, header: dict, arrays: dict[str, An
       InputError: a bad header, a missing, extra or malformed array (nothing is written).
     """
     path = Path(path)
-    header = {"format": FORMAT, "version": VERSION, **header}
+    version = GATED_VERSION if header.get("phase_gate") is True else VERSION
+    header = {"format": FORMAT, "version": version, **header}
     check_header(header, path)
     extra = sorted(set(arrays) - set(expected_shapes(header)) - {"header"})
     if extra:

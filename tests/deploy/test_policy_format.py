@@ -32,8 +32,15 @@ def test_round_trip(tmp_path):
 
 
 def test_other_version_is_refused_naming_both(tmp_path):
-    path = _resave(random_policy(tmp_path / "p.npz"), tmp_path / "v2.npz", {"version": 2})
-    with pytest.raises(InputError, match=r"version 2 .*reads version 1"):
+    path = _resave(random_policy(tmp_path / "p.npz"), tmp_path / "v3.npz", {"version": 3})
+    with pytest.raises(InputError, match=r"version 3 .*reads versions 1, 2"):
+        NumpyPolicy.from_file(path)
+    # version 2 is the gated actor's (a grasp head and the phase gate): a file that says so
+    # without the gate's arrays is refused, naming the first missing one
+    path = _resave(
+        random_policy(tmp_path / "p.npz"), tmp_path / "v2.npz", {"version": 2, "phase_gate": True}
+    )
+    with pytest.raises(InputError, match=r"'actor/phase_gate/w' is missing"):
         NumpyPolicy.from_file(path)
 
 
