@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -24,6 +22,7 @@ from jaxiil.errors import InputError
 from .conftest import make_cfg
 from .test_export import _flax_actions
 from .test_losses import _random_batch
+from .test_phase_reading import assert_exported_acts_as
 
 H = 8
 
@@ -231,11 +230,4 @@ def test_a_gated_run_trains_and_exports_its_gate(tmp_path):
     out = export_policy(tmp_path / "run", tmp_path / "policy.npz")
     header, _ = read_policy_npz(out)
     assert header["version"] == 2 and header["phase_gate"] is True
-    network = json.loads((tmp_path / "run/iil/network.json").read_text())
-    nets = Networks(network["obs_dim"], network["act_dim"], cfg.network)
-    obs = np.asarray(jax.random.normal(jax.random.key(2), (20, network["obs_dim"])), np.float32)
-    policy = NumpyPolicy.from_file(out)
-    policy.reset()
-    np.testing.assert_allclose(
-        policy.run(obs), _flax_actions(nets, actor, jnp.asarray(obs)), atol=1e-5
-    )
+    assert_exported_acts_as(actor, cfg, tmp_path / "run", out)

@@ -183,10 +183,16 @@ def test_a_reading_run_trains_logs_the_reading_and_exports_a_blind_actor(tmp_pat
     actor, _ = restore_actor(tmp_path / "run/iil/checkpoints")
     assert set(actor) == {"params", "phase_reader"}
     out = export_policy(tmp_path / "run", tmp_path / "policy.npz")
-    network = json.loads((tmp_path / "run/iil/network.json").read_text())
+    assert_exported_acts_as(actor, cfg, tmp_path / "run", out)
+
+
+def assert_exported_acts_as(actor, cfg, run_dir, policy_file):
+    """The numpy policy of `policy_file` acts as the flax `actor` of the run's iil stage along
+    20 random observations."""
+    network = json.loads((run_dir / "iil/network.json").read_text())
     nets = Networks(network["obs_dim"], network["act_dim"], cfg.network)
     obs = np.asarray(jax.random.normal(jax.random.key(2), (20, network["obs_dim"])), np.float32)
-    policy = NumpyPolicy.from_file(out)
+    policy = NumpyPolicy.from_file(policy_file)
     policy.reset()
     np.testing.assert_allclose(
         policy.run(obs), _flax_actions(nets, actor, jnp.asarray(obs)), atol=1e-5
