@@ -14,6 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxiil.agents.anneal import anneal
 from jaxiil.agents.config import IILConfig
 
 DEFAULT_DECAY_UPDATES = 100_000
@@ -41,13 +42,11 @@ def exploration_share(
         done = update
         length = DEFAULT_DECAY_UPDATES if cfg.decay_updates is None else cfg.decay_updates
     s = jnp.clip(jnp.asarray(done, jnp.float32) / length, 0.0, 1.0)
-    if cfg.schedule == "linear":
-        return cfg.start + (cfg.floor - cfg.start) * s
-    if cfg.schedule == "cosine":
-        return cfg.floor + (cfg.start - cfg.floor) * 0.5 * (1.0 + jnp.cos(jnp.pi * s))
     if cfg.schedule == "constant":
         return jnp.asarray(cfg.start, jnp.float32)
-    raise ValueError(f"unknown schedule {cfg.schedule!r}")
+    if cfg.schedule not in ("linear", "cosine"):
+        raise ValueError(f"unknown schedule {cfg.schedule!r}")
+    return anneal(cfg.schedule, cfg.start, cfg.floor, s)
 
 
 def assign(

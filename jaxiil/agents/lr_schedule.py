@@ -22,6 +22,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from jaxiil.agents.anneal import anneal
 from jaxiil.agents.config import SACConfig
 
 
@@ -38,12 +39,9 @@ def learning_rate_scale(sac: SACConfig, env_steps: jax.Array) -> jax.Array:
         return jnp.ones((), jnp.float32)
     done = jnp.asarray(env_steps, jnp.float32) - sac.lr_decay_start
     s = jnp.clip(done / sac.lr_decay_env_steps, 0.0, 1.0)
-    f = sac.lr_final_scale
-    if sac.lr_decay == "linear":
-        return 1.0 - (1.0 - f) * s
-    if sac.lr_decay == "cosine":
-        return f + (1.0 - f) * 0.5 * (1.0 + jnp.cos(jnp.pi * s))
-    raise ValueError(f"unknown sac.lr_decay {sac.lr_decay!r}")
+    if sac.lr_decay not in ("linear", "cosine"):
+        raise ValueError(f"unknown sac.lr_decay {sac.lr_decay!r}")
+    return anneal(sac.lr_decay, 1.0, sac.lr_final_scale, s)
 
 
 def scale_updates(sac: SACConfig, updates: Any, env_steps: jax.Array) -> Any:

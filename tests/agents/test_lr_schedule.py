@@ -38,6 +38,22 @@ def test_the_scale_is_one_until_the_start_then_falls_to_the_final_scale(shape):
     assert float(lr_schedule.learning_rate_scale(SACConfig(), 10**7)) == 1.0
 
 
+@pytest.mark.parametrize("shape", ["linear", "cosine"])
+def test_the_rate_decay_and_the_exploration_share_draw_the_same_curve(shape):
+    """`sac.lr_decay` and `iil.schedule` of one shape, from 1 to 0.2 over the same env steps,
+    are the same function of the progress (jaxiil.agents.anneal), from their first step."""
+    from jaxiil.agents import iil
+    from jaxiil.agents.config import IILConfig
+
+    sac = SACConfig(lr_decay=shape, lr_decay_start=0, lr_decay_env_steps=640, lr_final_scale=0.2)
+    share = IILConfig(schedule=shape, start=1.0, floor=0.2, decay_env_steps=640)
+    for e in (0, 64, 160, 320, 577, 640, 900):
+        lr = float(lr_schedule.learning_rate_scale(sac, e))
+        assert lr == float(iil.exploration_share(share, 0, e)), e
+    with pytest.raises(ValueError, match="unknown sac.lr_decay"):
+        lr_schedule.learning_rate_scale(SACConfig(lr_decay="step", lr_decay_env_steps=1), 0)
+
+
 def test_a_decay_is_refused_without_its_length_and_a_final_scale_outside_0_1():
     with pytest.raises(InputError, match="sac.lr_decay_env_steps .* is required"):
         make_cfg(sac={"lr_decay": "cosine"})
