@@ -8,6 +8,11 @@
 # else is the reading run's, against the same reference folders:
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_gate.yaml --seed S \
 #     --stage iil --out RUN   (RUN holding a copy of the seed's reference, ref-sS/exploration)
+# Result (seeds 1-3; grid_checkpoints.py --last 6 --average 6): the last six checkpoints lift 100,
+# 48 and 47 of 858 (7.6 % pooled) against 246 of 2574 (9.6 %) for the reading run and 242 (9.4 %)
+# without a head, and the mean of their weights 21, 13 and 14 of 143 (11.2 %) against 14.5 % and
+# 16.8 %; neither imitation term falls. The gate reads the touch late in a third to a half of the
+# episodes, and seed 3's newest forgets it (docs/results.md, session 24).
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
