@@ -94,33 +94,13 @@ class Actor(nn.Module):
         for layer, size in enumerate(self.gru_sizes):
             h, x = GRUCell(size, name=f"gru{layer}")(carry[layer], x)
             new_carry.append(h)
-        return tuple(new_carry), _policy_head(self, x)
-
-
-def _policy_head(module, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The MLP head of `module` (an Actor or a GraspHead, inside its compact call) on x:
-    layers `mlp{j}`, then `mean` and the clipped `log_std`, each (..., act_dim)."""
-    act = _ACTIVATIONS[module.activation]
-    for j, size in enumerate(module.mlp_hidden):
-        x = act(nn.Dense(size, name=f"mlp{j}")(x))
-    mean = nn.Dense(module.act_dim, name="mean")(x)
-    log_std = nn.Dense(module.act_dim, name="log_std")(x)
-    return mean, distributions.clip_log_std(log_std, module.log_std_min, module.log_std_max)
-
-
-class GraspHead(nn.Module):
-    """The gated actor's second MLP head (`iil.phase_gate`, jaxiil.agents.phase_gate): the
-    Actor's head, with its parameter names, on the last GRU state (..., H)."""
-
-    mlp_hidden: Sequence[int]
-    act_dim: int
-    activation: str = "relu"
-    log_std_min: float = -5.0
-    log_std_max: float = 2.0
-
-    @nn.compact
-    def __call__(self, h: jax.Array) -> tuple[jax.Array, jax.Array]:
-        return _policy_head(self, h)
+        act = _ACTIVATIONS[self.activation]
+        for j, size in enumerate(self.mlp_hidden):
+            x = act(nn.Dense(size, name=f"mlp{j}")(x))
+        mean = nn.Dense(self.act_dim, name="mean")(x)
+        log_std = nn.Dense(self.act_dim, name="log_std")(x)
+        log_std = distributions.clip_log_std(log_std, self.log_std_min, self.log_std_max)
+        return tuple(new_carry), (mean, log_std)
 
 
 class Critic(nn.Module):
@@ -239,9 +219,11 @@ class Networks:
     # one control step -------------------------------------------------------------------------
 
     @property
-    def grasp_head(self) -> GraspHead:
+    def grasp_head(self) -> Actor:
+        """The gated actor's second MLP head (`iil.phase_gate`, jaxiil.agents.phase_gate): an
+        Actor without GRU layers, so with the MLP head's names, acting on the last GRU state."""
         c = self.cfg
-        return GraspHead(c.mlp_hidden, self.act_dim, c.activation, c.log_std_min, c.log_std_max)
+        return Actor((), c.mlp_hidden, self.act_dim, c.activation, c.log_std_min, c.log_std_max)
 
     def actor_step(self, params: Any, carry: Carry, x: jax.Array):
         """(carry, x (..., input_dim)) -> (carry', (mean, log_std) each (..., act_dim)).
@@ -251,7 +233,7 @@ class Networks:
         carry, out = self.actor.apply(params, carry, x)
         if phase_gate.COLLECTION in params:
             h = carry[-1]
-            grasp = self.grasp_head.apply({"params": params[phase_gate.COLLECTION]}, h)
+            _, grasp = self.grasp_head.apply({"params": params[phase_gate.COLLECTION]}, (), h)
             out = phase_gate.mix(phase_gate.gate(params, h), out, grasp)
         return carry, out
 
