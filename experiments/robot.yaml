@@ -18,6 +18,7 @@ imu:                         # the four IMUs' serial stream and their orientatio
   n_sensors: 4               # IMUs, ids 0 (base) .. 3 (tip); the observation needs exactly 4
   beta: 0.05                 # Madgwick gain, rad/s: higher trusts gravity more, gyro less
   stall_timeout_s: 0.5       # no frame from a sensor for this long trips the watchdog (~19 frames at 38 Hz)
+  first_frame_timeout_s: 2.0 # the first frame may take this long after the port opens (boards that reset on open)
   calibration_min_samples: 50    # frames each sensor must send during calibration
   calibration_max_gyro_std: 0.05 # rad/s; more spread means the arm moved: calibration refused
   calibration_gravity_tol: 1.0   # m/s²; the mean |accel| must be 9.81 within this (catches g vs m/s²)

@@ -48,6 +48,7 @@ class ImuConfig:
     n_sensors: int = 4
     beta: float = 0.05
     stall_timeout_s: float = 0.5
+    first_frame_timeout_s: float = 2.0
     calibration_min_samples: int = 50
     calibration_max_gyro_std: float = 0.05
     calibration_gravity_tol: float = 1.0
@@ -175,6 +176,7 @@ def parse_config(data: Any, source: str = "<dict>") -> RobotConfig:
         n_sensors=i.get("n_sensors", int, 4, lambda v: v == 4),
         beta=i.get("beta", float, 0.05, _non_negative),
         stall_timeout_s=i.get("stall_timeout_s", float, 0.5, _positive),
+        first_frame_timeout_s=i.get("first_frame_timeout_s", float, 2.0, _positive),
         calibration_min_samples=i.get("calibration_min_samples", int, 50, _positive),
         calibration_max_gyro_std=i.get("calibration_max_gyro_std", float, 0.05, _positive),
         calibration_gravity_tol=i.get("calibration_gravity_tol", float, 1.0, _positive),

@@ -15,7 +15,9 @@ A frame is dropped and counted when its CRC fails (`crc`), its id is out of rang
 it holds a non-finite or out-of-range number (`bad_value`) or its timestamp is not after the
 last accepted one of its sensor (`late`: a re-sent, reordered or stale frame). Bytes that are not
 part of a frame are counted (`junk_bytes`). A sensor whose last frame is older than the stall
-timeout (host clock) is stalled.
+timeout (host clock) is stalled; one that has sent nothing yet gets the longer first-frame timeout
+from the port's opening (a board that resets when its port opens, or a loaded host, is slow to
+send its first frame, and that is no stall of a running stream).
 """
 
 from __future__ import annotations
@@ -191,6 +193,11 @@ class ImuReader:
         self._serial = None
         self.started_at: float | None = None
 
+    def has_sent(self, sensor: int) -> bool:
+        """Whether `sensor` has sent an accepted frame since the port opened."""
+        with self._lock:
+            return sensor in self._last_host
+
     @property
     def stats(self) -> FrameStats:
         return self.parser.stats
@@ -252,15 +259,23 @@ class ImuReader:
                 if self.on_frame is not None:
                     self.on_frame(frame)
 
-    def stalled(self, timeout_s: float, now: float | None = None) -> list[int]:
-        """Sensors with no accepted frame for `timeout_s` seconds (since start if none yet)."""
+    def stalled(
+        self, timeout_s: float, now: float | None = None, first_frame_timeout_s: float | None = None
+    ) -> list[int]:
+        """Sensors with no accepted frame for `timeout_s` seconds.
+
+        A sensor with no frame yet is stalled once `first_frame_timeout_s` (default `timeout_s`)
+        has passed since the port opened.
+        """
         now = self.clock() if now is None else now
         start = self.started_at if self.started_at is not None else now
+        first = timeout_s if first_frame_timeout_s is None else first_frame_timeout_s
         with self._lock:
             return [
                 s
                 for s in range(self.parser.n_sensors)
-                if now - self._last_host.get(s, start) > timeout_s
+                if (now - self._last_host[s] > timeout_s if s in self._last_host
+                    else now - start > first)
             ]
 
 

@@ -162,8 +162,13 @@ def run_trial(
     def imu_check() -> str | None:
         if reader.error:
             return reader.error
-        stalled = reader.stalled(cfg.imu.stall_timeout_s)
+        stalled = reader.stalled(cfg.imu.stall_timeout_s,
+                                 first_frame_timeout_s=cfg.imu.first_frame_timeout_s)
         if stalled and reader.started_at is not None:
+            silent = [s for s in stalled if not reader.has_sent(s)]
+            if silent == stalled:
+                return f"IMU stream never started: no frame from sensor(s) {stalled} in " \
+                       f"{cfg.imu.first_frame_timeout_s} s since the port opened"
             return f"IMU stream stalled: no frame from sensor(s) {stalled} for " \
                    f"{cfg.imu.stall_timeout_s} s"
         return None

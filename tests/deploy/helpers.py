@@ -38,18 +38,21 @@ def random_policy(path, gru=(16, 16), mlp=(16,), mapper=None, seed=0, control_hz
     return write_policy_npz(path, header, arrays)
 
 
-def dry_run_config(path, imu_port, dxl_port, duration=2.0, control_hz=2.0, **trial_extra):
+def dry_run_config(
+    path, imu_port, dxl_port, duration=2.0, control_hz=2.0, imu_extra=None, **trial_extra
+):
     """Writes a robot YAML for emulated devices and a dry-run base, short and fast; returns path.
 
-    The servos' packet timeout is generous: the SDK polls a pty served by a thread of the test
-    process on a shared core.
+    The servos' packet timeout, the IMU stall timeout and the calibration's length are generous:
+    the emulators are threads of the test process, which shares two cores with another test
+    worker (a 0.5 s stall timeout once tripped before the first frame in CI).
     """
     import yaml
 
     trial = {
         "duration_s": duration,
         "control_hz": control_hz,
-        "calibration_s": 0.6,
+        "calibration_s": 1.0,
         "out_dir": str(path.parent),
         "lift": {"height_m": 0.05, "duration_s": 0.4, "hold_s": 0.2},
         **trial_extra,
@@ -57,8 +60,8 @@ def dry_run_config(path, imu_port, dxl_port, duration=2.0, control_hz=2.0, **tri
     servo = {"center": 2048, "ticks_per_unit": 600, "min_position": 1200, "max_position": 2900}
     cfg = {
         "trial": trial,
-        "imu": {"port": imu_port, "baudrate": 115200, "stall_timeout_s": 0.5,
-                "calibration_min_samples": 10},
+        "imu": {"port": imu_port, "baudrate": 115200, "stall_timeout_s": 1.0,
+                "calibration_min_samples": 10, **(imu_extra or {})},
         "motors": {"port": dxl_port, "baudrate": 1000000, "send_hz": 5.0,
                    "packet_timeout_ms": 250.0, "max_missed": 2,
                    "servos": [{"id": 1, **servo}, {"id": 2, **servo, "ticks_per_unit": -600}]},

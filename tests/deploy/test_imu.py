@@ -123,6 +123,30 @@ def test_stalled_stream_is_detected_and_recovers():
         assert _wait_for(lambda: reader.stalled(0.3) == [])
 
 
+def test_a_sensor_that_has_not_sent_yet_gets_the_first_frame_timeout():
+    """Before its first frame a sensor is stalled only after `first_frame_timeout_s` from the
+    port's opening; after it, the stall timeout runs from its last frame."""
+    now = [100.0]
+    emu = ImuEmulator()  # not streaming yet: a board still booting
+    try:
+        with ImuReader(emu.port, clock=lambda: now[0]) as reader:
+            assert reader.started_at == 100.0
+            now[0] = 101.5  # past the stall timeout, inside the first-frame timeout
+            assert reader.stalled(0.5, first_frame_timeout_s=2.0) == []
+            assert reader.stalled(0.5) == [0, 1, 2, 3]  # without a first-frame timeout
+            now[0] = 102.1
+            assert reader.stalled(0.5, first_frame_timeout_s=2.0) == [0, 1, 2, 3]
+            assert not any(reader.has_sent(s) for s in range(4))
+            emu.start()
+            assert _wait_for(lambda: all(reader.has_sent(s) for s in range(4)))
+            # frames arrived at host time 102.1: the stall timeout now counts from there
+            assert reader.stalled(0.5, first_frame_timeout_s=2.0) == []
+            now[0] = 102.7
+            assert reader.stalled(0.5, first_frame_timeout_s=5.0) == [0, 1, 2, 3]
+    finally:
+        emu.close()
+
+
 def test_closed_port_is_reported():
     emu = ImuEmulator()
     reader = ImuReader(emu.port).start()

@@ -82,8 +82,15 @@ def _after(condition_wait, action):
     return th
 
 
-def test_imu_stall_releases_tendons_and_stops_base(rig):
-    cfg, policy, imu, bus, tmp = rig
+def test_imu_stall_releases_tendons_and_stops_base(tmp_path):
+    # long enough that the stall (1 s after the pause, ~0.6 s in) trips well before the end
+    with ImuEmulator().start() as imu, DxlBus() as bus:
+        cfg = load_config(dry_run_config(tmp_path / "robot.yaml", imu.port, bus.port, duration=5.0))
+        policy = NumpyPolicy.from_file(random_policy(tmp_path / "policy.npz", mapper=(8,)))
+        _stall_trial(cfg, policy, imu, bus, tmp_path)
+
+
+def _stall_trial(cfg, policy, imu, bus, tmp):
     base = DryRunBase()
     th = _after(lambda: bus.wait_sync_writes(3), imu.pause)
     result = run_trial(cfg, policy, tmp / "stall.npz", base=base)
@@ -94,6 +101,25 @@ def test_imu_stall_releases_tendons_and_stops_base(rig):
     trial = read_trial(result.trial_path)
     assert trial["meta"]["end_reason"] == result.reason
     assert "watchdog" in trial["event_kind"].tolist()
+
+
+def test_a_board_that_never_sends_ends_the_trial_before_anything_moves(tmp_path):
+    from jaxiil.deploy.faults import HardwareFault
+
+    emu = ImuEmulator()  # never started: the port opens, no frame ever comes
+    try:
+        with DxlBus() as bus:
+            cfg = load_config(dry_run_config(
+                tmp_path / "robot.yaml", emu.port, bus.port, calibration_s=1.5,
+                imu_extra={"first_frame_timeout_s": 0.5}))
+            policy = NumpyPolicy.from_file(random_policy(tmp_path / "policy.npz"))
+            base = DryRunBase()
+            with pytest.raises(HardwareFault, match=r"IMU stream never started: no frame from "
+                               r"sensor\(s\) \[0, 1, 2, 3\] in 0.5 s .*no control step"):
+                run_trial(cfg, policy, tmp_path / "t.npz", base=base)
+            assert not bus.sync_writes and not base.targets
+    finally:
+        emu.close()
 
 
 def test_servo_that_stops_answering_ends_the_trial(rig):
