@@ -9,7 +9,8 @@ last line may be cut in half.
 Records (`"k"` is the kind; times `t` are seconds from the trial's start):
   `header`: `meta` (dict for the trial log's meta);
   `imu`: `s` sensor, `ts` board timestamp (µs), `a` (3,) m/s², `g` (3,) rad/s;
-  `step`: `obs` (36,), `mapped` (36,), `action` (4,), `base` (3,) metres;
+  `step`: `obs` (36,), `mapped` (36,), `action` (4,), `base` (3,) metres, and for a gated actor
+    (policy format version 2) `phase`, its reading P(first contact made) in [0, 1];
   `motor`: `target`, `pos`, `eff`, `vel`, `hw` (n_servos,) and `ok` (n_servos,) bools;
   `lift`: `base` (3,);
   `event`: `kind`, `msg`;
@@ -171,6 +172,11 @@ def journal_to_arrays(records: list[dict]) -> tuple[dict[str, np.ndarray], dict]
         "base_position": _stack(steps, "base", (3,)),
         "obs_mapped": _stack(steps, "mapped", (36,), np.float32),
     }
+    with_phase = sum("phase" in r for r in steps)
+    if with_phase == len(steps):
+        arrays["phase_reading"] = _stack(steps, "phase", (), np.float32)
+    elif with_phase:  # a damaged journal: keep the trial, say what was left out
+        meta["phase_reading_dropped"] = f"{with_phase} of {len(steps)} steps carry one"
     frames = by["imu"]
     arrays["imu_t"], arrays["imu_raw"] = _imu_rounds(frames)
     arrays["imu_frame_t"] = _stack(frames, "t", ())

@@ -275,8 +275,12 @@ def _policy_phase(cfg, policy, est, motors, base, journal, wd, t: _Clock):
             target = command.update(action[2:4], period)
             base.move_to(now, target)
             interp.set(now, motors.command_to_ticks(action[:2]))
+            # a gated actor's phase reading, P(first contact made), logged with its step so that
+            # a trial shows when the policy believed it had touched the object
+            reading = {} if policy.last_phase_reading is None else \
+                {"phase": round(policy.last_phase_reading, 6)}
             journal.write("step", t=round(now, 6), obs=obs, mapped=policy.last_mapped_obs,
-                          action=action, base=target)
+                          action=action, base=target, **reading)
             k += 1
         elif now >= next_send and next_send < cfg.trial.duration_s:
             _serve_motors(motors, np.rint(interp.at(now)).astype(np.int64), journal, wd, now)

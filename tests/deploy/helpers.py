@@ -7,7 +7,7 @@ import numpy as np
 from jaxiil.deploy.policy_format import expected_shapes, write_policy_npz
 
 
-def random_policy(path, gru=(16, 16), mlp=(16,), mapper=None, seed=0, control_hz=1.0):
+def random_policy(path, gru=(16, 16), mlp=(16,), mapper=None, seed=0, control_hz=1.0, gate=False):
     """Writes a random policy.npz (numpy only) and returns its path.
 
     Args:
@@ -16,6 +16,7 @@ def random_policy(path, gru=(16, 16), mlp=(16,), mapper=None, seed=0, control_hz
       mapper: None, or the mapper's GRU sizes (residual).
       seed: numpy seed for the weights.
       control_hz: the header's control rate.
+      gate: a gated actor (format version 2: a grasp head mixed in by the phase reading).
     """
     header = {
         "obs_dim": 36,
@@ -27,11 +28,13 @@ def random_policy(path, gru=(16, 16), mlp=(16,), mapper=None, seed=0, control_hz
         "mapper": None if mapper is None else {"gru_sizes": list(mapper), "residual": True},
         "control_hz": control_hz,
         "source": {"run": "test", "step": 0, "jaxiil": "0.1.0"},
+        **({"phase_gate": True} if gate else {}),
     }
+    version = 2 if gate else 1
     rng = np.random.default_rng(seed)
     arrays = {
         k: rng.normal(0, 0.5, shape).astype(np.float32) for k, shape in expected_shapes(
-            {"format": "jaxiil-policy", "version": 1, **header}
+            {"format": "jaxiil-policy", "version": version, **header}
         ).items()
     }
     arrays["obs_scale"] = np.ones(36, np.float32)

@@ -8,15 +8,16 @@ from jaxiil.errors import InputError
 from jaxiil.triallog import read_trial
 
 
-def _fill(path, steps=3, end=True):
+def _fill(path, steps=3, end=True, phase=()):
     j = Journal(path)
     j.write("header", meta={"source": "robot", "object": "stick"})
     eye = np.tile(np.eye(3).reshape(9), 4)
     for k in range(steps):
         for s in range(4):
             j.write("imu", t=k + 0.01 * s, s=s, ts=1000 * k + s, a=[0, 0, 9.81], g=[0.1 * s, 0, 0])
+        reading = {"phase": phase[k]} if k < len(phase) else {}
         j.write("step", t=float(k), obs=eye, mapped=eye, action=np.array([0.1, -0.2, 0.3, 1.0]),
-                base=[0.01 * k, 0, 0])
+                base=[0.01 * k, 0, 0], **reading)
         j.write("motor", t=k + 0.5, target=[2048, 2048], pos=[2050, 2040], eff=[1, -1],
                 vel=[0, 0], hw=[0, 0], ok=[True, True])
     j.write("event", t=0.0, kind="start", msg="go")
@@ -40,6 +41,19 @@ def test_complete_journal_becomes_a_valid_trial_log(tmp_path):
     assert trial["lift_base_position"].tolist() == [[0, 0, 0.05]]
     meta = trial["meta"]
     assert meta["complete"] and meta["end_reason"] == "completed" and meta["object"] == "stick"
+
+
+def test_phase_readings_become_an_extra_only_when_every_step_has_one(tmp_path):
+    trial = read_trial(journal_to_trial(_fill(tmp_path / "a.jsonl"), tmp_path / "a.npz"))
+    assert "phase_reading" not in trial and "phase_reading_dropped" not in trial["meta"]
+    path = _fill(tmp_path / "g.jsonl", phase=(0.1, 0.5, 0.9))
+    trial = read_trial(journal_to_trial(path, tmp_path / "g.npz"))
+    np.testing.assert_allclose(trial["phase_reading"], [0.1, 0.5, 0.9])
+    # a damaged journal whose last step lost its reading keeps the rest of the trial
+    path = _fill(tmp_path / "h.jsonl", phase=(0.1, 0.5))
+    trial = read_trial(journal_to_trial(path, tmp_path / "h.npz"))
+    assert "phase_reading" not in trial and len(trial["t"]) == 3
+    assert trial["meta"]["phase_reading_dropped"] == "2 of 3 steps carry one"
 
 
 def test_cut_journal_is_recovered(tmp_path):

@@ -53,6 +53,26 @@ def test_dry_run_trial_writes_a_valid_trial_log(rig):
     assert trial["imu_raw"].shape[1:] == (4, 6) and len(trial["imu_t"]) > 40
     assert trial["imu_t"][0] < 0  # calibration frames come before t = 0
     assert trial["meta"]["stats"]["crc"] == 0
+    assert "phase_reading" not in trial  # a version-1 policy has no gate to read
+
+
+def test_a_gated_policy_logs_its_phase_reading_at_every_step(tmp_path):
+    with ImuEmulator().start() as imu, DxlBus() as bus:
+        cfg = load_config(dry_run_config(tmp_path / "robot.yaml", imu.port, bus.port))
+        policy = NumpyPolicy.from_file(random_policy(tmp_path / "policy.npz", gate=True))
+        result = run_trial(cfg, policy, tmp_path / "trial.npz", base=DryRunBase())
+    assert result.completed
+    trial = read_trial(result.trial_path)
+    reading = trial["phase_reading"]
+    assert reading.shape == (4,) and np.all((reading > 0) & (reading < 1))
+    # the same policy on the logged observations reads the same and acts the same
+    policy.reset()
+    again, actions = [], []
+    for obs in trial["obs"]:
+        actions.append(policy.step(obs))
+        again.append(policy.last_phase_reading)
+    np.testing.assert_allclose(again, reading, atol=1e-6)
+    np.testing.assert_allclose(actions, trial["actions"], atol=1e-6)
 
 
 def test_dry_run_trial_logs_are_read_by_the_gap_diagnosis(rig):
