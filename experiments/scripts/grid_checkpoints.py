@@ -13,8 +13,11 @@ placements' noise only.
 `--average K` adds one more row: the actor whose weights are the mean of the newest K
 checkpoints' (`jaxiil.agents.checkpoint.average_actors`), on the same placements.
 
+`--save FILE` writes the figures as JSON to FILE, the input of grid_curve.py (success against
+training iterations, over seeds).
+
     python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--average K]
-        [--grid 6 6] [--seeds 4] [--out RUN/results] [--json]
+        [--grid 6 6] [--seeds 4] [--out RUN/results] [--json] [--save FILE]
 """
 
 from __future__ import annotations
@@ -86,12 +89,15 @@ def main() -> None:
     ap.add_argument("--stage", choices=("iil", "exploration"), default="iil")
     ap.add_argument("--out", type=Path, help="results folder (default: RUN/results)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    ap.add_argument("--save", type=Path, help="also write the figures as JSON to this file")
     args = ap.parse_args()
     if args.last < 1 or args.seeds < 1 or min(args.grid) < 1 or (args.average or 1) < 1:
         raise SystemExit("--last, --average, --seeds and --grid must be positive")
     spec = RolloutSpec(grid=tuple(args.grid), seeds=args.seeds, seed=args.rollout_seed)
     out = args.out or args.run / "results"
     result = over_checkpoints(args.run, args.last, spec, out, args.stage, args.average)
+    if args.save is not None:
+        args.save.write_text(json.dumps(result, indent=2) + "\n")
     if args.json:
         print(json.dumps(result, indent=2))
         return
