@@ -66,3 +66,15 @@ def test_the_command_prints_the_table_and_draws_the_curve(tmp_path, monkeypatch,
     monkeypatch.setattr(sys, "argv", ["grid_curve.py", str(tmp_path / "g1.json")])
     with pytest.raises(SystemExit, match="expected LABEL:FILE"):
         gc.main()
+
+
+def test_a_file_with_averaged_counts_brings_a_second_label():
+    result = _result("/r/tg-s1", {3375: (1, 2), 3500: (2, 3)})
+    result["averaged"] = {"k": 6, "checkpoints": {"3500": {"episodes": 10, "success": 7,
+                                                           "encounter": 8, "wrap": 4}}}  # fmt: skip
+    merged = gc.merge(gc.with_averaged([("tg", result)]))
+    assert sorted(merged) == ["tg", "tg, mean of 6"]
+    assert sorted(merged["tg"]["s1"]) == [3375, 3500]
+    (only,) = gc.windows(merged["tg, mean of 6"], 3500)
+    assert (only["success"], only["episodes"], only["wrap"]) == (7, 10, 4)
+    assert gc.with_averaged([("tg", _result("/r/tg-s2", {125: (0, 0)}))])[1:] == []

@@ -11,12 +11,14 @@ of a policy; the pooled figure is a mean over the end of training, its interval 
 placements' noise only.
 
 `--average K` adds one more row: the actor whose weights are the mean of the newest K
-checkpoints' (`jaxiil.agents.checkpoint.average_actors`), on the same placements.
+checkpoints' (`jaxiil.agents.checkpoint.average_actors`), on the same placements. With
+`--each`, that mean is also rolled out at every one of the `--last` checkpoints with K kept
+checkpoints ending at it (the JSON's `averaged`): the averaged actor along the run.
 
 `--save FILE` writes the figures as JSON to FILE, the input of grid_curve.py (success against
 training iterations, over seeds).
 
-    python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--average K]
+    python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--average K [--each]]
         [--grid 6 6] [--seeds 4] [--out RUN/results] [--json] [--save FILE]
 """
 
@@ -43,8 +45,18 @@ def counts(records) -> dict:
 
 
 def over_checkpoints(
-    run: Path, last: int, spec: RolloutSpec, out: Path, stage: str, average: int | None = None
+    run: Path,
+    last: int,
+    spec: RolloutSpec,
+    out: Path,
+    stage: str,
+    average: int | None = None,
+    each: bool = False,
 ) -> dict:
+    """Grid counts of the newest `last` checkpoints, pooled; with `average`, also the mean
+    of the newest `average` actors, and with `each` that mean at every rolled-out checkpoint
+    that has `average` kept checkpoints ending at it (`averaged`: does averaging help as
+    much early and late in a run?)."""
     trained = load_stage(run, stage)
     steps = list(trained.steps[-last:])
     rr = RunRecords(str(out), log=print)
@@ -59,6 +71,16 @@ def over_checkpoints(
             **counts(rr.episodes(mean_actor, spec)),  # InputError if fewer are kept
             "steps": list(mean_actor.steps[-average:]),
         }
+        if each:
+            kept = list(trained.steps)
+            extra["averaged"] = {
+                "k": average,
+                "checkpoints": {
+                    str(step): counts(rr.episodes(mean_actor, spec, step=step))
+                    for step in steps
+                    if kept.index(step) + 1 >= average
+                },
+            }
     return {
         "run": str(run),
         "stage": stage,
@@ -86,6 +108,11 @@ def main() -> None:
         metavar="K",
         help="also roll out the mean of the newest K checkpoints' actor weights",
     )
+    ap.add_argument(
+        "--each",
+        action="store_true",
+        help="with --average K: the mean of the K checkpoints ending at each rolled-out one",
+    )
     ap.add_argument("--stage", choices=("iil", "exploration"), default="iil")
     ap.add_argument("--out", type=Path, help="results folder (default: RUN/results)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -93,9 +120,11 @@ def main() -> None:
     args = ap.parse_args()
     if args.last < 1 or args.seeds < 1 or min(args.grid) < 1 or (args.average or 1) < 1:
         raise SystemExit("--last, --average, --seeds and --grid must be positive")
+    if args.each and args.average is None:
+        raise SystemExit("--each needs --average K")
     spec = RolloutSpec(grid=tuple(args.grid), seeds=args.seeds, seed=args.rollout_seed)
     out = args.out or args.run / "results"
-    result = over_checkpoints(args.run, args.last, spec, out, args.stage, args.average)
+    result = over_checkpoints(args.run, args.last, spec, out, args.stage, args.average, args.each)
     if args.save is not None:
         args.save.write_text(json.dumps(result, indent=2) + "\n")
     if args.json:
@@ -120,6 +149,12 @@ def main() -> None:
             f"| mean of {a['steps'][0]}-{a['steps'][-1]} ({len(a['steps'])}) "
             f"| {a['success']}/{a['episodes']} | {a['encounter']}/{a['episodes']} "
             f"| {a['wrap']}/{a['encounter']} |"
+        )
+    averaged = result.get("averaged", {"checkpoints": {}})
+    for step, r in averaged["checkpoints"].items():
+        print(
+            f"| mean of {averaged['k']} ending at {step} | {r['success']}/{r['episodes']} "
+            f"| {r['encounter']}/{r['episodes']} | {r['wrap']}/{r['encounter']} |"
         )
 
 

@@ -6,7 +6,9 @@ newest checkpoints) for several runs, groups them by a label, and gives for each
 window of `--window` iterations the lifts pooled over its checkpoints and seeds, with the 95 %
 Wilson interval of the placements' noise (the checkpoints of one run are not independent
 samples; the interval says how sure the pooled mean is of these placements, not of the
-method). `--plot` draws each seed's per-checkpoint success and the mean over seeds.
+method). `--plot` draws each seed's per-checkpoint success and the mean over seeds. A file
+written with `grid_checkpoints.py --average K --each` also brings the curve of the actor
+averaged over K checkpoints, under the label `LABEL, mean of K`.
 
 Each argument is LABEL:FILE. Files of one label and one seed (the run folder's `-sN` suffix) are
 merged, so that a run resumed into a longer one (the same first iterations, bit for bit) can
@@ -51,6 +53,19 @@ def merge(entries: list[tuple[str, dict]]) -> dict[str, dict[str, dict[int, dict
                     f"grid counts ({rows[step]} and {counts}): not one run"
                 )
             rows[step] = counts
+    return out
+
+
+def with_averaged(entries: list[tuple[str, dict]]) -> list[tuple[str, dict]]:
+    """The entries, and for each file holding `averaged` (grid_checkpoints.py --average K
+    --each) one more entry labelled `LABEL, mean of K`: the checkpoint-averaged actor's
+    counts, curved and pooled like the checkpoints'."""
+    out = list(entries)
+    for label, result in entries:
+        if "averaged" in result:
+            avg = result["averaged"]
+            out.append((f"{label}, mean of {avg['k']}",
+                        {"run": result["run"], "checkpoints": avg["checkpoints"]}))  # fmt: skip
     return out
 
 
@@ -144,7 +159,7 @@ def main() -> None:
                 f"{file}: cannot read a grid_checkpoints.py --save file ({err})"
             ) from None
     try:
-        merged = merge(entries)
+        merged = merge(with_averaged(entries))
         table = {label: windows(by_seed, args.window) for label, by_seed in merged.items()}
     except (ValueError, KeyError) as err:
         raise SystemExit(f"grid_curve: {err}") from None

@@ -251,10 +251,17 @@ def test_grid_over_checkpoints_pools_the_eval_grid(tiny_run, tmp_path, capsys):
     module_spec.loader.exec_module(script)
     out = tmp_path / "results"
     spec = RolloutSpec(grid=(2, 2), seeds=2, chunk=CHUNK)
-    result = script.over_checkpoints(tiny_run, 2, spec, out, "exploration", average=2)
+    result = script.over_checkpoints(tiny_run, 2, spec, out, "exploration", average=2, each=True)
     steps = list(ro.load_stage(tiny_run, "exploration").steps)
     assert list(result["checkpoints"]) == [str(s) for s in steps[-2:]]
     assert result["average"]["steps"] == steps[-2:]
+    # --each: the mean of two at each checkpoint with two kept ending at it; only the newest
+    # of this run's two has one before it, and its mean is the --average row's actor
+    averaged = result["averaged"]
+    assert averaged["k"] == 2 and list(averaged["checkpoints"]) == [str(steps[-1])]
+    assert averaged["checkpoints"][str(steps[-1])] == {
+        k: v for k, v in result["average"].items() if k != "steps"
+    }
     assert 0 <= result["average"]["success"] <= result["average"]["episodes"] == 8
     rows = result["checkpoints"].values()
     pooled = result["pooled"]
