@@ -1,12 +1,15 @@
-# cpu_sturdy_iil_touch_graze.yaml trained twice as long: 7000 iil iterations (3.6 M env steps)
-# instead of 3500, everything else the same. Why: every blind figure so far comes from 3500
-# iterations on 2 CPU cores, against the paper's GPU budget; does the grid still rise with more
-# training, or has this method on this task levelled off? A run of the base config resumes into
-# this one (loop.iil_iters and loop.keep_checkpoints may change on --resume), so its first 3500
-# iterations are the base run's, bit for bit:
+# cpu_sturdy_iil_touch_graze.yaml trained four times as long: 14000 iil iterations (7.2 M env
+# steps) instead of 3500, everything else the same. Why: every blind figure so far comes from
+# 3500 iterations on 2 CPU cores, against the paper's GPU budget; does the grid still rise with
+# more training, or has this method on this task levelled off? No trained number depends on
+# loop.iil_iters (the exploration share falls over iil.decay_env_steps, the learning rates are
+# constant), so the first 3500 iterations are the base config's, and a run of the base config
+# may resume into this one (loop.iil_iters and loop.keep_checkpoints may change on --resume):
 #   cp -r RUN_3500 RUN && jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_long.yaml \
 #     --seed S --stage iil --out RUN --resume
-# Result: see docs/results.md, session 25.
+# The run keeps its newest 28 checkpoints; grid_checkpoints.py reads the ones kept (session 26
+# kept them all with hard links, docs/results.md).
+# Result: see docs/results.md, session 26.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
@@ -58,12 +61,12 @@ loop:
   updates_per_iter: 8           # gradient updates per iteration
   warmup_iters: 3               # first iterations act uniformly at random and do not update
   exploration_iters: 500         # iterations of the exploration stage (warm-up included)
-  iil_iters: 7000               # iterations of the iil stage (warm-up included): twice the base run's
+  iil_iters: 14000              # iterations of the iil stage (warm-up included): four times the base run's
   eval_every: 125               # iterations between deterministic evaluations (0: only at the end)
   eval_envs: 32                 # envs per evaluation
   eval_steps: 115               # control steps per evaluation: one episode (20 s task + 3 s lift test)
   checkpoint_every: 125         # iterations between checkpoints (a kill loses at most this)
-  keep_checkpoints: 28          # every checkpoint of the second 3500 iterations (eval reads them all)
+  keep_checkpoints: 28          # the newest 3500 iterations' checkpoints
   shard_envs: false             # spread the envs over all devices with jax.sharding
   env_kernel: auto              # auto: the fused CPU kernel where it builds (one device), else xla | xla | native
   progress: false               # no progress bar: the run writes to a log under nohup

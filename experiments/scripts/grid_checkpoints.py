@@ -5,8 +5,9 @@ One checkpoint's grid figure is noisy: a run's training evaluations swing from 0
 between neighbouring checkpoints. This rolls the grid of `jaxiil eval --run` (the same
 placements, `--rollout-seed`, and the same record cache under OUT/records, so a later
 `jaxiil eval --out OUT` reuses the newest checkpoint's set) out at each of the newest `--last`
-checkpoints, and prints each checkpoint's success, encounter and wrap counts and the pooled
-success with its 95 % Wilson interval. The checkpoints of one run are not independent samples
+checkpoints (`--every M`: of those, the steps that are multiples of M), and prints each
+checkpoint's success, encounter and wrap counts and the pooled success with its 95 % Wilson
+interval. The checkpoints of one run are not independent samples
 of a policy; the pooled figure is a mean over the end of training, its interval the
 placements' noise only.
 
@@ -18,8 +19,8 @@ checkpoints ending at it (the JSON's `averaged`): the averaged actor along the r
 `--save FILE` writes the figures as JSON to FILE, the input of grid_curve.py (success against
 training iterations, over seeds).
 
-    python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--average K [--each]]
-        [--grid 6 6] [--seeds 4] [--out RUN/results] [--json] [--save FILE]
+    python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--every M]
+        [--average K [--each]] [--grid 6 6] [--seeds 4] [--out RUN/results] [--json] [--save FILE]
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from pathlib import Path
 from jaxiil.analysis.from_run import RolloutSpec, RunRecords
 from jaxiil.analysis.maps import overall_rates, proportion
 from jaxiil.analysis.rollout import load_stage
+from jaxiil.errors import InputError
 
 
 def counts(records) -> dict:
@@ -52,13 +54,19 @@ def over_checkpoints(
     stage: str,
     average: int | None = None,
     each: bool = False,
+    every: int | None = None,
 ) -> dict:
-    """Grid counts of the newest `last` checkpoints, pooled; with `average`, also the mean
-    of the newest `average` actors, and with `each` that mean at every rolled-out checkpoint
-    that has `average` kept checkpoints ending at it (`averaged`: does averaging help as
-    much early and late in a run?)."""
+    """Grid counts of the newest `last` checkpoints (of those, with `every`, only the steps
+    that are multiples of it: a long run's curve at a lower cost), pooled; with `average`,
+    also the mean of the newest `average` actors, and with `each` that mean at every
+    rolled-out checkpoint that has `average` kept checkpoints ending at it (`averaged`: does
+    averaging help as much early and late in a run?)."""
     trained = load_stage(run, stage)
-    steps = list(trained.steps[-last:])
+    steps = [s for s in trained.steps[-last:] if every is None or s % every == 0]
+    if not steps:
+        raise InputError(
+            f"--run {run}: none of the newest {last} checkpoints is a multiple of {every}"
+        )
     rr = RunRecords(str(out), log=print)
     rows = {step: counts(rr.episodes(trained, spec, step=step)) for step in steps}
     k = sum(r["success"] for r in rows.values())
@@ -99,6 +107,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", type=Path, required=True, help="a jaxiil train run folder")
     ap.add_argument("--last", type=int, default=4, help="newest checkpoints to roll out")
+    ap.add_argument(
+        "--every", type=int, metavar="M", help="of those, only the steps that are multiples of M"
+    )
     ap.add_argument("--grid", type=int, nargs=2, default=[6, 6], metavar=("NX", "NY"))
     ap.add_argument("--seeds", type=int, default=4, help="episodes per placement cell")
     ap.add_argument("--rollout-seed", type=int, default=0, help="seed of the placements")
@@ -118,13 +129,18 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     ap.add_argument("--save", type=Path, help="also write the figures as JSON to this file")
     args = ap.parse_args()
-    if args.last < 1 or args.seeds < 1 or min(args.grid) < 1 or (args.average or 1) < 1:
-        raise SystemExit("--last, --average, --seeds and --grid must be positive")
+    if min(args.last, args.seeds, *args.grid, args.average or 1, args.every or 1) < 1:
+        raise SystemExit("--last, --every, --average, --seeds and --grid must be positive")
     if args.each and args.average is None:
         raise SystemExit("--each needs --average K")
     spec = RolloutSpec(grid=tuple(args.grid), seeds=args.seeds, seed=args.rollout_seed)
     out = args.out or args.run / "results"
-    result = over_checkpoints(args.run, args.last, spec, out, args.stage, args.average, args.each)
+    try:
+        result = over_checkpoints(
+            args.run, args.last, spec, out, args.stage, args.average, args.each, args.every
+        )
+    except InputError as err:
+        raise SystemExit(f"grid_checkpoints: {err}") from None
     if args.save is not None:
         args.save.write_text(json.dumps(result, indent=2) + "\n")
     if args.json:

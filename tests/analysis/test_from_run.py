@@ -262,6 +262,11 @@ def test_grid_over_checkpoints_pools_the_eval_grid(tiny_run, tmp_path, capsys):
     assert averaged["checkpoints"][str(steps[-1])] == {
         k: v for k, v in result["average"].items() if k != "steps"
     }
+    # --every M keeps the steps that are multiples of M (the cached sets are reused)
+    thinned = script.over_checkpoints(tiny_run, 2, spec, out, "exploration", every=steps[-1])
+    assert thinned["checkpoints"] == {str(steps[-1]): result["checkpoints"][str(steps[-1])]}
+    with pytest.raises(InputError, match="is a multiple of 1000"):
+        script.over_checkpoints(tiny_run, 2, spec, out, "exploration", every=1000)
     assert 0 <= result["average"]["success"] <= result["average"]["episodes"] == 8
     rows = result["checkpoints"].values()
     pooled = result["pooled"]
