@@ -44,6 +44,8 @@ TRAIN_CONFIGS = [
     "cpu_sturdy_iil_touch_graze_decay",
     "cpu_sturdy_iil_touch_graze_read",
     "cpu_sturdy_iil_touch_graze_gate",
+    "cpu_sturdy_iil_touch_graze_long",
+    "cpu_sturdy_iil_touch_graze_nocontact",
 ]
 
 
@@ -56,6 +58,31 @@ def test_training_configs_validate_and_name_a_registered_env(name, monkeypatch):
     cfg = load_config(ROOT / "experiments" / "configs" / f"{name}.yaml")
     assert cfg.env.name in envs._REGISTRY
     assert cfg.loop.num_envs >= 1
+
+
+def test_the_long_and_no_contact_runs_differ_from_the_base_run_only_as_they_say(monkeypatch):
+    """cpu_sturdy_iil_touch_graze_long.yaml is the base run trained longer (only what
+    `--resume` may change differs, so a base run resumes into it); _nocontact.yaml is the long
+    run without the contact reward and shorter (session 26)."""
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    base, long, nocontact = (
+        load_config(ROOT / "experiments" / "configs" / f"cpu_sturdy_iil_touch_graze{n}.yaml")
+        for n in ("", "_long", "_nocontact")
+    )
+    assert long.loop.iil_iters == 4 * base.loop.iil_iters
+    keep = {"iil_iters": base.loop.iil_iters, "keep_checkpoints": base.loop.keep_checkpoints}
+    assert dataclasses.replace(long.loop, **keep) == base.loop
+    assert dataclasses.replace(long, loop=base.loop) == base
+    rewards = dict(nocontact.env.kwargs["rewards"])
+    assert rewards.pop("contact") == 0.0 and dict(long.env.kwargs["rewards"]).pop("contact") > 0
+    assert rewards == {k: v for k, v in long.env.kwargs["rewards"].items() if k != "contact"}
+    assert base.loop.iil_iters < nocontact.loop.iil_iters < long.loop.iil_iters
+    same = dataclasses.replace(nocontact.loop, iil_iters=long.loop.iil_iters)
+    assert dataclasses.replace(nocontact, env=long.env, loop=same) == long
 
 
 def test_the_pressing_search_differs_from_the_firm_run_only_in_its_search(monkeypatch):
