@@ -9,7 +9,9 @@
 #     --seed S --stage iil --out RUN --resume
 # The run keeps its newest 28 checkpoints; grid_checkpoints.py reads the ones kept (session 26
 # kept them all with hard links, docs/results.md).
-# Result: see docs/results.md, session 26.
+# Result (docs/results.md, session 26; stopped at 7625-9250): the grid peaks at 3000-4500
+# iterations (4.4 % a checkpoint, 9.9 % the mean of 6, three seeds) and falls to 0.2 % from
+# 7500 on while the wraps and the return climb.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

@@ -8,7 +8,9 @@
 # the contact term? The reference, the teacher and everything else are the long run's.
 #   mkdir RUN && cp -r REF/exploration RUN/ && jaxiil train --config \
 #     experiments/configs/cpu_sturdy_iil_touch_graze_nocontact.yaml --seed S --stage iil --out RUN
-# Result: see docs/results.md, session 26.
+# Result (docs/results.md, session 26; seeds 1-2, stopped at 6625-7375): it wraps less than
+# half as often, lifts less up to 6000 iterations (4.9 % at best against 6.1 %), and its
+# averaged actors fall after 6000 as the long run's do.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
