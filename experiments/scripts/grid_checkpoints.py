@@ -7,9 +7,8 @@ placements, `--rollout-seed`, and the same record cache under OUT/records, so a 
 `jaxiil eval --out OUT` reuses the newest checkpoint's set) out at each of the newest `--last`
 checkpoints (`--every M`: of those, the steps that are multiples of M), and prints each
 checkpoint's success, encounter and wrap counts and the pooled success with its 95 % Wilson
-interval. The checkpoints of one run are not independent samples
-of a policy; the pooled figure is a mean over the end of training, its interval the
-placements' noise only.
+interval. The checkpoints of one run are not independent samples of a policy; the pooled
+figure is a mean over the end of training, its interval the placements' noise only.
 
 `--average K` adds one more row: the actor whose weights are the mean of the newest K
 checkpoints' (`jaxiil.agents.checkpoint.average_actors`), on the same placements. With

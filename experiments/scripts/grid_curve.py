@@ -1,5 +1,5 @@
 """Grid success against training iterations, over seeds: does a method still improve with more
-training? (docs/results.md, session 25).
+training? (docs/results.md, session 26).
 
 Reads the JSON that `grid_checkpoints.py --save FILE` writes (a run's grid counts at each of its
 newest checkpoints) for several runs, groups them by a label, and gives for each label and each
