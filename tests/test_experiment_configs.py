@@ -85,6 +85,36 @@ def test_the_long_and_no_contact_runs_differ_from_the_base_run_only_as_they_say(
     assert dataclasses.replace(nocontact, env=long.env, loop=same) == long
 
 
+def test_the_fade_run_is_the_long_run_with_the_grasp_term_faded_from_a_checkpoint_of_it(
+    monkeypatch,
+):
+    """cpu_sturdy_iil_touch_graze_fade.yaml is the long run with Eq. 1's grasp weight falling
+    to 0 from a checkpoint at its peak on (session 27), stopped sooner: only keys that
+    `--resume` may change at that checkpoint differ, so a long run branches into it there."""
+    import dataclasses
+
+    from jaxiil.agents.config import load_config
+
+    monkeypatch.chdir(ROOT)
+    fade, long = (
+        load_config(ROOT / "experiments" / "configs" / f"cpu_sturdy_iil_touch_graze{n}.yaml")
+        for n in ("_fade", "_long")
+    )
+    assert long.iil.grasp_decay == "none" and fade.iil.grasp_decay == "linear"
+    assert fade.iil.grasp_final_weight == 0.0 and fade.iil.grasp_weight == long.iil.grasp_weight
+    plain = dataclasses.replace(
+        fade.iil, grasp_decay="none", grasp_decay_start=0, grasp_decay_env_steps=None
+    )
+    assert plain == long.iil
+    loop = dataclasses.replace(fade.loop, iil_iters=long.loop.iil_iters)
+    assert dataclasses.replace(fade, iil=long.iil, loop=loop) == long
+    per_iter = fade.loop.num_envs * fade.loop.steps_per_iter
+    start, length = fade.iil.grasp_decay_start, fade.iil.grasp_decay_env_steps
+    assert start % (fade.loop.checkpoint_every * per_iter) == 0  # at a checkpoint
+    assert start // per_iter == 3500  # the long runs' peak (session 26)
+    assert (start + length) // per_iter < fade.loop.iil_iters  # the fall ends well within the run
+
+
 def test_the_pressing_search_differs_from_the_firm_run_only_in_its_search(monkeypatch):
     """cpu_press_iil.yaml is cpu_firm_iil.yaml with the search paid for its first firm push,
     less than it pays for toppling the object, with as many updates as cpu_touch_iil.yaml's."""

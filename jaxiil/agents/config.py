@@ -21,7 +21,8 @@ from jaxiil.errors import InputError
 
 Activation = Literal["relu", "tanh", "elu", "gelu"]
 Schedule = Literal["linear", "cosine", "constant"]
-LrDecay = Literal["none", "linear", "cosine"]
+# a late fall of a value (the learning rates, the grasp term's weight): its shape, or none
+Decay = Literal["none", "linear", "cosine"]
 StartState = Literal["stored", "zero"]
 EnvKernel = Literal["auto", "xla", "native"]
 GuidePolicy = Literal["none", "finger_oracle", "finger_blind", "finger_touch", "finger_touch_arm"]
@@ -84,7 +85,7 @@ class SACConfig:
     # counted in each stage's own env steps: constant up to `lr_decay_start`, then falling
     # (linear or cosine) over `lr_decay_env_steps` to `lr_final_scale` times the rate, and
     # thereafter. The temperature's rate stays. "none": the rates stay constant throughout.
-    lr_decay: LrDecay = "none"
+    lr_decay: Decay = "none"
     lr_decay_start: int = 0
     lr_decay_env_steps: int | None = None
     lr_final_scale: float = 0.1
@@ -110,6 +111,14 @@ class IILConfig:
     decay_env_steps: int | None = None
     exploration_weight: float = 1.0
     grasp_weight: float = 1.0
+    # beyond the paper: a late fall of the grasp (SAC) term's weight (jaxiil.agents.iil
+    # .grasp_weight), counted in the stage's env steps: `grasp_weight` up to
+    # `grasp_decay_start`, then falling (linear or cosine) over `grasp_decay_env_steps` to
+    # `grasp_final_weight`, and thereafter. "none": the weight stays `grasp_weight` throughout.
+    grasp_decay: Decay = "none"
+    grasp_decay_start: int = 0
+    grasp_decay_env_steps: int | None = None
+    grasp_final_weight: float = 0.0
     init_from_reference: bool = False
     # beyond the paper: weight of an auxiliary loss that teaches the IIP's last GRU state to
     # predict the privileged phase (jaxiil.agents.phase_reading); 0: no such head
@@ -117,6 +126,12 @@ class IILConfig:
     # beyond the paper: a second action head for the grasp phase, mixed in by the phase head's
     # reading (jaxiil.agents.phase_gate); needs phase_reading_weight > 0
     phase_gate: bool = False
+
+    @property
+    def grasp_decay_begins(self) -> float:
+        """The stage env step from which the grasp term's weight falls (inf without a decay):
+        the updates before it are the same whatever the grasp decay keys say."""
+        return float("inf") if self.grasp_decay == "none" else float(self.grasp_decay_start)
 
 
 @dataclass(frozen=True)
@@ -273,6 +288,9 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "iil.decay_env_steps": _POSITIVE_INT,
     "iil.exploration_weight": ("must be >= 0", lambda v: v >= 0),
     "iil.grasp_weight": ("must be >= 0", lambda v: v >= 0),
+    "iil.grasp_decay_start": _NONNEG_INT,
+    "iil.grasp_decay_env_steps": _POSITIVE_INT,
+    "iil.grasp_final_weight": ("must be >= 0", lambda v: v >= 0),
     "iil.phase_reading_weight": ("must be >= 0", lambda v: v >= 0),
     "guide.envs": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "guide.imitation_weight": ("must be >= 0", lambda v: v >= 0),
@@ -382,6 +400,11 @@ def _check_cross(cfg: TrainConfig) -> None:
         raise InputError(
             f"sac.lr_decay is {cfg.sac.lr_decay}: sac.lr_decay_env_steps (how many env steps "
             "the learning rates take to fall) is required"
+        )
+    if cfg.iil.grasp_decay != "none" and cfg.iil.grasp_decay_env_steps is None:
+        raise InputError(
+            f"iil.grasp_decay is {cfg.iil.grasp_decay}: iil.grasp_decay_env_steps (how many env "
+            "steps the grasp term's weight takes to fall) is required"
         )
     if cfg.iil.floor > cfg.iil.start:
         raise InputError(f"iil.floor ({cfg.iil.floor}) must be <= iil.start ({cfg.iil.start})")

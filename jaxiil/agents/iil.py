@@ -49,6 +49,31 @@ def exploration_share(
     return anneal(cfg.schedule, cfg.start, cfg.floor, s)
 
 
+def grasp_weight(cfg: IILConfig, env_steps: jax.Array | None = None) -> jax.Array:
+    """() float32: lambda_grasp of Eq. 1 at this point of the stage (beyond the paper: a late
+    fall of it, `iil.grasp_decay`).
+
+    `grasp_weight` up to `grasp_decay_start` env steps, then, with progress
+    s = clip((env_steps - start) / grasp_decay_env_steps, 0, 1), the linear or cosine move
+    (jaxiil.agents.anneal) to `grasp_final_weight`; `grasp_weight` throughout without a decay.
+    Why: trained long, the blind actor lifts most at 3,000-4,500 iterations and then unlearns
+    the lift while its return climbs (docs/results.md, session 26); the imitation terms alone
+    past a point test whether the SAC term's pull towards the shaped reward is what undoes it.
+
+    Args:
+        env_steps: () int, env steps collected so far in the stage; needed with a decay.
+    """
+    if cfg.grasp_decay == "none":
+        return jnp.asarray(cfg.grasp_weight, jnp.float32)
+    if cfg.grasp_decay not in ("linear", "cosine"):
+        raise ValueError(f"unknown iil.grasp_decay {cfg.grasp_decay!r}")
+    if env_steps is None:
+        raise ValueError("iil.grasp_decay is set: grasp_weight needs env_steps")
+    done = jnp.asarray(env_steps, jnp.float32) - cfg.grasp_decay_start
+    s = jnp.clip(done / cfg.grasp_decay_env_steps, 0.0, 1.0)
+    return anneal(cfg.grasp_decay, cfg.grasp_weight, cfg.grasp_final_weight, s)
+
+
 def assign(
     key: jax.Array, phase: jax.Array, valid: jax.Array, share: jax.Array, iil_stage: bool
 ) -> tuple[jax.Array, jax.Array]:

@@ -223,7 +223,9 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
             (`anchor`: the frozen anchor actor's parameters, required with a fine-tuning
             anchor);
         critic_loss(critic, pre, log_alpha, batch, key) -> (loss, metrics);
-        actor_loss(actor, critic, pre, log_alpha, batch, masks, key) -> (loss, (metrics, logp));
+        actor_loss(actor, critic, pre, log_alpha, batch, masks, key, grasp_weight=None)
+            -> (loss, (metrics, logp)) (`grasp_weight`: () Eq. 1's lambda_grasp in force, from
+            jaxiil.agents.iil.grasp_weight; None: the config's `iil.grasp_weight`);
         alpha_loss(log_alpha, logp, m_grasp) -> (loss, metrics).
     """
     burn = cfg.replay.burn_in
@@ -334,6 +336,7 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         batch: Batch,
         masks: tuple[jax.Array, jax.Array],
         key,
+        grasp_weight: jax.Array | None = None,
     ):
         m_exp, m_grasp = masks
         alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
@@ -350,7 +353,7 @@ def make_losses(nets: Networks, cfg: TrainConfig, stage: str) -> tuple[Callable,
         l_grasp = alpha * logp - q  # Eq. 3
         grasp = masked_mean(l_grasp, m_grasp)
         metrics = {"actor_grasp_loss": grasp, "entropy": -masked_mean(logp, m_grasp)}
-        loss = w_grasp * grasp
+        loss = (w_grasp if grasp_weight is None else grasp_weight) * grasp
         if with_reference:
             l_exp = action_gap(mean, pre.reference_mean)  # Eq. 2: |.|^2 / N_a
             exp = masked_mean(l_exp, m_exp)

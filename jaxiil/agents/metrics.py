@@ -37,6 +37,7 @@ UPDATE_COLUMNS = (
     "alpha_loss",
     "exploration_share",
     "exploration_assigned",
+    "grasp_weight",  # Eq. 1's lambda_grasp in force, with a grasp decay only (iil.grasp_decay)
     "actor_imitation_loss",  # grasp guide runs only (jaxiil.agents.guide)
     "imitated_share",
     "actor_anchor_loss",  # anchored fine-tuning only (finetune.anchor_weight)

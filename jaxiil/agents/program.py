@@ -55,7 +55,18 @@ _LR_DECAY_KEYS = frozenset({
 })  # fmt: skip
 
 
-def resume_changes(key: str, started: set[str], before_decay: bool = False) -> bool:
+# the grasp term's late fall (jaxiil.agents.iil.grasp_weight): the same, within the iil stage
+_GRASP_DECAY_KEYS = frozenset({
+    "iil.grasp_decay",
+    "iil.grasp_decay_start",
+    "iil.grasp_decay_env_steps",
+    "iil.grasp_final_weight",
+})  # fmt: skip
+
+
+def resume_changes(
+    key: str, started: set[str], before_decay: bool = False, before_grasp_decay: bool = False
+) -> bool:
     """Whether the dotted config key `key` may change when the stages in `started` hold
     checkpoints (the rule `jaxiil train --resume` applies).
 
@@ -66,11 +77,15 @@ def resume_changes(key: str, started: set[str], before_decay: bool = False) -> b
     - the learning-rate decay keys (`sac.lr_decay*`): while `before_decay`, i.e. no started
       stage has trained past the decay's start under the old config or the new one, so that
       a run can be branched off at a checkpoint into a decay (docs/training.md);
+    - the grasp decay keys (`iil.grasp_decay*`): while `before_grasp_decay`, i.e. the iil
+      stage has not trained past that decay's start under either config (the same branching);
     - everything else (env, networks, replay, SAC, the other loop sizes, the seed): until a
       stage starts, since both stages read them and config.json must describe what was
       trained.
     """
     if key in _ALWAYS_RESUMABLE or (key in _LR_DECAY_KEYS and before_decay):
+        return True
+    if key in _GRASP_DECAY_KEYS and before_grasp_decay:
         return True
     if key == "loop.exploration_iters" or key.startswith(("iil.", "guide.")):
         return "iil" not in started
@@ -160,6 +175,7 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
         except InputError:  # a key this version no longer reads: the decay keys stay fixed too
             trained = None
         before_decay = trained is not None and _before_decay(trained, cfg, run_dir)
+        before_grasp_decay = trained is not None and _before_grasp_decay(trained, cfg, run_dir)
         # a key added by a later version (absent from an older run's config.json) at its
         # default value is what that run was trained with: not a change
         defaults = _flat_dict(json.loads(json.dumps(config_to_dict(TrainConfig()))))
@@ -168,7 +184,7 @@ def _check_run_config(cfg: TrainConfig, run_dir: Path) -> None:
             for k in set(old) | set(new)
             if old.get(k) != new.get(k)
             and not (k not in old and k in defaults and new.get(k) == defaults[k])
-            and not resume_changes(k, started, before_decay)
+            and not resume_changes(k, started, before_decay, before_grasp_decay)
         )
         if changed:
             what = " and ".join(s for s in STAGES if s in started)
@@ -189,6 +205,15 @@ def _before_decay(old: TrainConfig, new: TrainConfig, run_dir: Path) -> bool:
     begins = min(old.sac.lr_decay_begins, new.sac.lr_decay_begins)
     done = [_newest_checkpoint(run_dir / stage) or 0 for stage in STAGES]
     return max(done) * per_iter <= begins
+
+
+def _before_grasp_decay(old: TrainConfig, new: TrainConfig, run_dir: Path) -> bool:
+    """Whether the iil stage of `run_dir` stops (its newest checkpoint) at or before the grasp
+    decay's start under both configs: its updates saw the full grasp weight. The exploration
+    stage never reads the iil section."""
+    per_iter = old.loop.num_envs * old.loop.steps_per_iter
+    begins = min(old.iil.grasp_decay_begins, new.iil.grasp_decay_begins)
+    return (_newest_checkpoint(run_dir / "iil") or 0) * per_iter <= begins
 
 
 def _shard(state: TrainState, cfg: TrainConfig) -> TrainState:

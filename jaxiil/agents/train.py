@@ -519,7 +519,7 @@ def sgd_step(
 
     `anchor_params`: the fine-tuning anchor's frozen actor (`ctx.uses_anchor`), else None.
     `env_steps`: () int, the stage's env steps so far, for a schedule counted in env steps
-    (the iil share's, the learning rates' `sac.lr_decay`).
+    (the iil share's, the learning rates' `sac.lr_decay`, the grasp term's `iil.grasp_decay`).
 
     The three losses share one no-gradient pass (`prepare`) with the parameters before the
     update; the actor loss therefore sees the critics before their update (as in Brax's SAC).
@@ -529,6 +529,9 @@ def sgd_step(
     """
     if ctx.cfg.sac.lr_decay != "none" and env_steps is None:
         raise ValueError("sac.lr_decay is set: sgd_step needs env_steps")
+    # the grasp term's late fall is the iil stage's, like the rest of Eq. 1's weights
+    grasp_decays = ctx.stage == "iil" and ctx.cfg.iil.grasp_decay != "none"
+    w_grasp = iil.grasp_weight(ctx.cfg.iil, env_steps) if grasp_decays else None
     prepare, critic_loss, actor_loss, alpha_loss = ctx.losses
     k_mask, k_critic, k_actor = jax.random.split(key, 3)
     if ctx.stage == "iil":
@@ -553,7 +556,14 @@ def sgd_step(
     critic_params = optax.apply_updates(learner.critic_params, upd)
 
     (_, (a_metrics, logp)), grads = jax.value_and_grad(actor_loss, has_aux=True)(
-        learner.actor_params, learner.critic_params, pre, learner.log_alpha, batch, masks, k_actor
+        learner.actor_params,
+        learner.critic_params,
+        pre,
+        learner.log_alpha,
+        batch,
+        masks,
+        k_actor,
+        w_grasp,
     )
     upd, actor_opt = ctx.actor_tx.update(grads, learner.actor_opt, learner.actor_params)
     upd = lr_schedule.scale_updates(ctx.cfg.sac, upd, env_steps)
@@ -572,6 +582,7 @@ def sgd_step(
         **a_metrics,
         **t_metrics,
         "exploration_share": share,
+        **({} if w_grasp is None else {"grasp_weight": w_grasp}),
         "exploration_assigned": masks[0].sum() / jnp.maximum(pre_contact.sum(), 1.0),
     }
     learner = LearnerState(
