@@ -74,6 +74,22 @@ def grasp_weight(cfg: IILConfig, env_steps: jax.Array | None = None) -> jax.Arra
     return anneal(cfg.grasp_decay, cfg.grasp_weight, cfg.grasp_final_weight, s)
 
 
+def temperature_scale(cfg: IILConfig, env_steps: jax.Array | None = None) -> jax.Array:
+    """() float32: the factor on the iil stage's temperature update, the grasp weight in force
+    over the configured one (1 without a fall; 0 where the configured weight is 0).
+
+    The temperature tunes the spread of the policy that Eq. 3 trains; where that term weighs
+    less, the actor answers the temperature less, and with a weight of 0 not at all. Left at
+    full rate, alpha then climbs without bound while the entropy stays below its target, and
+    the critics' soft targets (r - alpha log pi) with it: in the first faded runs alpha reached
+    1e18 and the critic loss inf (docs/results.md, session 27). The factor slows the
+    temperature with the term and stops it where the term is gone.
+    """
+    if cfg.grasp_weight == 0:
+        return jnp.zeros((), jnp.float32)
+    return grasp_weight(cfg, env_steps) / cfg.grasp_weight
+
+
 def assign(
     key: jax.Array, phase: jax.Array, valid: jax.Array, share: jax.Array, iil_stage: bool
 ) -> tuple[jax.Array, jax.Array]:

@@ -529,9 +529,11 @@ def sgd_step(
     """
     if ctx.cfg.sac.lr_decay != "none" and env_steps is None:
         raise ValueError("sac.lr_decay is set: sgd_step needs env_steps")
-    # the grasp term's late fall is the iil stage's, like the rest of Eq. 1's weights
+    # the grasp term's late fall is the iil stage's, like the rest of Eq. 1's weights; the
+    # temperature slows with that term, and stops where it weighs nothing (iil.temperature_scale)
     grasp_decays = ctx.stage == "iil" and ctx.cfg.iil.grasp_decay != "none"
     w_grasp = iil.grasp_weight(ctx.cfg.iil, env_steps) if grasp_decays else None
+    scales_alpha = grasp_decays or (ctx.stage == "iil" and ctx.cfg.iil.grasp_weight == 0)
     prepare, critic_loss, actor_loss, alpha_loss = ctx.losses
     k_mask, k_critic, k_actor = jax.random.split(key, 3)
     if ctx.stage == "iil":
@@ -573,6 +575,8 @@ def sgd_step(
         learner.log_alpha, logp, masks[1]
     )
     upd, alpha_opt = ctx.alpha_tx.update(grad, learner.alpha_opt, learner.log_alpha)
+    if scales_alpha:  # after Adam, whose step would not shrink with a scaled gradient
+        upd = upd * iil.temperature_scale(ctx.cfg.iil, env_steps)
     log_alpha = optax.apply_updates(learner.log_alpha, upd)
 
     target = optax.incremental_update(critic_params, learner.target_critic_params, ctx.cfg.sac.tau)

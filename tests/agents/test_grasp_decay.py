@@ -66,7 +66,8 @@ def test_a_fall_is_refused_without_its_length_a_negative_weight_or_its_env_steps
 def test_an_update_during_the_fall_is_the_update_at_that_constant_weight():
     """sgd_step of the iil stage at a point of the fall moves the actor as a config with the
     weight there, held constant, does; past the fall's end with a final weight of 0 the SAC
-    term leaves the actor alone (the imitation term alone moves it), unlike the full weight."""
+    term leaves the actor alone, as a constant weight of 0 does. The temperature's step is
+    scaled with the weight, so it stops with the term (iil.temperature_scale)."""
     fade = {"grasp_decay": "linear", "grasp_decay_start": 1000, "grasp_decay_env_steps": 400}
     faded = make_cfg(iil={**fade, "grasp_weight": 1.0, "grasp_final_weight": 0.0})
     env = make_env(faded.env.name, faded.env.kwargs)
@@ -79,7 +80,13 @@ def test_an_update_during_the_fall_is_the_update_at_that_constant_weight():
         run = jax.jit(lambda e: sgd_step(ctx, state.learner, state.reference_params, batch,
                                          jax.random.key(7), None, e))  # fmt: skip
         out = [run(np.int32(e)) for e in env_steps]
-        return [(jax.tree.leaves(learner.actor_params), m) for learner, m in out]
+        # the temperature's step: log(alpha) after the update minus before
+        return [
+            (jax.tree.leaves(learner.actor_params), m | {"dlog_alpha": float(
+                learner.log_alpha - state.learner.log_alpha
+            )})
+            for learner, m in out
+        ]  # fmt: skip
 
     def same(a, b):
         return all(np.allclose(x, y, rtol=1e-5, atol=1e-7) for x, y in zip(a, b, strict=True))
@@ -89,10 +96,15 @@ def test_an_update_during_the_fall_is_the_update_at_that_constant_weight():
     assert float(m_mid["grasp_weight"]) == pytest.approx(0.75)
     assert float(m_past["grasp_weight"]) == 0.0
     [(at_075, m_075)] = updates(make_cfg(iil={"grasp_weight": 0.75}), 1100)
-    [(without, _)] = updates(make_cfg(iil={"grasp_weight": 0.0}), 5000)
+    [(without, m_without)] = updates(make_cfg(iil={"grasp_weight": 0.0}), 5000)
     assert "grasp_weight" not in m_075  # logged with a fall only
     assert same(mid, at_075) and same(past, without)
     assert not same(mid, past)  # the weight is felt: the SAC term moves the actor at 0.75
+    # the temperature slows with the term (its Adam step times 0.75) and stops without it
+    assert m_075["dlog_alpha"] != 0.0
+    # (to the float32 spacing of log(alpha) near log(0.1), about 2.4e-7)
+    assert m_mid["dlog_alpha"] == pytest.approx(0.75 * m_075["dlog_alpha"], abs=1e-6)
+    assert m_past["dlog_alpha"] == 0.0 and m_without["dlog_alpha"] == 0.0
 
 
 def test_a_run_branched_off_into_the_fall_is_the_run_faded_from_the_start(tmp_path):
