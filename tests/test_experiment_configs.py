@@ -5,48 +5,18 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-TRAIN_CONFIGS = [
-    "quick",
-    "iil",
-    "rsac",
-    "mlp_sac",
-    "toy_memory",
-    "cpu_grasp_iil",
-    "cpu_grasp_rsac",
-    "cpu_grasp_mlp_sac",
-    "cpu_guided_iil_prev_priv",
-    "cpu_guided_rsac",
-    "cpu_touch_iil",
-    "cpu_touch_rsac",
-    "cpu_touch_mlp_sac",
-    "cpu_careful_iil",
-    "cpu_careful_iil_w16",
-    "cpu_careful_iil_ep",
-    "cpu_gentle_iil",
-    "cpu_gentle_rsac",
-    "cpu_gentle_mlp_sac",
-    "cpu_gentle_iil_imit",
-    "cpu_gentle_iil_imit_blind",
-    "cpu_stable_iil",
-    "cpu_firm_iil",
-    "cpu_press_iil",
-    "cpu_oracle_iil",
-    "cpu_oracle_iil_imit",
-    "cpu_sturdy_iil",
-    "cpu_sturdy_iil_imit",
-    "cpu_oracle_iil_imit_cold",
-    "cpu_sturdy_iil_imit_cold",
-    "cpu_sturdy_iil_touch",
-    "cpu_sturdy_iil_imit_graze",
-    "cpu_sturdy_iil_touch_graze",
-    "cpu_sturdy_iil_touch_graze_init",
-    "cpu_sturdy_iil_touch_graze_root",
-    "cpu_sturdy_iil_touch_graze_decay",
-    "cpu_sturdy_iil_touch_graze_read",
-    "cpu_sturdy_iil_touch_graze_gate",
-    "cpu_sturdy_iil_touch_graze_long",
-    "cpu_sturdy_iil_touch_graze_nocontact",
-]
+# every training config shipped (a YAML with a `loop` section; the arm, rod and robot files
+# have none), so that a new one cannot be left out of the check
+TRAIN_CONFIGS = sorted(
+    p.stem
+    for p in (ROOT / "experiments" / "configs").glob("*.yaml")
+    if any(line.startswith("loop:") for line in p.read_text().splitlines())
+)
+
+
+def test_the_config_list_holds_the_issue_configs_and_not_the_arm_files():
+    assert {"quick", "iil", "rsac", "mlp_sac", "toy_memory"} <= set(TRAIN_CONFIGS)
+    assert not any(n.startswith(("arm_", "robot")) for n in TRAIN_CONFIGS)
 
 
 @pytest.mark.parametrize("name", TRAIN_CONFIGS)
@@ -90,7 +60,8 @@ def test_the_fade_run_is_the_long_run_with_the_grasp_term_faded_from_a_checkpoin
 ):
     """cpu_sturdy_iil_touch_graze_fade.yaml is the long run with Eq. 1's grasp weight falling
     to 0 from a checkpoint at its peak on (session 27), stopped sooner: only keys that
-    `--resume` may change at that checkpoint differ, so a long run branches into it there."""
+    `--resume` may change at that checkpoint differ, so a long run branches into it there;
+    _fade_early.yaml is the same fall from an earlier checkpoint."""
     import dataclasses
 
     from jaxiil.agents.config import load_config
@@ -113,6 +84,14 @@ def test_the_fade_run_is_the_long_run_with_the_grasp_term_faded_from_a_checkpoin
     assert start % (fade.loop.checkpoint_every * per_iter) == 0  # at a checkpoint
     assert start // per_iter == 3500  # the long runs' peak (session 26)
     assert (start + length) // per_iter < fade.loop.iil_iters  # the fall ends well within the run
+    # _fade_early.yaml: the same fall, started at iteration 2000
+    early = load_config(
+        ROOT / "experiments" / "configs" / "cpu_sturdy_iil_touch_graze_fade_early.yaml"
+    )
+    assert early.iil.grasp_decay_start // per_iter == 2000
+    assert early.iil.grasp_decay_start % (early.loop.checkpoint_every * per_iter) == 0
+    same = dataclasses.replace(early.iil, grasp_decay_start=fade.iil.grasp_decay_start)
+    assert dataclasses.replace(early, iil=same) == fade
 
 
 def test_the_pressing_search_differs_from_the_firm_run_only_in_its_search(monkeypatch):
