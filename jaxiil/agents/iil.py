@@ -76,7 +76,8 @@ def grasp_weight(cfg: IILConfig, env_steps: jax.Array | None = None) -> jax.Arra
 
 def temperature_scale(cfg: IILConfig, env_steps: jax.Array | None = None) -> jax.Array:
     """() float32: the factor on the iil stage's temperature update, the grasp weight in force
-    over the configured one (1 without a fall; 0 where the configured weight is 0).
+    over the configured one, at most 1 (1 without a fall; where the configured weight is 0,
+    1 while the weight in force is above 0 and 0 while it is 0).
 
     The temperature tunes the spread of the policy that Eq. 3 trains; where that term weighs
     less, the actor answers the temperature less, and with a weight of 0 not at all. Left at
@@ -85,9 +86,10 @@ def temperature_scale(cfg: IILConfig, env_steps: jax.Array | None = None) -> jax
     1e18 and the critic loss inf (docs/results.md, session 27). The factor slows the
     temperature with the term and stops it where the term is gone.
     """
+    w = grasp_weight(cfg, env_steps)
     if cfg.grasp_weight == 0:
-        return jnp.zeros((), jnp.float32)
-    return grasp_weight(cfg, env_steps) / cfg.grasp_weight
+        return (w > 0).astype(jnp.float32)
+    return jnp.minimum(w / cfg.grasp_weight, 1.0)
 
 
 def assign(

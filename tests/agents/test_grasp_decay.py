@@ -48,6 +48,16 @@ def test_the_weight_holds_until_the_start_then_falls_to_the_final_weight(shape):
         assert weight(e) == pytest.approx(0.5 * float(lr_schedule.learning_rate_scale(sac, e)))
     # without a fall the weight is the constant, whatever the step
     assert float(iil.grasp_weight(IILConfig(grasp_weight=0.05), 10**7)) == pytest.approx(0.05)
+    # the temperature's factor follows the weight over the configured one, at most 1
+    for e in (0, 1100, 1200, 1400):
+        assert float(iil.temperature_scale(cfg, e)) == pytest.approx(weight(e) / 0.5)
+    rising = IILConfig(grasp_weight=0.0, grasp_decay=shape, grasp_decay_env_steps=10,
+                       grasp_final_weight=2.0)  # fmt: skip
+    assert float(iil.temperature_scale(rising, 0)) == 0.0  # a weight of 0: it stands
+    assert (
+        float(iil.temperature_scale(rising, 5)) == 1.0 == float(iil.temperature_scale(rising, 99))
+    )
+    assert float(iil.temperature_scale(IILConfig(grasp_weight=0.05), None)) == 1.0
 
 
 def test_a_fall_is_refused_without_its_length_a_negative_weight_or_its_env_steps():
