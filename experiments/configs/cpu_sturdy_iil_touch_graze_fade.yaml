@@ -13,6 +13,9 @@
 #   cp LONG/iil/{metrics.csv,network.json} RUN/iil/
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_fade.yaml --seed S \
 #     --stage iil --out RUN --resume
+# Result (docs/results.md, session 27; three seeds branched off session 26's long runs): over
+# 7501-9000 iterations 8.8 % of the grid a checkpoint and 12.7 % the mean of 6, against the long
+# runs' 0.2 % and 0.1 %, and still rising.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

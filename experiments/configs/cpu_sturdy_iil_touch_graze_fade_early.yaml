@@ -4,6 +4,9 @@
 # unlearns it (docs/results.md, session 27); does Eq. 3 add anything between 2000 and 3500, or
 # do the imitation terms alone carry the actor from there? A long run's checkpoint at or before
 # iteration 2000 branches into it as into the fade config (its header), from checkpoints/2000.
+# Result (docs/results.md, session 27; three seeds): no fall either; 6-8 % of the grid a
+# checkpoint and 9-11 % the mean of 6 from 3000 iterations on (the long runs: 4.4-5.6 %, then
+# 0.2 %), levelling off below the fade from 3500 (8.8 % and 12.7 % over 7501-9000).
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

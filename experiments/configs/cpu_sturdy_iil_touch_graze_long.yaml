@@ -11,7 +11,8 @@
 # kept them all with hard links, docs/results.md).
 # Result (docs/results.md, session 26; stopped at 7625-9250): the grid peaks at 3000-4500
 # iterations (4.4 % a checkpoint, 9.9 % the mean of 6, three seeds) and falls to 0.2 % from
-# 7500 on while the wraps and the return climb.
+# 7500 on while the wraps and the return climb. Session 27: with the SAC term faded out from
+# 3500 on (cpu_sturdy_iil_touch_graze_fade.yaml) the fall does not come.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
