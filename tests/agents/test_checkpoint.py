@@ -30,13 +30,17 @@ def _csv(path):
         return [{k: v for k, v in r.items() if k not in TIMING} for r in csv.DictReader(f)]
 
 
-def _assert_same_state(a, b):
+def _assert_same_state(a, b, rtol=None, atol=0.0):
+    """Every leaf of two states equal (PRNG keys by their data), or close to `rtol`/`atol`."""
     la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
     assert len(la) == len(lb)
     for x, y in zip(la, lb, strict=True):
         if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
             x, y = jax.random.key_data(x), jax.random.key_data(y)
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        if rtol is None:
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        else:
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
 
 
 def test_restored_checkpoint_continues_bit_for_bit(tmp_path, monkeypatch):

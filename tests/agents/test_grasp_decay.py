@@ -18,7 +18,7 @@ from jaxiil.agents.train import init_state, make_context, sgd_step
 from jaxiil.errors import InputError
 
 from .conftest import make_cfg
-from .test_checkpoint import _csv
+from .test_checkpoint import _assert_same_state, _csv
 from .test_losses import _random_batch
 
 
@@ -136,11 +136,7 @@ def test_a_run_branched_off_into_the_fall_is_the_run_faded_from_the_start(tmp_pa
     shutil.rmtree(branch / "iil/checkpoints/6")
     branched = program.train(faded, branch, ("iil",), resume=True)
 
-    a, b = (jax.tree.leaves(r["iil"]["state"]) for r in (from_start, branched))
-    for x, y in zip(a, b, strict=True):
-        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
-            x, y = jax.random.key_data(x), jax.random.key_data(y)
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
+    _assert_same_state(from_start["iil"]["state"], branched["iil"]["state"], 1e-5, 1e-6)
     # the CSV logs the weight in force, the closed form at each update's env steps: every
     # update of an iteration sees the env steps collected by the end of its collection
     # (the warm-up's iterations make no update, and the branch's first three come from the

@@ -19,7 +19,7 @@ from jaxiil.agents.train import init_state, iterate, make_context
 from jaxiil.errors import InputError
 
 from .conftest import make_cfg
-from .test_checkpoint import _csv
+from .test_checkpoint import _assert_same_state, _csv
 
 
 @pytest.mark.parametrize("shape", ["linear", "cosine"])
@@ -113,11 +113,9 @@ def test_a_run_branched_off_into_the_decay_is_the_run_decayed_from_the_start(tmp
 
     # the same run up to rounding: its first three iterations ran in the constant program,
     # whose compiled arithmetic (XLA's fusions) may round a last bit apart from the decay's
-    a, b = (jax.tree.leaves(r["exploration"]["state"]) for r in (from_start, branched))
-    for x, y in zip(a, b, strict=True):
-        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
-            x, y = jax.random.key_data(x), jax.random.key_data(y)
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
+    _assert_same_state(
+        from_start["exploration"]["state"], branched["exploration"]["state"], 1e-5, 1e-6
+    )
     rows = [_csv(d / "exploration/metrics.csv") for d in (tmp_path / "decayed", branch)]
     assert [r.keys() for r in rows[0]] == [r.keys() for r in rows[1]] and len(rows[0]) == 6
     for r0, r1 in zip(*rows, strict=True):
