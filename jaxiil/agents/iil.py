@@ -83,7 +83,7 @@ def temperature_scale(cfg: IILConfig, env_steps: jax.Array | None = None) -> jax
     less, the actor answers the temperature less, and with a weight of 0 not at all. Left at
     full rate, alpha then climbs without bound while the entropy stays below its target, and
     the critics' soft targets (r - alpha log pi) with it: in the first faded runs alpha reached
-    1e18 and the critic loss inf (docs/results.md, session 27). The factor slows the
+    6e18 and the critic loss inf (docs/results.md, session 27). The factor slows the
     temperature with the term and stops it where the term is gone.
     """
     w = grasp_weight(cfg, env_steps)
