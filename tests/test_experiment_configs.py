@@ -19,6 +19,19 @@ def test_the_config_list_holds_the_issue_configs_and_not_the_arm_files():
     assert not any(n.startswith(("arm_", "robot")) for n in TRAIN_CONFIGS)
 
 
+def test_the_config_index_names_every_shipped_config():
+    """experiments/configs/README.md is where a newcomer finds a config: each YAML there is named
+    in it (by its file name or a glob such as `cpu_long_*.yaml`), and everything it names exists."""
+    import fnmatch
+    import re
+
+    folder = ROOT / "experiments" / "configs"
+    named = re.findall(r"`([\w*.-]+\.yaml)`", (folder / "README.md").read_text())
+    shipped = sorted(p.name for p in folder.glob("*.yaml"))
+    assert [n for n in shipped if not any(fnmatch.fnmatch(n, pat) for pat in named)] == []
+    assert [pat for pat in named if not fnmatch.filter(shipped, pat)] == []
+
+
 @pytest.mark.parametrize("name", TRAIN_CONFIGS)
 def test_training_configs_validate_and_name_a_registered_env(name, monkeypatch):
     from jaxiil.agents import envs
