@@ -10,8 +10,8 @@
 # - the exploration share's decay counted in env steps (512 k, as the w16 runs' 8000 updates).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder
 # copied), as session 9's window comparisons did:
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_gentle_iil.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_gentle_iil.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

@@ -9,8 +9,8 @@
 # stood at 0.33 and the teacher's term at 0.099, against 0.33 and 0.099 in cpu_gentle_iil.yaml's
 # seed 1: the Q gradient is not what keeps them up. The cause is upstream: the first contact is
 # a graze the IMUs do not show (experiments/scripts/distill_probe.py; docs/results.md, session 14).
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_gentle_iil_imit.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_gentle_iil_imit.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

@@ -4,8 +4,8 @@
 # Result (seed 1, stopped at iteration 1400 of 3500): Eq. 2 at 0.30 and the teacher's term at
 # 0.107 over iterations 900-1400, as with the privileged teacher. This teacher too starts its
 # plan at the env's first contact, a graze the IMUs do not show (docs/results.md, session 14).
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_gentle_iil_imit_blind.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_gentle_iil_imit_blind.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

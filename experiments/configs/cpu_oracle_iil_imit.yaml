@@ -8,8 +8,8 @@
 # frequent either way; what the full SAC term cost was the hold: 7-14 % of the wraps lifted with
 # it, 76-91 % without (docs/results.md, session 16). The iil stage trains against
 # cpu_oracle_iil.yaml's reference of the same seed (its exploration folder copied):
-#   jaxiil train --config experiments/configs/cpu_oracle_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_oracle_iil_imit.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_oracle_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_oracle_iil_imit.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

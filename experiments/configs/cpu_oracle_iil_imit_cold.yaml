@@ -8,8 +8,8 @@
 # 178/1440 (14.7 % pooled) against 223/1440 and 155/1440 (13.1 %): up on both seeds, each within
 # the noise. The spread was not what held the grid back (docs/results.md, session 17).
 # The iil stage trains against cpu_oracle_iil.yaml's reference of the same seed (its folder copied):
-#   jaxiil train --config experiments/configs/cpu_oracle_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_oracle_iil_imit_cold.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_oracle_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_oracle_iil_imit_cold.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

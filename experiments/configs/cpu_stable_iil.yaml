@@ -2,8 +2,8 @@
 # 14), the phase still at the first 0.01 N touch: the control for cpu_firm_iil.yaml. The iil
 # stage trains against cpu_touch_iil.yaml's reference of the same seed (trained on the light
 # objects of arm_graspable_20s.yaml; its folder copied), as cpu_gentle_iil.yaml does:
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_stable_iil.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_stable_iil.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

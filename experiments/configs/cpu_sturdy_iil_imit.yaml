@@ -7,8 +7,8 @@
 # noise on seeds 2 and 3. The imitation terms stay where cpu_sturdy_iil.yaml's do (docs/results.md,
 # session 16). The iil stage trains against cpu_touch_iil.yaml's
 # reference of the same seed (its folder copied):
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_sturdy_iil_imit.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_sturdy_iil_imit.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

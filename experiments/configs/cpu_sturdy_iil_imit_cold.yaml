@@ -5,8 +5,8 @@
 # at -4, and 3 of 5832 of its own training episodes in the second half: the blind actor's mean
 # hardly lifts, so sampling closer to it changes nothing (docs/results.md, session 17).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_sturdy_iil_imit_cold.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_sturdy_iil_imit_cold.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

@@ -11,8 +11,8 @@
 # lifted, against 66, 16 and 16 with finger_oracle (4.6 % pooled against 2.3 %), though this
 # teacher lifts less in training (13-17 % against 16-25 %; docs/results.md, session 17).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

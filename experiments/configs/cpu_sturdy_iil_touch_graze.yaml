@@ -10,8 +10,8 @@
 # checkpoints' weights (grid_checkpoints.py --average 6; jaxiil export --average-last 6) lifts
 # 19, 32 and 21 of 143 (16.8 %), and 16.0 % on fresh placements (session 21).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

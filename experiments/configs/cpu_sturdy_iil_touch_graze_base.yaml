@@ -11,8 +11,8 @@
 # actor's own commands at the touch. After the seed-1 search it lifts 34 of 128 where
 # finger_touch_arm lifts 46 (search_probe.py, seed 12): does an actor that can follow it lift more?
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_base.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_base.yaml --seed 1 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

@@ -8,8 +8,8 @@
 # by iteration 16, as high as a fresh IIP's, while the entropy climbs from -3 to 2.1. The grid
 # lifts 111/1430 (7.8 %) against 134/1430 fresh (docs/results.md, session 18).
 # The iil stage trains against cpu_touch_iil.yaml's reference of the same seed (its folder copied):
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 2 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_init.yaml --seed 2 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 2 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_init.yaml --seed 2 --stage iil --reference REF --out RUN
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

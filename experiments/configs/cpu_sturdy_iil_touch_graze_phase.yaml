@@ -6,8 +6,8 @@
 # The reference stays the blind one of cpu_touch_iil.yaml (its folder copied; the iil stage
 # widens it with a zero weight on the phase, so it acts exactly as in the control), and the
 # control is session 18's cpu_sturdy_iil_touch_graze.yaml run on the same reference:
-#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out RUN
-#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_phase.yaml --seed 1 --stage iil --out RUN
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed 1 --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_phase.yaml --seed 1 --stage iil --reference REF --out RUN
 # The grid evaluation gives the actor the phase too. `jaxiil export` refuses such a run.
 # Result (seeds 1-3, 3500 iterations; grid_checkpoints.py --last 10): 381, 231 and 296 of 1430
 # lifted (21.2 % pooled), against 133, 134 and 105 blind (8.7 %). It wraps 44 % of the objects it

@@ -1,6 +1,7 @@
 """`jaxiil train`: train the exploration policy and then the IIP (or one stage) from a config.
 
-    jaxiil train --config CFG.yaml [--out DIR] [--resume] [--stage exploration|iil|both] [--seed N]
+    jaxiil train --config CFG.yaml [--out DIR] [--resume] [--stage exploration|iil|both]
+                 [--reference RUN] [--seed N]
 
 Without --stage, the config's stages (`TrainConfig.stages`): the exploration reference, then
 the IIP; a config whose iil stage uses no reference (the SAC ablations) trains that stage alone.
@@ -44,6 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(both; iil alone for the SAC ablations, whose iil stage uses "
         "no exploration reference)",
     )
+    parser.add_argument(
+        "--reference",
+        metavar="RUN",
+        default=None,
+        help="train the iil stage (alone) against the completed exploration stage of run RUN, "
+        "trained with another config; it is copied into --out",
+    )
     parser.add_argument("--seed", type=int, default=None, help="override the config's seed")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -62,12 +70,21 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.resume and not out.exists():
         raise InputError(f"--resume: run directory {out} does not exist")
-    stages = {None: cfg.stages, "both": ("exploration", "iil")}.get(args.stage, (args.stage,))
+    # a reference from another run leaves the iil stage to train
+    default = ("iil",) if args.reference is not None else cfg.stages
+    stages = {None: default, "both": ("exploration", "iil")}.get(args.stage, (args.stage,))
 
     from jaxiil.agents.train import train
 
+    if args.reference is not None and not Path(args.reference).is_dir():
+        raise InputError(f"--reference: run directory {args.reference} does not exist")
     results = train(
-        cfg, out, stages, resume=args.resume, progress=False if args.no_progress else None
+        cfg,
+        out,
+        stages,
+        resume=args.resume,
+        progress=False if args.no_progress else None,
+        reference=args.reference,
     )
     for stage, res in results.items():
         ev = {k: round(v, 4) for k, v in res["final_eval"].items() if not math.isnan(v)}

@@ -388,13 +388,29 @@ def _logged_eval(csv_path: Path, iteration: int) -> dict[str, float]:
     return ev if not all(np.isnan(v) for v in ev.values()) else {}
 
 
-def exploration_reference(run_dir: Path, env: Any) -> Any:
+# the network.json keys that shape the actor or what it does with its outputs: a reference
+# runs in the iil stage through the IIP's network (the paper: the same architecture)
+_ACTOR_KEYS = (
+    "act_dim",
+    "gru_sizes",
+    "mlp_hidden",
+    "activation",
+    "prev_action",
+    "log_std_min",
+    "log_std_max",
+)
+
+
+def exploration_reference(run_dir: Path, env: Any, network: Any = None) -> Any:
     """The frozen actor of a completed exploration stage of `run_dir`, for the iil stage on `env`.
 
     The reference must read that env's observations. One difference is bridged: a
     reference trained blind (the 36 IMU numbers) for an env that appends the privileged phase
     (`sensors.phase_oracle`) is widened with zero weights on the phase
     (`networks.widen_actor_input`), so it acts as it did, whatever the phase says.
+    With `network` (the iil stage's `NetworkConfig`) the reference's actor must also be that
+    network (`_ACTOR_KEYS`), which a reference copied from a run of another config
+    (`--reference`) may not be.
     """
     stage_dir = run_dir / "exploration"
     if not (stage_dir / "complete.json").exists():
@@ -406,7 +422,26 @@ def exploration_reference(run_dir: Path, env: Any) -> Any:
     net_path = stage_dir / "network.json"
     if not net_path.exists():  # a run older than network.json: nothing to compare
         return params
-    trained_on = int(json.loads(net_path.read_text())["obs_dim"])
+    saved = json.loads(net_path.read_text())
+    if network is not None:
+        wanted = {
+            "act_dim": int(env.action_size),
+            "gru_sizes": list(network.gru_sizes),
+            "mlp_hidden": list(network.mlp_hidden),
+            "activation": network.activation,
+            "prev_action": network.prev_action,
+            "log_std_min": network.log_std_min,
+            "log_std_max": network.log_std_max,
+        }
+        differ = [k for k in _ACTOR_KEYS if k in saved and saved[k] != wanted[k]]
+        if differ:
+            what = ", ".join(f"{k} {saved[k]} (this config: {wanted[k]})" for k in differ)
+            raise InputError(
+                f"{stage_dir}: the exploration reference is another actor network: {what}; "
+                "the iil stage runs it through its own, so train the reference with this "
+                "config's network section"
+            )
+    trained_on = int(saved["obs_dim"])
     obs_dim = int(env.observation_size)
     if trained_on == obs_dim:
         return params
@@ -420,18 +455,79 @@ def exploration_reference(run_dir: Path, env: Any) -> Any:
     )
 
 
+def _reference_stage(source: str | Path) -> Path:
+    """The exploration stage folder of run `source`, which must have completed."""
+    src = Path(source) / "exploration"
+    if not (src / "complete.json").is_file():
+        raise InputError(
+            f"--reference {source}: no completed exploration stage there "
+            f"({src / 'complete.json'} is missing)"
+        )
+    return src
+
+
+def copy_reference(source: str | Path, run_dir: Path) -> None:
+    """Put the completed exploration stage of run `source` into `run_dir` as its reference.
+
+    The iil stage of one config often trains against the reference another config trained
+    (the CPU runs all use `cpu_touch_iil.yaml`'s), and a run directory holds one config, so the
+    stage is copied in: the run then stands alone (`--resume`, `jaxiil eval --stage
+    exploration`, `export`), whatever becomes of `source`. The checkpoints' files are
+    hard-linked where the file system allows (orbax never rewrites them) and the rest copied; the
+    copy is made under a temporary name and renamed, so a kill leaves either all of it or none.
+    A `run_dir` that already holds the same stage (a resumed run given the same reference) is
+    left as it is.
+
+    Raises:
+      InputError: `source` has no completed exploration stage, or `run_dir` holds another one.
+    """
+    import os
+    import shutil
+
+    src, dst = _reference_stage(source), run_dir / "exploration"
+    if dst.exists():
+        same = all(
+            (dst / name).is_file() and (dst / name).read_bytes() == (src / name).read_bytes()
+            for name in ("complete.json", "network.json")
+        ) and _newest_checkpoint(dst) == _newest_checkpoint(src)
+        if not same:
+            raise InputError(
+                f"--reference {source}: {dst} already holds another exploration stage; "
+                "leave out --reference to keep it, or choose another --out"
+            )
+        return
+
+    def link_or_copy(a: str, b: str) -> None:
+        if f"{os.sep}checkpoints{os.sep}" in a:  # written once: a link is a copy
+            try:
+                os.link(a, b)
+                return
+            except OSError:  # another file system, or links not allowed
+                pass
+        shutil.copy2(a, b)  # metrics.csv grows in place if the source stage is resumed
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    partial = run_dir / ".exploration.partial"
+    shutil.rmtree(partial, ignore_errors=True)  # a copy a kill interrupted
+    shutil.copytree(src, partial, copy_function=link_or_copy)
+    partial.rename(dst)
+
+
 def train(
     cfg: TrainConfig,
     run_dir: str | Path,
     stages: tuple[str, ...] | None = None,
     resume: bool = False,
     progress: bool | None = None,
+    reference: str | Path | None = None,
 ) -> dict[str, Any]:
     """Run the stages ("exploration" then "iil", or one of them) into `run_dir`.
 
     Args:
         stages: default `cfg.stages`: both, or the iil stage alone for a config whose iil
             stage does not use the exploration reference (the SAC ablations).
+        reference: another run whose completed exploration stage the iil stage trains
+            against (`copy_reference`); only with the iil stage alone, of a config that uses it.
 
     Returns:
         {stage: run_stage's result} for the stages run.
@@ -455,12 +551,28 @@ def train(
                     f"{run_dir / stage} already holds checkpoints: pass --resume "
                     "to continue the run, or choose another --out"
                 )
+    if reference is not None:
+        if stages != ("iil",):
+            raise InputError(
+                "--reference gives the iil stage the exploration stage of another run: "
+                "use it with --stage iil"
+            )
+        if not cfg.uses_reference:
+            raise InputError(
+                "--reference: this config's iil stage uses no exploration reference "
+                "(iil.start or iil.exploration_weight is 0, and iil.init_from_reference is false)"
+            )
+        # before anything is written into run_dir: a stage that is there and fits
+        _reference_stage(reference)
+        exploration_reference(Path(reference), env, cfg.network)
     run_dir.mkdir(parents=True, exist_ok=True)
     _check_run_config(cfg, run_dir)
+    if reference is not None:
+        copy_reference(reference, run_dir)
     results = {}
     for stage in stages:
         uses = stage == "iil" and cfg.uses_reference
-        reference = exploration_reference(run_dir, env) if uses else None
+        reference = exploration_reference(run_dir, env, cfg.network) if uses else None
         results[stage] = run_stage(cfg, env, stage, run_dir / stage, resume, reference, progress)
         # a later stage of the same invocation must continue its own checkpoints, if any
         resume = True

@@ -887,12 +887,13 @@ def train(
     stages: tuple[str, ...] | None = None,
     resume: bool = False,
     progress: bool | None = None,
+    reference: Any = None,
 ) -> dict[str, Any]:
     """Run the stages into `run_dir` (see `jaxiil.agents.program.train`, which this calls;
     default stages: `cfg.stages`)."""
     from jaxiil.agents import program  # program imports this module: import it late
 
-    return program.train(cfg, run_dir, stages, resume, progress)
+    return program.train(cfg, run_dir, stages, resume, progress, reference)
 
 
 # keys that change nothing inside the jitted functions (the seed enters through the state)

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -115,3 +116,63 @@ def test_iil_stage_needs_a_completed_exploration_stage(tmp_path):
                 ],
             )
         )
+
+
+def test_the_iil_stage_trains_against_the_reference_of_another_run(tmp_path, capsys):
+    """`--reference RUN`: a reference trained under one config serves the iil stage of another,
+    which that run directory would refuse (its replay section differs). The stage is copied into
+    --out, the iil stage alone runs against it exactly as against those actor weights handed to
+    the stage directly, a resume with the same reference goes on, and each wrong use is refused,
+    naming what is wrong, before anything is written."""
+    from jaxiil.agents import checkpoint, program
+    from jaxiil.agents.envs import make_env
+
+    def train(config, out, *extra, seed="1"):
+        argv = ["--config", str(config), "--out", str(out), "--no-progress", "--seed", seed]
+        return command.run(_args(command, argv + list(extra)))
+
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    ref_path = _write(tmp_path, make_cfg(loop={"exploration_iters": 3}), "ref.yaml")
+    assert train(ref_path, ref, "--stage", "exploration") == 0
+    iil_cfg = make_cfg(replay={"capacity": 128}, loop={"iil_iters": 3}, seed=1)
+    iil_path = _write(tmp_path, iil_cfg, "iil.yaml")
+    with pytest.raises(InputError, match="replay.capacity changed"):  # why --reference exists
+        train(iil_path, ref, "--stage", "iil")
+
+    assert train(iil_path, run, "--reference", str(ref)) == 0  # the iil stage alone
+    assert "iil: 3 iterations" in capsys.readouterr().out
+    assert not (run / ".exploration.partial").exists()
+    for name in ("complete.json", "network.json"):
+        assert (run / "exploration" / name).read_bytes() == (
+            ref / "exploration" / name
+        ).read_bytes()
+    # a resumed source stage appends to its metrics.csv in place: the copy must not follow it
+    assert not (run / "exploration/metrics.csv").samefile(ref / "exploration/metrics.csv")
+    actor, step = checkpoint.restore_actor(ref / "exploration/checkpoints")
+    assert step == 3
+    # the same stage run in-process against the reference's weights: the same losses, bit for bit
+    env = make_env(iil_cfg.env.name, iil_cfg.env.kwargs)
+    program.run_stage(iil_cfg, env, "iil", tmp_path / "direct", False, actor, False)
+    got, want = read_csv(run / "iil/metrics.csv"), read_csv(tmp_path / "direct/metrics.csv")
+    for column in ("actor_exploration_loss", "critic_loss", "return"):
+        np.testing.assert_array_equal(got[column], want[column])
+    assert np.nanmax(got["actor_exploration_loss"]) > 0
+    assert train(iil_path, run, "--reference", str(ref), "--resume") == 0  # goes on: done
+
+    other = tmp_path / "other"  # another reference: not this run's
+    assert train(ref_path, other, "--stage", "exploration", seed="2") == 0
+    with pytest.raises(InputError, match="already holds another exploration stage"):
+        train(iil_path, run, "--reference", str(other), "--resume")
+    sac_path = _write(tmp_path, make_cfg(iil={"start": 0.0, "floor": 0.0}), "sac.yaml")
+    small_path = _write(tmp_path, make_cfg(network={"gru_sizes": [8]}), "small.yaml")
+    refusals = [
+        (iil_path, ["--reference", str(run / "iil")], "no completed exploration stage"),
+        (iil_path, ["--reference", str(tmp_path / "nowhere")], "does not exist"),
+        (iil_path, ["--reference", str(ref), "--stage", "both"], "use it with --stage iil"),
+        (sac_path, ["--reference", str(ref)], "uses no exploration reference"),
+        (small_path, ["--reference", str(ref)], r"gru_sizes \[16\] \(this config: \[8\]\)"),
+    ]
+    for i, (config, extra, message) in enumerate(refusals):
+        with pytest.raises(InputError, match=message):
+            train(config, tmp_path / f"refused{i}", *extra)
+        assert not (tmp_path / f"refused{i}").exists()
