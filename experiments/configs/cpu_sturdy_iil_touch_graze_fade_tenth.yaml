@@ -6,6 +6,10 @@
 # and the temperature working and still hold the lift, or is any pull of Eq. 3 what undoes it?
 # A long run's checkpoint at or before iteration 3500 branches into it as into the fade config
 # (its header).
+# Result (docs/results.md, session 28; three seeds branched at 3500 off session 26's long runs,
+# as the fade's): the entropy stays at its target (-4) and alpha at 0.9-2.1e-3; over 7501-9000
+# 12.1 % of the grid a checkpoint and 14.8 % the mean of 6, against the fade's 8.8 % and 12.7 %
+# on the same branches (ahead a checkpoint on two seeds of three, averaged on all three).
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
