@@ -73,11 +73,11 @@ def run(args: argparse.Namespace) -> int:
     # a reference from another run leaves the iil stage to train
     default = ("iil",) if args.reference is not None else cfg.stages
     stages = {None: default, "both": ("exploration", "iil")}.get(args.stage, (args.stage,))
+    if args.reference is not None and not Path(args.reference).is_dir():
+        raise InputError(f"--reference: run directory {args.reference} does not exist")
 
     from jaxiil.agents.train import train
 
-    if args.reference is not None and not Path(args.reference).is_dir():
-        raise InputError(f"--reference: run directory {args.reference} does not exist")
     results = train(
         cfg,
         out,
