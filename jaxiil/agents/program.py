@@ -572,8 +572,8 @@ def train(
     results = {}
     for stage in stages:
         uses = stage == "iil" and cfg.uses_reference
-        reference = exploration_reference(run_dir, env, cfg.network) if uses else None
-        results[stage] = run_stage(cfg, env, stage, run_dir / stage, resume, reference, progress)
+        actor = exploration_reference(run_dir, env, cfg.network) if uses else None
+        results[stage] = run_stage(cfg, env, stage, run_dir / stage, resume, actor, progress)
         # a later stage of the same invocation must continue its own checkpoints, if any
         resume = True
     return results
