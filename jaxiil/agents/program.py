@@ -388,17 +388,38 @@ def _logged_eval(csv_path: Path, iteration: int) -> dict[str, float]:
     return ev if not all(np.isnan(v) for v in ev.values()) else {}
 
 
-# the network.json keys that shape the actor or what it does with its outputs: a reference
-# runs in the iil stage through the IIP's network (the paper: the same architecture)
-_ACTOR_KEYS = (
-    "act_dim",
-    "gru_sizes",
-    "mlp_hidden",
-    "activation",
-    "prev_action",
-    "log_std_min",
-    "log_std_max",
-)
+def _check_reference_network(stage_dir: Path, env: Any, network: Any) -> None:
+    """Refuse an exploration stage whose actor is another network than `network` (the iil
+    stage's `NetworkConfig`): the iil stage runs the reference through its own network (the
+    paper: the same architecture), and a reference copied from a run of another config
+    (`--reference`) may not be it. Reads network.json only; a stage without one (older than it)
+    passes.
+
+    Raises:
+      InputError: naming each network.json key that differs, with both values.
+    """
+    net_path = stage_dir / "network.json"
+    if not net_path.exists():
+        return
+    saved = json.loads(net_path.read_text())
+    # the keys that shape the actor or what it does with its outputs
+    wanted = {
+        "act_dim": int(env.action_size),
+        "gru_sizes": list(network.gru_sizes),
+        "mlp_hidden": list(network.mlp_hidden),
+        "activation": network.activation,
+        "prev_action": network.prev_action,
+        "log_std_min": network.log_std_min,
+        "log_std_max": network.log_std_max,
+    }
+    differ = [k for k, v in wanted.items() if k in saved and saved[k] != v]
+    if differ:
+        what = ", ".join(f"{k} {saved[k]} (this config: {wanted[k]})" for k in differ)
+        raise InputError(
+            f"{stage_dir}: the exploration reference is another actor network: {what}; "
+            "the iil stage runs it through its own, so train the reference with this "
+            "config's network section"
+        )
 
 
 def exploration_reference(run_dir: Path, env: Any, network: Any = None) -> Any:
@@ -409,8 +430,7 @@ def exploration_reference(run_dir: Path, env: Any, network: Any = None) -> Any:
     (`sensors.phase_oracle`) is widened with zero weights on the phase
     (`networks.widen_actor_input`), so it acts as it did, whatever the phase says.
     With `network` (the iil stage's `NetworkConfig`) the reference's actor must also be that
-    network (`_ACTOR_KEYS`), which a reference copied from a run of another config
-    (`--reference`) may not be.
+    network (`_check_reference_network`).
     """
     stage_dir = run_dir / "exploration"
     if not (stage_dir / "complete.json").exists():
@@ -418,29 +438,13 @@ def exploration_reference(run_dir: Path, env: Any, network: Any = None) -> Any:
             f"{run_dir} has no completed exploration stage: run "
             "`--stage exploration` (or `--stage both`) first"
         )
+    if network is not None:
+        _check_reference_network(stage_dir, env, network)
     params, _ = checkpoint.restore_actor(stage_dir / "checkpoints")
     net_path = stage_dir / "network.json"
     if not net_path.exists():  # a run older than network.json: nothing to compare
         return params
     saved = json.loads(net_path.read_text())
-    if network is not None:
-        wanted = {
-            "act_dim": int(env.action_size),
-            "gru_sizes": list(network.gru_sizes),
-            "mlp_hidden": list(network.mlp_hidden),
-            "activation": network.activation,
-            "prev_action": network.prev_action,
-            "log_std_min": network.log_std_min,
-            "log_std_max": network.log_std_max,
-        }
-        differ = [k for k in _ACTOR_KEYS if k in saved and saved[k] != wanted[k]]
-        if differ:
-            what = ", ".join(f"{k} {saved[k]} (this config: {wanted[k]})" for k in differ)
-            raise InputError(
-                f"{stage_dir}: the exploration reference is another actor network: {what}; "
-                "the iil stage runs it through its own, so train the reference with this "
-                "config's network section"
-            )
     trained_on = int(saved["obs_dim"])
     obs_dim = int(env.observation_size)
     if trained_on == obs_dim:
@@ -563,8 +567,7 @@ def train(
                 "(iil.start or iil.exploration_weight is 0, and iil.init_from_reference is false)"
             )
         # before anything is written into run_dir: a stage that is there and fits
-        _reference_stage(reference)
-        exploration_reference(Path(reference), env, cfg.network)
+        _check_reference_network(_reference_stage(reference), env, cfg.network)
     run_dir.mkdir(parents=True, exist_ok=True)
     _check_run_config(cfg, run_dir)
     if reference is not None:
