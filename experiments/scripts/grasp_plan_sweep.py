@@ -118,17 +118,36 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=str(CONFIG), help="the env's YAML (finger routing)")
     ap.add_argument("--radii", type=float, nargs="+", default=[0.02, 0.025, 0.03, 0.035])
-    ap.add_argument("--gaps", type=float, nargs="+", default=[0.008, 0.013, 0.018, 0.023, 0.028],
-                    help="side - radius, m: the room between the object and the finger's line")
-    ap.add_argument("--reaches", type=float, nargs="+", default=[0.02],
-                    help="the object's centre along the finger from its root, m")
-    ap.add_argument("--curls", type=float, nargs="+", default=[0.65],
-                    help="tendon 2's command at the end of the curl, in [-1, 1]")
+    ap.add_argument(
+        "--gaps",
+        type=float,
+        nargs="+",
+        default=[0.008, 0.013, 0.018, 0.023, 0.028],
+        help="side - radius, m: the room between the object and the finger's line",
+    )
+    ap.add_argument(
+        "--reaches",
+        type=float,
+        nargs="+",
+        default=[0.02],
+        help="the object's centre along the finger from its root, m",
+    )
+    ap.add_argument(
+        "--curls",
+        type=float,
+        nargs="+",
+        default=[0.65],
+        help="tendon 2's command at the end of the curl, in [-1, 1]",
+    )
     ap.add_argument("--mass", type=float, default=0.12, help="kg")
     ap.add_argument("--friction", type=float, default=0.75, help="arm-object Coulomb coefficient")
     ap.add_argument("--envs", type=int, default=32, help="episodes a cell")
-    ap.add_argument("--approach", type=int, default=18,
-                    help="control steps from the start to the elbow's rise (the plan's default)")
+    ap.add_argument(
+        "--approach",
+        type=int,
+        default=18,
+        help="control steps from the start to the elbow's rise (the plan's default)",
+    )
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()
@@ -143,8 +162,14 @@ def main() -> None:
 
     env = blind_grasp(config=args.config)
     cells = [
-        {"radius": r, "gap": g, "reach": reach, "curl": c, "mass": args.mass,
-         "friction": args.friction}
+        {
+            "radius": r,
+            "gap": g,
+            "reach": reach,
+            "curl": c,
+            "mass": args.mass,
+            "friction": args.friction,
+        }
         for r, g, reach, c in itertools.product(args.radii, args.gaps, args.reaches, args.curls)
     ]
     rows = sweep(env, cells, args.envs, args.seed, args.approach)

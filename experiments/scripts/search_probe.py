@@ -47,8 +47,13 @@ ERROR_BINS = ((0.0, 0.02), (0.02, 0.04), (0.04, 0.06), (0.06, np.inf))  # m, fir
 
 
 def probe(
-    run: Path, teacher: str, n_envs: int, seed: int, env_config: str | None = None,
-    curl: float = 0.65, plan: dict | None = None,
+    run: Path,
+    teacher: str,
+    n_envs: int,
+    seed: int,
+    env_config: str | None = None,
+    curl: float = 0.65,
+    plan: dict | None = None,
 ) -> dict:
     cfg = read_run_config(run)
     kwargs = cfg.env.kwargs if env_config is None else {**cfg.env.kwargs, "config": env_config}
@@ -195,7 +200,10 @@ def main() -> None:
         "--env-config", default=None, help="an arm config YAML in place of the run's (its objects)"
     )
     ap.add_argument(
-        "--plan", nargs="*", default=[], metavar="FIELD=VALUE",
+        "--plan",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
         help="two-touch plan fields to override (touch_grasp.TouchGrasp), e.g. keep_out=0.12",
     )
     ap.add_argument("--json", action="store_true", help="print JSON instead of lines")

@@ -106,9 +106,7 @@ class Guide:
         )
 
 
-def make_guide(
-    cfg: GuideConfig, env: Any, num_envs: int, plan: dict | None = None
-) -> Guide | None:
+def make_guide(cfg: GuideConfig, env: Any, num_envs: int, plan: dict | None = None) -> Guide | None:
     """The guide of a `guide` section for an env (None for policy "none" or no envs).
 
     `plan` overrides fields of the two-touch teachers' plan (touch_grasp.TouchGrasp), for the
@@ -132,8 +130,12 @@ def make_guide(
     if plan and not two_touch:
         raise InputError(f"a plan override is for the two-touch teachers, not {cfg.policy}")
     if two_touch:
-        fields = {"curl": cfg.curl, "root": cfg.root, **touch_grasp.VARIANTS[cfg.policy],
-                  **(plan or {})}
+        fields = {
+            "curl": cfg.curl,
+            "root": cfg.root,
+            **touch_grasp.VARIANTS[cfg.policy],
+            **(plan or {}),
+        }
         touch = touch_grasp.touch_teacher(env, **fields)
         teach = lambda state, *rest: touch(arm_state(state), *rest)  # noqa: E731
         return Guide(envs, teach, touch_grasp.TouchMemory.empty())

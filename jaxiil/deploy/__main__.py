@@ -33,12 +33,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="the robot config (YAML, see experiments/robot.yaml)")
     p.add_argument("--out", help="trial log to write (default: <trial.out_dir>/trial-<time>.npz)")
     p.add_argument("--object", default=None, help="name of the object, kept in the log's meta")
-    p.add_argument("--duration", type=float, default=None,
-                   help="override trial.duration_s (seconds)")
-    p.add_argument("--check", action="store_true",
-                   help="only check the config and the policy, touch no hardware")
-    p.add_argument("--recover", metavar="JOURNAL",
-                   help="write the trial log of a crashed trial from its .jsonl journal, and exit")
+    p.add_argument(
+        "--duration", type=float, default=None, help="override trial.duration_s (seconds)"
+    )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="only check the config and the policy, touch no hardware",
+    )
+    p.add_argument(
+        "--recover",
+        metavar="JOURNAL",
+        help="write the trial log of a crashed trial from its .jsonl journal, and exit",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log every command")
     return p
 
@@ -65,9 +72,11 @@ def _run(args) -> int:
         cfg = replace(cfg, trial=replace(cfg.trial, duration_s=args.duration))
     policy = NumpyPolicy.from_file(args.policy)
     if args.check:
-        print(f"config {args.config} and policy {args.policy} are fine "
-              f"(GRU {policy.header['gru_sizes']}, mapper: {policy.has_mapper}, "
-              f"phase gate: {policy.header.get('phase_gate', False)})")
+        print(
+            f"config {args.config} and policy {args.policy} are fine "
+            f"(GRU {policy.header['gru_sizes']}, mapper: {policy.has_mapper}, "
+            f"phase gate: {policy.header.get('phase_gate', False)})"
+        )
         return 0
     if args.out:
         out = Path(args.out)
@@ -80,8 +89,10 @@ def _run(args) -> int:
             raise InputError(f"cannot create the output folder {out.parent} ({err})") from None
     meta = {"object": args.object, "policy_file": str(args.policy)}
     result = run_trial(cfg, policy, out, meta=meta)
-    print(f"trial: {result.reason}; {result.steps} control steps; log {result.trial_path}; "
-          f"journal {result.journal_path}")
+    print(
+        f"trial: {result.reason}; {result.steps} control steps; log {result.trial_path}; "
+        f"journal {result.journal_path}"
+    )
     if result.completed:
         return 0
     return 130 if "Ctrl-C" in result.reason else 3

@@ -89,8 +89,11 @@ class BaseCommand:
         if self.mode == "velocity":
             p[:2] += a * self.max_speed * period_s
         else:
-            half = np.where(a >= 0, [self.workspace.x[1], self.workspace.y[1]],
-                            [-self.workspace.x[0], -self.workspace.y[0]])
+            half = np.where(
+                a >= 0,
+                [self.workspace.x[1], self.workspace.y[1]],
+                [-self.workspace.x[0], -self.workspace.y[0]],
+            )
             p[:2] = a * half
         self.position = self.workspace.clip(p)
         return self.position.copy()
@@ -159,8 +162,9 @@ class UdpBase:
         self._send({"type": "hello"})
 
     def move_to(self, t: float, position: np.ndarray) -> None:
-        self._send({"type": "target", "t": round(float(t), 6),
-                    "position": [float(v) for v in position]})
+        self._send(
+            {"type": "target", "t": round(float(t), 6), "position": [float(v) for v in position]}
+        )
 
     def stop(self) -> None:
         for _ in range(3):

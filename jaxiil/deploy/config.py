@@ -215,7 +215,8 @@ def parse_config(data: Any, source: str = "<dict>") -> RobotConfig:
     b = top.sub("base")
     ws = b.sub("workspace")
     workspace = Workspace(
-        x=_range(ws, "x", (-0.25, 0.25)), y=_range(ws, "y", (-0.25, 0.25)),
+        x=_range(ws, "x", (-0.25, 0.25)),
+        y=_range(ws, "y", (-0.25, 0.25)),
         z=_range(ws, "z", (0.0, 0.3)),
     )
     ws.done()

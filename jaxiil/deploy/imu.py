@@ -146,9 +146,11 @@ class FrameParser:
         if sensor >= self.n_sensors:
             self.stats.bad_id += 1
             return None
-        if not all(math.isfinite(v) for v in vals) or max(map(abs, vals[:3])) > _MAX_ACCEL or max(
-            map(abs, vals[3:])
-        ) > _MAX_GYRO:
+        if (
+            not all(math.isfinite(v) for v in vals)
+            or max(map(abs, vals[:3])) > _MAX_ACCEL
+            or max(map(abs, vals[3:])) > _MAX_GYRO
+        ):
             self.stats.bad_value += 1
             return None
         last = self._last_stamp.get(sensor)
@@ -274,8 +276,11 @@ class ImuReader:
             return [
                 s
                 for s in range(self.parser.n_sensors)
-                if (now - self._last_host[s] > timeout_s if s in self._last_host
-                    else now - start > first)
+                if (
+                    now - self._last_host[s] > timeout_s
+                    if s in self._last_host
+                    else now - start > first
+                )
             ]
 
 
@@ -340,8 +345,11 @@ def calibrate(
                 f"IMU calibration: sensor {s} reads |a| = {np.linalg.norm(a_mean):.2f} m/s², "
                 f"expected {gravity} ± {gravity_tol} (units or scale wrong?)"
             )
-        out.append(Calibration(gyr.mean(axis=0), orientation_from_gravity(a_mean), len(own),
-                               a_mean, gyro_std))
+        out.append(
+            Calibration(
+                gyr.mean(axis=0), orientation_from_gravity(a_mean), len(own), a_mean, gyro_std
+            )
+        )
     return out
 
 

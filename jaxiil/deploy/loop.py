@@ -81,8 +81,14 @@ class _FrameSink:
                 self._write(frame)
 
     def _write(self, frame: Frame) -> None:
-        self.journal.write("imu", t=round(frame.host_t - self.t0, 6), s=frame.sensor,
-                           ts=frame.stamp_us, a=list(frame.accel), g=list(frame.gyro))
+        self.journal.write(
+            "imu",
+            t=round(frame.host_t - self.t0, 6),
+            s=frame.sensor,
+            ts=frame.stamp_us,
+            a=list(frame.accel),
+            g=list(frame.gyro),
+        )
 
     def set_t0(self, t0: float) -> None:
         with self._lock:
@@ -140,37 +146,46 @@ def run_trial(
     if out_path.exists():
         raise InputError(f"trial log {out_path} exists already; choose another name")
     journal = Journal(out_path.with_suffix(".jsonl"))
-    journal.write("header", meta={
-        "source": "robot",
-        "config": cfg.source,
-        "policy": policy.header.get("source"),
-        "control_hz": cfg.trial.control_hz,
-        "send_hz": cfg.motors.send_hz,
-        "duration_s": cfg.trial.duration_s,
-        "lift": vars(cfg.trial.lift),
-        "obs_frame": "R maps sensor to world (z up, zero yaw at calibration), row-major",
-        "success": None,
-        **(meta or {}),
-    })
+    journal.write(
+        "header",
+        meta={
+            "source": "robot",
+            "config": cfg.source,
+            "policy": policy.header.get("source"),
+            "control_hz": cfg.trial.control_hz,
+            "send_hz": cfg.motors.send_hz,
+            "duration_s": cfg.trial.duration_s,
+            "lift": vars(cfg.trial.lift),
+            "obs_frame": "R maps sensor to world (z up, zero yaw at calibration), row-major",
+            "success": None,
+            **(meta or {}),
+        },
+    )
     est = OrientationEstimator(n_sensors=cfg.imu.n_sensors, beta=cfg.imu.beta)
     sink = _FrameSink(est, journal)
-    reader = ImuReader(cfg.imu.port, cfg.imu.baudrate, cfg.imu.n_sensors, on_frame=sink,
-                       clock=clock)
+    reader = ImuReader(
+        cfg.imu.port, cfg.imu.baudrate, cfg.imu.n_sensors, on_frame=sink, clock=clock
+    )
     motors = TendonMotors(cfg.motors, clock=clock)
     base = base if base is not None else make_base(cfg.base.adapter, cfg.base.host, cfg.base.port)
 
     def imu_check() -> str | None:
         if reader.error:
             return reader.error
-        stalled = reader.stalled(cfg.imu.stall_timeout_s,
-                                 first_frame_timeout_s=cfg.imu.first_frame_timeout_s)
+        stalled = reader.stalled(
+            cfg.imu.stall_timeout_s, first_frame_timeout_s=cfg.imu.first_frame_timeout_s
+        )
         if stalled and reader.started_at is not None:
             silent = [s for s in stalled if not reader.has_sent(s)]
             if silent == stalled:
-                return f"IMU stream never started: no frame from sensor(s) {stalled} in " \
-                       f"{cfg.imu.first_frame_timeout_s} s since the port opened"
-            return f"IMU stream stalled: no frame from sensor(s) {stalled} for " \
-                   f"{cfg.imu.stall_timeout_s} s"
+                return (
+                    f"IMU stream never started: no frame from sensor(s) {stalled} in "
+                    f"{cfg.imu.first_frame_timeout_s} s since the port opened"
+                )
+            return (
+                f"IMU stream stalled: no frame from sensor(s) {stalled} for "
+                f"{cfg.imu.stall_timeout_s} s"
+            )
         return None
 
     wd = Watchdog(actions=[motors.release, base.stop], checks=[imu_check])
@@ -192,12 +207,23 @@ def run_trial(
         base.open()
         t = _Clock(clock, wd)
         sink.set_t0(t.t0)
-        journal.write("event", t=0.0, kind="calibrated", msg="; ".join(
-            f"sensor {s}: gyro bias {np.round(c.gyro_bias, 4).tolist()} rad/s, "
-            f"|a| {np.linalg.norm(c.accel_mean):.3f}" for s, c in enumerate(cals)))
+        journal.write(
+            "event",
+            t=0.0,
+            kind="calibrated",
+            msg="; ".join(
+                f"sensor {s}: gyro bias {np.round(c.gyro_bias, 4).tolist()} rad/s, "
+                f"|a| {np.linalg.norm(c.accel_mean):.3f}"
+                for s, c in enumerate(cals)
+            ),
+        )
         if abs(policy.control_hz - cfg.trial.control_hz) > 1e-9:
-            journal.write("event", t=0.0, kind="note", msg=(
-                f"policy trained at {policy.control_hz} Hz, run at {cfg.trial.control_hz} Hz"))
+            journal.write(
+                "event",
+                t=0.0,
+                kind="note",
+                msg=(f"policy trained at {policy.control_hz} Hz, run at {cfg.trial.control_hz} Hz"),
+            )
         last_base = _policy_phase(cfg, policy, est, motors, base, journal, wd, t)
         if not wd.tripped.is_set():
             _lift_phase(cfg, motors, base, journal, wd, t, last_base)
@@ -222,8 +248,11 @@ def run_trial(
         base.close()
         reader.stop()
         sink.set_t0(sink.t0 if sink.t0 is not None else t.t0)
-        stats = {**vars(reader.stats), "filter_gaps": est.gaps,
-                 "servo_missed": motors.missed.tolist()}
+        stats = {
+            **vars(reader.stats),
+            "filter_gaps": est.gaps,
+            "servo_missed": motors.missed.tolist(),
+        }
         journal.write("end", t=round(t.now(), 6), reason=reason, stats=stats)
         journal.close()
     steps = journal.counts.get("step", 0)
@@ -240,12 +269,21 @@ class _Abort(Exception):
     """The watchdog tripped before the policy started."""
 
 
-def _serve_motors(motors: TendonMotors, ticks: np.ndarray, journal: Journal, wd: Watchdog,
-                  now: float) -> None:
+def _serve_motors(
+    motors: TendonMotors, ticks: np.ndarray, journal: Journal, wd: Watchdog, now: float
+) -> None:
     motors.send(ticks)
     rb = motors.read_back()
-    journal.write("motor", t=round(now, 6), target=ticks, pos=rb.position, eff=rb.effort,
-                  vel=rb.velocity, hw=rb.hardware_error, ok=rb.ok)
+    journal.write(
+        "motor",
+        t=round(now, 6),
+        target=ticks,
+        pos=rb.position,
+        eff=rb.effort,
+        vel=rb.velocity,
+        hw=rb.hardware_error,
+        ok=rb.ok,
+    )
     fault = motors.check(rb)
     if fault:
         wd.trip(fault)
@@ -277,10 +315,20 @@ def _policy_phase(cfg, policy, est, motors, base, journal, wd, t: _Clock):
             interp.set(now, motors.command_to_ticks(action[:2]))
             # a gated actor's phase reading, P(first contact made), logged with its step so that
             # a trial shows when the policy believed it had touched the object
-            reading = {} if policy.last_phase_reading is None else \
-                {"phase": round(policy.last_phase_reading, 6)}
-            journal.write("step", t=round(now, 6), obs=obs, mapped=policy.last_mapped_obs,
-                          action=action, base=target, **reading)
+            reading = (
+                {}
+                if policy.last_phase_reading is None
+                else {"phase": round(policy.last_phase_reading, 6)}
+            )
+            journal.write(
+                "step",
+                t=round(now, 6),
+                obs=obs,
+                mapped=policy.last_mapped_obs,
+                action=action,
+                base=target,
+                **reading,
+            )
             k += 1
         elif now >= next_send and next_send < cfg.trial.duration_s:
             _serve_motors(motors, np.rint(interp.at(now)).astype(np.int64), journal, wd, now)

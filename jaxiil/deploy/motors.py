@@ -358,8 +358,11 @@ class TendonMotors:
         """
         n = len(self.cfg.servos)
         rb = ReadBack(
-            np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
-            np.zeros(n, np.int64), np.zeros(n, bool),
+            np.zeros(n, np.int64),
+            np.zeros(n, np.int64),
+            np.zeros(n, np.int64),
+            np.zeros(n, np.int64),
+            np.zeros(n, bool),
         )
         with self.lock:
             for i, s in enumerate(self.cfg.servos):

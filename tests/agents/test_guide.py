@@ -287,8 +287,13 @@ def test_a_plan_override_reaches_the_two_touch_teacher_and_is_refused_for_the_ot
 
     def first_action(plan):
         guide = make_guide(section, env, 1, plan)
-        step = guide.apply(touched, jnp.zeros((1, 4)), guide.initial_memory(1),
-                           jnp.array([[0.0, 0.0, 1.0, 0.0]]), jnp.zeros(1, bool))
+        step = guide.apply(
+            touched,
+            jnp.zeros((1, 4)),
+            guide.initial_memory(1),
+            jnp.array([[0.0, 0.0, 1.0, 0.0]]),
+            jnp.zeros(1, bool),
+        )
         assert int(step.memory.mode[0]) == tg.REPOSITION
         return np.asarray(step.teacher_action[0])
 
@@ -315,8 +320,13 @@ def test_guide_root_moves_the_two_touch_sweep_start_and_defaults_to_the_plans_ow
     def first_action(section, plan=None):
         cfg = make_cfg(guide={"policy": "finger_touch_arm", "envs": 1.0, **section}).guide
         guide = make_guide(cfg, env, 1, plan)
-        step = guide.apply(touched, jnp.zeros((1, 4)), guide.initial_memory(1),
-                           jnp.array([[0.0, 0.0, 1.0, 0.0]]), jnp.zeros(1, bool))
+        step = guide.apply(
+            touched,
+            jnp.zeros((1, 4)),
+            guide.initial_memory(1),
+            jnp.array([[0.0, 0.0, 1.0, 0.0]]),
+            jnp.zeros(1, bool),
+        )
         return np.asarray(step.teacher_action[0]), np.asarray(step.memory.estimate[0])
 
     (default, estimate), (farther, same) = first_action({}), first_action({"root": 0.07})
@@ -346,8 +356,9 @@ def test_guide_curl_sets_how_tight_the_teachers_finger_closes(policy):
 
     def final(section):
         guide = make_guide(make_cfg(guide={"policy": policy, "envs": 1.0, **section}).guide, env, 1)
-        step = guide.apply(batch, jnp.zeros((1, 4)), guide.initial_memory(1), jnp.ones((1, 4)),
-                           jnp.zeros(1, bool))
+        step = guide.apply(
+            batch, jnp.zeros((1, 4)), guide.initial_memory(1), jnp.ones((1, 4)), jnp.zeros(1, bool)
+        )
         assert bool(step.teacher_active[0])
         return np.asarray(step.teacher_action[0])
 

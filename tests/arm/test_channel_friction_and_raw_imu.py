@@ -232,6 +232,7 @@ def test_the_sliding_direction_follows_the_arm_not_only_the_spool(raw_env):
     # the pulled tendon, taut and anchored at both ends, slid along the arm by more than the
     # pre-sliding length: a direction the spool-only state could not have had
     assert np.max(np.abs(shift[0])) > 2 * 5e-4
+
     # the slack tendon's material moves with the servo end: the path's change before each point
     # (the Dahl law below then turns the sliding into directions)
     def before(rod):

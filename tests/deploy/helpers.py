@@ -33,7 +33,8 @@ def random_policy(path, gru=(16, 16), mlp=(16,), mapper=None, seed=0, control_hz
     version = 2 if gate else 1
     rng = np.random.default_rng(seed)
     arrays = {
-        k: rng.normal(0, 0.5, shape).astype(np.float32) for k, shape in expected_shapes(
+        k: rng.normal(0, 0.5, shape).astype(np.float32)
+        for k, shape in expected_shapes(
             {"format": "jaxiil-policy", "version": version, **header}
         ).items()
     }
@@ -63,11 +64,21 @@ def dry_run_config(
     servo = {"center": 2048, "ticks_per_unit": 600, "min_position": 1200, "max_position": 2900}
     cfg = {
         "trial": trial,
-        "imu": {"port": imu_port, "baudrate": 115200, "stall_timeout_s": 1.0,
-                "calibration_min_samples": 10, **(imu_extra or {})},
-        "motors": {"port": dxl_port, "baudrate": 1000000, "send_hz": 5.0,
-                   "packet_timeout_ms": 250.0, "max_missed": 2,
-                   "servos": [{"id": 1, **servo}, {"id": 2, **servo, "ticks_per_unit": -600}]},
+        "imu": {
+            "port": imu_port,
+            "baudrate": 115200,
+            "stall_timeout_s": 1.0,
+            "calibration_min_samples": 10,
+            **(imu_extra or {}),
+        },
+        "motors": {
+            "port": dxl_port,
+            "baudrate": 1000000,
+            "send_hz": 5.0,
+            "packet_timeout_ms": 250.0,
+            "max_missed": 2,
+            "servos": [{"id": 1, **servo}, {"id": 2, **servo, "ticks_per_unit": -600}],
+        },
         "base": {"adapter": "dry-run", "mode": "velocity", "max_speed_m_s": 0.05},
     }
     path.write_text(yaml.safe_dump(cfg))

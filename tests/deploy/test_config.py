@@ -45,8 +45,10 @@ def test_every_key_of_the_example_is_commented():
         (lambda d: d["trial"]["lift"].update(height_m=1.0), "above the workspace"),
         (lambda d: d.pop("imu"), "section 'imu' is required"),
         (lambda d: d["trial"].update(calibration_s=True), "must be float"),
-        (lambda d: d["imu"].update(first_frame_timeout_s=0),
-         "'imu.first_frame_timeout_s' = 0.0 is out of range"),
+        (
+            lambda d: d["imu"].update(first_frame_timeout_s=0),
+            "'imu.first_frame_timeout_s' = 0.0 is out of range",
+        ),
     ],
 )
 def test_bad_configs_name_the_key(edit, message):

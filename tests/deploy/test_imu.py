@@ -61,7 +61,9 @@ def test_parser_drops_and_counts_each_fault_and_resynchronises():
     for chunk in (stream[i : i + 1] for i in range(len(stream))):
         got += list(p.feed(chunk))
     assert [(f.sensor, f.stamp_us, f.accel[1]) for f in got] == [
-        (0, 100, 1.0), (2, 100, 3.0), (3, 200, 4.0)
+        (0, 100, 1.0),
+        (2, 100, 3.0),
+        (3, 200, 4.0),
     ]
     s = p.stats
     assert (s.accepted, s.crc, s.late, s.bad_id, s.bad_value) == (3, 2, 2, 1, 1)
@@ -210,6 +212,7 @@ def test_estimator_removes_bias_uses_board_time_and_clamps_gaps():
         stamp += 26_000
         for s in range(4):
             est.on_frame(Frame(s, stamp, (0, 0, G), tuple(bias + [0, 0, rate])))
+
     def yaws():
         mats = est.observation().reshape(4, 3, 3)
         return np.arctan2(mats[:, 1, 0], mats[:, 0, 0])

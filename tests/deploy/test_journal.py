@@ -16,10 +16,25 @@ def _fill(path, steps=3, end=True, phase=()):
         for s in range(4):
             j.write("imu", t=k + 0.01 * s, s=s, ts=1000 * k + s, a=[0, 0, 9.81], g=[0.1 * s, 0, 0])
         reading = {"phase": phase[k]} if k < len(phase) else {}
-        j.write("step", t=float(k), obs=eye, mapped=eye, action=np.array([0.1, -0.2, 0.3, 1.0]),
-                base=[0.01 * k, 0, 0], **reading)
-        j.write("motor", t=k + 0.5, target=[2048, 2048], pos=[2050, 2040], eff=[1, -1],
-                vel=[0, 0], hw=[0, 0], ok=[True, True])
+        j.write(
+            "step",
+            t=float(k),
+            obs=eye,
+            mapped=eye,
+            action=np.array([0.1, -0.2, 0.3, 1.0]),
+            base=[0.01 * k, 0, 0],
+            **reading,
+        )
+        j.write(
+            "motor",
+            t=k + 0.5,
+            target=[2048, 2048],
+            pos=[2050, 2040],
+            eff=[1, -1],
+            vel=[0, 0],
+            hw=[0, 0],
+            ok=[True, True],
+        )
     j.write("event", t=0.0, kind="start", msg="go")
     j.write("lift", t=steps + 0.1, base=[0, 0, 0.05])
     if end:

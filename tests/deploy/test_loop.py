@@ -129,13 +129,22 @@ def test_a_board_that_never_sends_ends_the_trial_before_anything_moves(tmp_path)
     emu = ImuEmulator()  # never started: the port opens, no frame ever comes
     try:
         with DxlBus() as bus:
-            cfg = load_config(dry_run_config(
-                tmp_path / "robot.yaml", emu.port, bus.port, calibration_s=1.5,
-                imu_extra={"first_frame_timeout_s": 0.5}))
+            cfg = load_config(
+                dry_run_config(
+                    tmp_path / "robot.yaml",
+                    emu.port,
+                    bus.port,
+                    calibration_s=1.5,
+                    imu_extra={"first_frame_timeout_s": 0.5},
+                )
+            )
             policy = NumpyPolicy.from_file(random_policy(tmp_path / "policy.npz"))
             base = DryRunBase()
-            with pytest.raises(HardwareFault, match=r"IMU stream never started: no frame from "
-                               r"sensor\(s\) \[0, 1, 2, 3\] in 0.5 s .*no control step"):
+            with pytest.raises(
+                HardwareFault,
+                match=r"IMU stream never started: no frame from "
+                r"sensor\(s\) \[0, 1, 2, 3\] in 0.5 s .*no control step",
+            ):
                 run_trial(cfg, policy, tmp_path / "t.npz", base=base)
             assert not bus.sync_writes and not base.targets
     finally:

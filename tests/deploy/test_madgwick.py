@@ -24,9 +24,11 @@ def _rodrigues(rotvec):
 
 
 def _tilted(roll, pitch, yaw=0.0):
-    return _rodrigues(np.array([0, 0, yaw + 1e-12])) @ _rodrigues(
-        np.array([0, pitch + 1e-12, 0])
-    ) @ _rodrigues(np.array([roll + 1e-12, 0, 0]))
+    return (
+        _rodrigues(np.array([0, 0, yaw + 1e-12]))
+        @ _rodrigues(np.array([0, pitch + 1e-12, 0]))
+        @ _rodrigues(np.array([roll + 1e-12, 0, 0]))
+    )
 
 
 def _accel(r_true):

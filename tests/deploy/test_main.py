@@ -51,8 +51,12 @@ def _env():
 
 def _run(args, timeout=60):
     proc = subprocess.run(
-        [sys.executable, "-c", _RUNNER, *args], capture_output=True, text=True, timeout=timeout,
-        env=_env(), cwd=ROOT,
+        [sys.executable, "-c", _RUNNER, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=_env(),
+        cwd=ROOT,
     )
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     assert lines, f"no result; stderr:\n{proc.stderr[-3000:]}"
@@ -67,8 +71,14 @@ def test_every_deploy_module_imports_without_jax():
         "import jaxiil.triallog\n"
         f"print(sorted(m for m in sys.modules if m.split('.')[0] in {HEAVY!r}))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=_env(), cwd=ROOT, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        cwd=ROOT,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
 
@@ -77,8 +87,18 @@ def test_dry_run_program_end_to_end_without_jax(tmp_path):
     policy = random_policy(tmp_path / "policy.npz")
     with ImuEmulator().start() as imu, DxlBus() as bus:
         cfg = dry_run_config(tmp_path / "robot.yaml", imu.port, bus.port, duration=1.5)
-        result, proc = _run(["--policy", str(policy), "--config", str(cfg),
-                             "--out", str(tmp_path / "t1.npz"), "--object", "cup"])
+        result, proc = _run(
+            [
+                "--policy",
+                str(policy),
+                "--config",
+                str(cfg),
+                "--out",
+                str(tmp_path / "t1.npz"),
+                "--object",
+                "cup",
+            ]
+        )
         torque = [s.table[TORQUE_ENABLE] for s in bus.servos.values()]
     assert result == {"code": 0, "heavy": []}, proc.stderr[-3000:]
     trial = read_trial(tmp_path / "t1.npz")
@@ -93,9 +113,22 @@ def test_ctrl_c_releases_and_still_writes_the_log(tmp_path):
     with ImuEmulator().start() as imu, DxlBus() as bus:
         cfg = dry_run_config(tmp_path / "robot.yaml", imu.port, bus.port, duration=60.0)
         proc = subprocess.Popen(
-            [sys.executable, "-m", "jaxiil.deploy", "--policy", str(policy), "--config",
-             str(cfg), "--out", str(out)], env=_env(), cwd=ROOT,
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            [
+                sys.executable,
+                "-m",
+                "jaxiil.deploy",
+                "--policy",
+                str(policy),
+                "--config",
+                str(cfg),
+                "--out",
+                str(out),
+            ],
+            env=_env(),
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         try:
             bus.wait_sync_writes(3, timeout=30)  # the policy phase is under way
@@ -129,8 +162,9 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path):
 def test_missing_devices_are_a_hardware_fault_exit_3(tmp_path):
     policy = random_policy(tmp_path / "policy.npz")
     cfg = dry_run_config(tmp_path / "robot.yaml", str(tmp_path / "no-imu"), str(tmp_path / "no"))
-    result, proc = _run(["--policy", str(policy), "--config", str(cfg),
-                         "--out", str(tmp_path / "t3.npz")])
+    result, proc = _run(
+        ["--policy", str(policy), "--config", str(cfg), "--out", str(tmp_path / "t3.npz")]
+    )
     assert result["code"] == 3 and "IMU port" in proc.stderr and "cannot open" in proc.stderr
 
 
@@ -142,9 +176,19 @@ def test_check_and_recover(tmp_path):
     journal = tmp_path / "crashed.jsonl"
     eye = [1, 0, 0, 0, 1, 0, 0, 0, 1] * 4
     journal.write_text(
-        json.dumps({"k": "header", "meta": {"source": "robot"}}) + "\n"
-        + json.dumps({"k": "step", "t": 0.0, "obs": eye, "mapped": eye,
-                      "action": [0, 0, 0, 0], "base": [0, 0, 0]}) + "\n"
+        json.dumps({"k": "header", "meta": {"source": "robot"}})
+        + "\n"
+        + json.dumps(
+            {
+                "k": "step",
+                "t": 0.0,
+                "obs": eye,
+                "mapped": eye,
+                "action": [0, 0, 0, 0],
+                "base": [0, 0, 0],
+            }
+        )
+        + "\n"
         + '{"k": "step", "t": 1.0, "ob'
     )
     result, proc = _run(["--recover", str(journal)])
@@ -154,6 +198,12 @@ def test_check_and_recover(tmp_path):
 
 
 def test_help_explains_itself():
-    out = subprocess.run([sys.executable, "-m", "jaxiil.deploy", "--help"], capture_output=True,
-                         text=True, env=_env(), cwd=ROOT, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "jaxiil.deploy", "--help"],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        cwd=ROOT,
+        timeout=60,
+    )
     assert out.returncode == 0 and "--policy" in out.stdout and "--recover" in out.stdout

@@ -18,8 +18,9 @@ def _cfg(port, **kw):
         ServoConfig(id=1, center=2048, ticks_per_unit=600, min_position=1200, max_position=2900),
         ServoConfig(id=2, center=2048, ticks_per_unit=-600, min_position=1200, max_position=2900),
     )
-    return MotorsConfig(port=port, baudrate=1_000_000, servos=servos,
-                        packet_timeout_ms=TIMEOUT_MS, **kw)
+    return MotorsConfig(
+        port=port, baudrate=1_000_000, servos=servos, packet_timeout_ms=TIMEOUT_MS, **kw
+    )
 
 
 def test_emulator_crc_matches_the_protocol_reference():

@@ -96,8 +96,9 @@ def _make(tmp_path, gru=(32, 24), mlp=(16,), act="relu", mapper=None, prev_actio
     scale = rng.uniform(0.5, 2.0, OBS).astype(np.float32)
     # only the parameter shapes are needed (eval_shape traces, compiles nothing); every parameter
     # is then drawn at random so that the biases, zero at flax's init, are exercised too
-    shapes = jax.eval_shape(model.init, jax.random.PRNGKey(seed), carry, jnp.zeros(OBS), offset,
-                            scale)["params"]
+    shapes = jax.eval_shape(
+        model.init, jax.random.PRNGKey(seed), carry, jnp.zeros(OBS), offset, scale
+    )["params"]
     leaves, tree = jax.tree_util.tree_flatten(shapes)
     params = jax.tree_util.tree_unflatten(
         tree, [rng.normal(0, 0.4, np.shape(v)).astype(np.float32) for v in leaves]
@@ -146,8 +147,9 @@ def test_matches_flax_two_layer_gru_over_1000_steps(tmp_path):
 
 
 def test_matches_flax_with_mapper_and_previous_action(tmp_path):
-    path, flax_run = _make(tmp_path, gru=(24, 16), mlp=(16, 8), act="tanh", mapper=(12,),
-                           prev_action=True, seed=3)
+    path, flax_run = _make(
+        tmp_path, gru=(24, 16), mlp=(16, 8), act="tanh", mapper=(12,), prev_action=True, seed=3
+    )
     obs = _obs_seq(1000, seed=4)
     policy = NumpyPolicy.from_file(path)
     assert policy.has_mapper
