@@ -74,7 +74,8 @@ def test_the_fade_run_is_the_long_run_with_the_grasp_term_faded_from_a_checkpoin
     """cpu_sturdy_iil_touch_graze_fade.yaml is the long run with Eq. 1's grasp weight falling
     to 0 from a checkpoint at its peak on (session 27), stopped sooner: only keys that
     `--resume` may change at that checkpoint differ, so a long run branches into it there;
-    _fade_early.yaml is the same fall from an earlier checkpoint, _fade_tenth.yaml to a tenth."""
+    _fade_early.yaml is the same fall from an earlier checkpoint, _fade_tenth.yaml and
+    _fade_fifth.yaml to a tenth and a fifth."""
     import dataclasses
 
     from jaxiil.agents.config import load_config
@@ -112,6 +113,13 @@ def test_the_fade_run_is_the_long_run_with_the_grasp_term_faded_from_a_checkpoin
     assert tenth.iil.grasp_final_weight == pytest.approx(fade.iil.grasp_weight / 10)
     same = dataclasses.replace(tenth.iil, grasp_final_weight=0.0)
     assert dataclasses.replace(tenth, iil=same) == fade
+    # _fade_fifth.yaml: the same fall, to a fifth of the weight (session 29)
+    fifth = load_config(
+        ROOT / "experiments" / "configs" / "cpu_sturdy_iil_touch_graze_fade_fifth.yaml"
+    )
+    assert fifth.iil.grasp_final_weight == pytest.approx(fade.iil.grasp_weight / 5)
+    same = dataclasses.replace(fifth.iil, grasp_final_weight=0.0)
+    assert dataclasses.replace(fifth, iil=same) == fade
 
 
 def test_the_pressing_search_differs_from_the_firm_run_only_in_its_search(monkeypatch):
