@@ -17,7 +17,8 @@
 # 7501-9000 iterations 8.8 % of the grid a checkpoint and 12.7 % the mean of 6, against the long
 # runs' 0.2 % and 0.1 %, and still rising. Session 28: trained on to 13,000 it levels off at
 # 13-14 % averaged; two seeds trained from scratch agree (five seeds over 7501-9000: 8.6 % and
-# 14.3 %). With a tenth of the term kept (_fade_tenth.yaml) the same branches lift more.
+# 14.3 %). With a tenth of the term kept (_fade_tenth.yaml) the same branches lift more, and
+# over five seeds as often averaged and more a checkpoint (session 29).
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
