@@ -6,7 +6,11 @@
 # room above a tenth, or does twice as much start to bring the fall back?
 # A long run's checkpoint at or before iteration 3500 branches into it as into the fade config
 # (its header).
-# Result: pending (docs/results.md, session 29).
+# Result (docs/results.md, session 29; three seeds branched at 3500 off session 26's long runs,
+# as the tenth's and the fade's): the entropy holds at its target (-4) and there is no fall,
+# but it stops climbing from 6000 on: over 7501-9000 9.0 % of the grid a checkpoint and 11.1 %
+# the mean of 6, against the tenth's 12.1 % and 14.8 % on the same branches (behind on two
+# seeds of three); fresh placements at 9000: 9.3 % and 10.2 %. A tenth is the better weight.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
