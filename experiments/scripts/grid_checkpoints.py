@@ -14,12 +14,15 @@ figure is a mean over the end of training, its interval the placements' noise on
 checkpoints' (`jaxiil.agents.checkpoint.average_actors`), on the same placements. With
 `--each`, that mean is also rolled out at every one of the `--last` checkpoints with K kept
 checkpoints ending at it (the JSON's `averaged`): the averaged actor along the run.
+`--moving-average` rolls out each checkpoint's moving average of the actor (a run trained with
+`sac.actor_average_decay`) in place of its actor, in every row (the JSON's `moving_average`).
 
 `--save FILE` writes the figures as JSON to FILE, the input of grid_curve.py (success against
 training iterations, over seeds).
 
     python experiments/scripts/grid_checkpoints.py --run RUN [--last 4] [--every M]
-        [--average K [--each]] [--grid 6 6] [--seeds 4] [--out RUN/results] [--json] [--save FILE]
+        [--average K [--each]] [--moving-average] [--grid 6 6] [--seeds 4] [--out RUN/results]
+        [--json] [--save FILE]
 """
 
 from __future__ import annotations
@@ -54,13 +57,15 @@ def over_checkpoints(
     average: int | None = None,
     each: bool = False,
     every: int | None = None,
+    moving: bool = False,
 ) -> dict:
     """Grid counts of the newest `last` checkpoints (of those, with `every`, only the steps
     that are multiples of it: a long run's curve at a lower cost), pooled; with `average`,
     also the mean of the newest `average` actors, and with `each` that mean at every
     rolled-out checkpoint that has `average` kept checkpoints ending at it (`averaged`: does
-    averaging help as much early and late in a run?)."""
-    trained = load_stage(run, stage)
+    averaging help as much early and late in a run?). `moving`: each checkpoint's moving
+    average of the actor in place of its actor, throughout."""
+    trained = load_stage(run, stage, moving=moving)
     steps = [s for s in trained.steps[-last:] if every is None or s % every == 0]
     if not steps:
         raise InputError(
@@ -73,7 +78,7 @@ def over_checkpoints(
     pooled = proportion(k, n)
     extra = {}
     if average is not None:
-        mean_actor = load_stage(run, stage, average=average)
+        mean_actor = load_stage(run, stage, average=average, moving=moving)
         extra["average"] = {
             **counts(rr.episodes(mean_actor, spec)),  # InputError if fewer are kept
             "steps": list(mean_actor.steps[-average:]),
@@ -91,6 +96,7 @@ def over_checkpoints(
     return {
         "run": str(run),
         "stage": stage,
+        **({"moving_average": True} if moving else {}),
         "checkpoints": {str(s): r for s, r in rows.items()},
         "pooled": {
             "success": k,
@@ -123,6 +129,12 @@ def main() -> None:
         action="store_true",
         help="with --average K: the mean of the K checkpoints ending at each rolled-out one",
     )
+    ap.add_argument(
+        "--moving-average",
+        action="store_true",
+        help="each checkpoint's moving average of the actor (sac.actor_average_decay) in "
+        "place of its actor",
+    )
     ap.add_argument("--stage", choices=("iil", "exploration"), default="iil")
     ap.add_argument("--out", type=Path, help="results folder (default: RUN/results)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -136,7 +148,15 @@ def main() -> None:
     out = args.out or args.run / "results"
     try:
         result = over_checkpoints(
-            args.run, args.last, spec, out, args.stage, args.average, args.each, args.every
+            args.run,
+            args.last,
+            spec,
+            out,
+            args.stage,
+            args.average,
+            args.each,
+            args.every,
+            args.moving_average,
         )
     except InputError as err:
         raise SystemExit(f"grid_checkpoints: {err}") from None
@@ -145,7 +165,8 @@ def main() -> None:
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"\n{args.run} ({args.stage}), grid {args.grid[0]}x{args.grid[1]} x {args.seeds}")
+    what = ", the actor's moving average" if args.moving_average else ""
+    print(f"\n{args.run} ({args.stage}{what}), grid {args.grid[0]}x{args.grid[1]} x {args.seeds}")
     print("| checkpoint | success | encounter | wrap / encounter |")
     print("| --- | --- | --- | --- |")
     for step, r in result["checkpoints"].items():

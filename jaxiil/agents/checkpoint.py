@@ -6,6 +6,8 @@ Layout of a stage directory:
                                                     renamed when complete, so a run killed at
                                                     any moment (kill -9 included) leaves only
                                                     complete checkpoints behind
+    <stage>/checkpoints/<iteration>/average         the actor's moving average, where the run
+                                                    keeps one (`sac.actor_average_decay`)
     <stage>/network.json                            the network config (for export and eval)
 
 The state is saved as its flat list of leaves (the tree structure comes back from a freshly
@@ -63,15 +65,16 @@ class Checkpointer:
     def all_steps(self) -> list[int]:
         return list(self._manager.all_steps())
 
-    def save(self, step: int, state: Any, actor_params: Any) -> None:
-        """Save the train state and the actor parameters under `step` (blocks until written)."""
-        self._manager.save(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(_flat(state)), actor=ocp.args.StandardSave(actor_params)
-            ),
-            force=True,
-        )
+    def save(self, step: int, state: Any, actor_params: Any, average: Any = None) -> None:
+        """Save the train state and the actor parameters (and the actor's moving average,
+        unless None) under `step` (blocks until written)."""
+        items = {
+            "state": ocp.args.StandardSave(_flat(state)),
+            "actor": ocp.args.StandardSave(actor_params),
+        }
+        if average is not None:
+            items["average"] = ocp.args.StandardSave(average)
+        self._manager.save(step, args=ocp.args.Composite(**items), force=True)
         self._manager.wait_until_finished()
 
     def restore(self, step: int, like: Any) -> Any:
@@ -106,11 +109,16 @@ class Checkpointer:
         self._manager.close()
 
 
-def restore_actor(directory: str | Path, step: int | None = None) -> tuple[Any, int]:
+def restore_actor(
+    directory: str | Path, step: int | None = None, moving: bool = False
+) -> tuple[Any, int]:
     """The actor parameters of a stage's checkpoint (newest if `step` is None), and the step.
+
+    `moving`: the actor's moving average saved with it (`sac.actor_average_decay`) instead.
 
     Raises:
         FileNotFoundError: no complete checkpoint in `directory`.
+        InputError: `moving`, and the checkpoint holds no moving average.
     """
     directory = Path(directory).absolute()
     if not directory.is_dir():
@@ -120,14 +128,22 @@ def restore_actor(directory: str | Path, step: int | None = None) -> tuple[Any, 
         step = manager.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no complete checkpoint in {directory}")
-        restored = manager.restore(step, args=ocp.args.Composite(actor=ocp.args.StandardRestore()))
-        return restored["actor"], int(step)
+        item = "average" if moving else "actor"
+        if moving and not (directory / str(step) / item).is_dir():
+            raise InputError(
+                f"{directory}/{step} holds no moving average of the actor: the run was trained "
+                "without sac.actor_average_decay (leave out --moving-average)"
+            )
+        restored = manager.restore(
+            step, args=ocp.args.Composite(**{item: ocp.args.StandardRestore()})
+        )
+        return restored[item], int(step)
     finally:
         manager.close()
 
 
 def average_actors(
-    directory: str | Path, last: int, upto: int | None = None
+    directory: str | Path, last: int, upto: int | None = None, moving: bool = False
 ) -> tuple[Any, list[int]]:
     """The mean of the actor parameters over the `last` kept checkpoints ending at `upto`.
 
@@ -143,13 +159,15 @@ def average_actors(
       directory: a stage's checkpoint directory.
       last: how many kept checkpoints to average (1: that checkpoint alone).
       upto: the newest step of the window (default: the newest kept).
+      moving: average the checkpoints' moving averages of the actor (`restore_actor`).
 
     Returns:
       (params, steps): the averaged actor (each leaf the mean of its values, in its dtype)
       and the steps averaged, oldest first.
 
     Raises:
-      InputError: `last` < 1, `upto` not kept, or fewer than `last` checkpoints kept up to it.
+      InputError: `last` < 1, `upto` not kept, fewer than `last` checkpoints kept up to it, or
+        `moving` and a checkpoint without a moving average.
     """
     if last < 1:
         raise InputError(f"average over the last {last} checkpoints: expected 1 or more")
@@ -165,7 +183,7 @@ def average_actors(
             f"{len(window)} kept ({', '.join(map(str, window))}); train with a larger "
             "loop.keep_checkpoints or average fewer"
         )
-    actors = [restore_actor(directory, s)[0] for s in window]
+    actors = [restore_actor(directory, s, moving)[0] for s in window]
     if last == 1:
         return actors[0], window
     # the mean of float32 leaves is taken in float32 (a few checkpoints: no precision to lose)

@@ -89,6 +89,18 @@ class SACConfig:
     lr_decay_start: int = 0
     lr_decay_env_steps: int | None = None
     lr_final_scale: float = 0.1
+    # an exponential moving average of the actor's weights, kept beside the actor and saved in
+    # every checkpoint (jaxiil.agents.moving_average): after each iteration's U updates,
+    # average <- decay**U * average + (1 - decay**U) * actor, `decay` counted per update. It
+    # never enters training (the actor, critics and buffer are the same bit for bit); the
+    # periodic evaluation also rolls it out (metrics.csv's eval_average_* columns) and
+    # `--moving-average` exports or evaluates it. 0: none kept.
+    actor_average_decay: float = 0.0
+
+    @property
+    def uses_actor_average(self) -> bool:
+        """Whether a moving average of the actor is kept (`actor_average_decay` > 0)."""
+        return self.actor_average_decay > 0
 
     @property
     def lr_decay_begins(self) -> float:
@@ -282,6 +294,7 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "sac.lr_decay_start": _NONNEG_INT,
     "sac.lr_decay_env_steps": _POSITIVE_INT,
     "sac.lr_final_scale": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
+    "sac.actor_average_decay": ("must be in [0, 1)", lambda v: 0.0 <= v < 1.0),
     "iil.start": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "iil.floor": ("must be in [0, 1]", lambda v: 0.0 <= v <= 1.0),
     "iil.decay_updates": _POSITIVE_INT,

@@ -136,6 +136,7 @@ def export_policy(
     mapper: str | Path | None = None,
     include_mapper: bool = True,
     average_last: int = 1,
+    moving: bool = False,
 ) -> Path:
     """Write the newest actor of a run as policy.npz, with its observation mapper if any.
 
@@ -143,12 +144,15 @@ def export_policy(
     (or `stage`'s). The mapper is `mapper` if given, else the run's `mapper.npz` if present
     (`jaxiil gap adapt` writes one); `include_mapper=False` leaves it out. `average_last` > 1
     writes the mean of the weights of the newest `average_last` checkpoints instead
-    (`checkpoint.average_actors`); the header's `source.steps` then lists them.
+    (`checkpoint.average_actors`); the header's `source.steps` then lists them. `moving`
+    writes the actor's moving average the checkpoint saved (`sac.actor_average_decay`) in
+    place of its actor (`source.moving_average` true).
 
     Raises:
         InputError: no run or checkpoint there, a feedforward actor (the deployed format is
             recurrent), a run trained with the phase oracle, a mapper of another
-            observation size, or fewer than `average_last` checkpoints kept.
+            observation size, fewer than `average_last` checkpoints kept, or `moving` and a
+            checkpoint that holds no moving average.
     """
     from jaxiil.agents.checkpoint import average_actors
     from jaxiil.deploy.policy_format import write_policy_npz
@@ -167,10 +171,12 @@ def export_policy(
             "docs/policy_format.md holds recurrent actors only"
         )
     _refuse_oracle(run_dir)
-    params, steps = average_actors(run_dir / stage / "checkpoints", average_last)
+    params, steps = average_actors(run_dir / stage / "checkpoints", average_last, moving=moving)
     source = {"run": str(run_dir), "stage": stage, "step": steps[-1], "jaxiil": __version__}
     if len(steps) > 1:
         source["steps"] = steps
+    if moving:
+        source["moving_average"] = True
     header = policy_header(network, source)
     if is_gated(params):
         header["phase_gate"] = True  # format version 2

@@ -1,7 +1,7 @@
 """`jaxiil export`: write a run's newest actor as policy.npz for the numpy deploy path.
 
 jaxiil export --run DIR --out policy.npz [--stage finetune|iil|exploration]
-              [--mapper mapper.npz | --no-mapper] [--average-last K]
+              [--mapper mapper.npz | --no-mapper] [--average-last K] [--moving-average]
 """
 
 from __future__ import annotations
@@ -29,6 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="write the mean of the newest K checkpoints' actor weights (default: 1, the "
         "newest alone); steadier than one checkpoint (docs/results.md, session 21)",
     )
+    parser.add_argument(
+        "--moving-average",
+        action="store_true",
+        help="write the actor's moving average, which a run trained with "
+        "sac.actor_average_decay saves in each checkpoint, in place of its actor",
+    )
     group = parser.add_mutually_exclusive_group()
     group.add_argument(
         "--mapper",
@@ -51,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
         mapper=args.mapper,
         include_mapper=not args.no_mapper,
         average_last=args.average_last,
+        moving=args.moving_average,
     )
     print(f"wrote {path}")
     return 0

@@ -49,7 +49,9 @@ UPDATE_COLUMNS = (
     "guide_success",
 )
 EVAL_COLUMNS = tuple(f"eval_{k}" for k in EPISODE_COLUMNS)
-COLUMNS = BASE_COLUMNS + EPISODE_COLUMNS + UPDATE_COLUMNS + EVAL_COLUMNS
+# the same evaluation of the actor's moving average, on the same envs (sac.actor_average_decay)
+EVAL_AVERAGE_COLUMNS = tuple(f"eval_average_{k}" for k in EPISODE_COLUMNS)
+COLUMNS = BASE_COLUMNS + EPISODE_COLUMNS + UPDATE_COLUMNS + EVAL_COLUMNS + EVAL_AVERAGE_COLUMNS
 
 
 class CsvLog:
@@ -121,8 +123,19 @@ def plot_curves(csv_path: str | Path, out_path: str | Path, title: str = "") -> 
     data = read_csv(csv_path)
     x = data["env_steps"]
     panels = (
-        ("return", ("return", "eval_return")),
-        ("rates", ("success", "encounter", "coverage", "eval_success", "eval_coverage")),
+        ("return", ("return", "eval_return", "eval_average_return")),
+        # the eval_average_* curves only where the run keeps a moving average of the actor
+        (
+            "rates",
+            (
+                "success",
+                "encounter",
+                "coverage",
+                "eval_success",
+                "eval_coverage",
+                "eval_average_success",
+            ),
+        ),
         ("critic", ("critic_loss",)),
         ("actor", ("actor_grasp_loss", "actor_exploration_loss")),
         ("temperature", ("alpha",)),

@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from jaxiil import __version__
-from jaxiil.agents import checkpoint, env_files, metrics
+from jaxiil.agents import checkpoint, env_files, metrics, moving_average
 from jaxiil.agents.config import TrainConfig, config_from_dict, config_to_dict
 from jaxiil.agents.envs import make_env
 from jaxiil.agents.networks import widen_actor_input
@@ -42,6 +42,9 @@ _ALWAYS_RESUMABLE = frozenset({
     "loop.checkpoint_every",
     "loop.keep_checkpoints",
     "loop.iil_iters",
+    # the actor's moving average never enters training: switched on at a resume it starts
+    # from the restored actor (`_restore`), switched off it is dropped
+    "sac.actor_average_decay",
 })  # fmt: skip
 
 
@@ -299,6 +302,8 @@ def run_stage(
     state = init_state(ctx, key, reference_params, anchor_params)
     if initial_learner is not None:
         state = state.replace(learner=initial_learner)
+        if state.actor_average is not None:  # the average starts from the actor trained on
+            state = state.replace(actor_average=moving_average.init(initial_learner.actor_params))
     state = _shard(state, cfg)
     ckpt = checkpoint.Checkpointer(stage_dir / "checkpoints", cfg.loop.keep_checkpoints)
     latest = ckpt.latest_step()
@@ -308,7 +313,7 @@ def run_stage(
                 f"{stage_dir} already holds checkpoints: pass --resume to continue "
                 "the run, or choose another --out"
             )
-        state = ckpt.restore(latest, state)
+        state = _restore(ckpt, latest, state)
         done = _completed(stage_dir, latest, n_iters)
         if done is not None:
             ckpt.close()
@@ -334,16 +339,18 @@ def run_stage(
             row = _row(state, m, time.perf_counter() - t, warm, cfg, t_start)
             it = row["iteration"]
             if (cfg.loop.eval_every and it % cfg.loop.eval_every == 0) or it == n_iters:
-                ev = jax.device_get(
-                    fns["evaluate"](state.learner.actor_params, jax.random.fold_in(eval_key, it))
-                )
+                k_eval = jax.random.fold_in(eval_key, it)
+                ev = jax.device_get(fns["evaluate"](state.learner.actor_params, k_eval))
                 final_eval = {k: float(v) for k, v in ev.items()}
                 row.update({f"eval_{k}": v for k, v in final_eval.items()})
+                if state.actor_average is not None:  # the same envs: a paired comparison
+                    ev = jax.device_get(fns["evaluate"](state.actor_average, k_eval))
+                    row.update({f"eval_average_{k}": float(v) for k, v in ev.items()})
             log.write(row)
             bar.update(1)
             bar.set_postfix(metrics.postfix(row), refresh=False)
             if it % cfg.loop.checkpoint_every == 0 or it == n_iters:
-                ckpt.save(it, state, state.learner.actor_params)
+                ckpt.save(it, state, state.learner.actor_params, state.actor_average)
     log.close()
     ckpt.close()
     if not final_eval:  # resumed after its last iteration: its evaluation is in the CSV
@@ -363,6 +370,31 @@ def run_stage(
     except Exception as err:  # a plot is a convenience: never lose a finished run to it
         print(f"warning: could not plot {stage_dir / 'curves.png'}: {err}")
     return {"iterations": it, "final_eval": final_eval, "state": state}
+
+
+def _restore(ckpt: checkpoint.Checkpointer, step: int, state: TrainState) -> TrainState:
+    """The state saved under `step`, shaped like `state`, also across a change of
+    `sac.actor_average_decay` between on and off (the average's leaves come last in the
+    state): a checkpoint written without an average starts it from its own actor, one written
+    with an average, resumed without, drops it."""
+    try:
+        return ckpt.restore(step, state)
+    except InputError as err:
+        if state.actor_average is None:
+            other = state.replace(actor_average=state.learner.actor_params)
+        else:
+            other = state.replace(actor_average=None)
+        try:
+            restored = ckpt.restore(step, other)
+        except InputError:
+            raise err from None
+    if state.actor_average is None:
+        return restored.replace(actor_average=None)
+    print(
+        f"{ckpt.directory}/{step} holds no moving average of the actor (written without "
+        "sac.actor_average_decay): the average starts from its actor"
+    )
+    return restored.replace(actor_average=moving_average.init(restored.learner.actor_params))
 
 
 def _completed(stage_dir: Path, latest: int, n_iters: int) -> dict[str, Any] | None:

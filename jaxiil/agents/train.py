@@ -26,7 +26,15 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxiil.agents import distributions, iil, lr_schedule, phase_gate, phase_reading, replay
+from jaxiil.agents import (
+    distributions,
+    iil,
+    lr_schedule,
+    moving_average,
+    phase_gate,
+    phase_reading,
+    replay,
+)
 from jaxiil.agents.config import GuideConfig, IILConfig, LoopConfig, TrainConfig, config_to_dict
 from jaxiil.agents.guide import Guide, make_guide
 from jaxiil.agents.losses import Metrics, make_batch, make_losses
@@ -128,6 +136,9 @@ class TrainState:
         anchor_params: the frozen starting actor of an anchored fine-tuning
             (`finetune.anchor_weight`); None (no leaves: the checkpoint layout of every other
             run is unchanged) without.
+        actor_average: the exponential moving average of the actor's weights
+            (`sac.actor_average_decay`, `jaxiil.agents.moving_average`); None without. Its
+            leaves come last, so a checkpoint without it keeps its layout.
     """
 
     learner: LearnerState
@@ -138,6 +149,17 @@ class TrainState:
     iteration: jax.Array
     env_steps: jax.Array
     anchor_params: Any = None
+    actor_average: Any = None
+
+
+def _averaged(ctx: Context, state: TrainState, n_updates: Any) -> TrainState:
+    """`state` with its actor average moved toward the actor after `n_updates` updates."""
+    if state.actor_average is None:
+        return state
+    average = moving_average.update(
+        state.actor_average, state.learner.actor_params, ctx.cfg.sac.actor_average_decay, n_updates
+    )
+    return state.replace(actor_average=average)
 
 
 @dataclass(frozen=True, eq=False)
@@ -663,6 +685,7 @@ def train_step(ctx: Context, state: TrainState) -> tuple[TrainState, Metrics]:
     state, stats = collect_sequences(ctx, state, k_collect, "sample")
     learner, metrics = update_many(ctx, state, k_update)
     state = state.replace(learner=learner, key=key, iteration=state.iteration + 1)
+    state = _averaged(ctx, state, ctx.cfg.loop.updates_per_iter)
     return state, {**metrics, **_episode_metrics(stats, ctx.guide is not None)}
 
 
@@ -709,6 +732,7 @@ def iterate(
 
     learner, metrics = jax.lax.cond(learn, partial(update_many, ctx), no_update, state, k_update)
     state = state.replace(learner=learner, key=key, iteration=state.iteration + 1)
+    state = _averaged(ctx, state, jnp.where(learn, ctx.cfg.loop.updates_per_iter, 0))
     return state, {**metrics, **_episode_metrics(stats, ctx.guide is not None)}
 
 
@@ -807,6 +831,9 @@ def init_state(
         iteration=jnp.zeros((), jnp.int32),
         env_steps=jnp.zeros((), jnp.int32),
         anchor_params=anchor_params,
+        actor_average=(
+            moving_average.init(learner.actor_params) if ctx.cfg.sac.uses_actor_average else None
+        ),
     )
 
 

@@ -151,7 +151,7 @@ def _from_run(args: argparse.Namespace, grid, out: str):
     from jaxiil.analysis.from_run import RunRecords
     from jaxiil.analysis.rollout import load_stage, select_steps
 
-    stage = load_stage(args.run, args.stage, average=args.average_last)
+    stage = load_stage(args.run, args.stage, average=args.average_last, moving=args.moving_average)
     steps = select_steps(stage.steps, args.checkpoints)
     rr = RunRecords(out, fresh=args.fresh, log=progress)
     records = rr.episodes(stage, spec)

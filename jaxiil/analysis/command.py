@@ -67,6 +67,13 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
         "newest alone (each run; the checkpoints over training stay single; default: 1)",
     )
     g.add_argument(
+        "--moving-average",
+        action="store_true",
+        help="evaluate the actor's moving average that a run trained with "
+        "sac.actor_average_decay saves in each checkpoint, in place of its actor (each run; "
+        "the checkpoints over training stay the actor's)",
+    )
+    g.add_argument(
         "--checkpoint-seeds",
         type=int,
         default=1,

@@ -230,8 +230,11 @@ def _from_run(args: argparse.Namespace, grid, out: str):
     from jaxiil.analysis.from_run import RunRecords
     from jaxiil.analysis.rollout import load_stage, select_steps
 
-    main = load_stage(args.run, args.stage, average=args.average_last)
-    others = [load_stage(path, args.stage, name, args.average_last) for name, path in compare]
+    main = load_stage(args.run, args.stage, average=args.average_last, moving=args.moving_average)
+    others = [
+        load_stage(path, args.stage, name, args.average_last, args.moving_average)
+        for name, path in compare
+    ]
     names = [main.name] + [o.name for o in others]
     if len(set(names)) != len(names):
         raise InputError(

@@ -137,6 +137,7 @@ class RunRecords:
         ocfg = env.config.object
         step = None if scripted else (stage.steps[-1] if step is None else step)
         average = 1 if scripted else stage.average  # checkpoints averaged into the actor
+        moving = not scripted and stage.moving  # the checkpoints' moving averages of the actor
         seeds = spec.seeds if seeds is None else seeds
         r_range, m_range = _range(ocfg.radius, radius), _range(ocfg.mass, mass)
         region = (*ocfg.region_x, *ocfg.region_y)
@@ -148,6 +149,7 @@ class RunRecords:
             # the mean of the kept actors ending at `step`; absent for one checkpoint alone, so
             # record sets saved before averaging existed still match
             **({"average": average} if average > 1 else {}),
+            **({"moving_average": True} if moving else {}),
             "shape": ocfg.shape,
             "radius": list(r_range),
             "mass": list(m_range),
@@ -159,6 +161,7 @@ class RunRecords:
             f"{policy_label}_{ocfg.shape}_r{r_range[0]:g}-{r_range[1]:g}"
             f"_m{m_range[0]:g}-{m_range[1]:g}_step{step}"
             f"{f'avg{average}' if average > 1 else ''}"
+            f"{'ema' if moving else ''}"
             f"_g{spec.grid[0]}x{spec.grid[1]}"
             f"_s{seeds}"
         )

@@ -380,6 +380,8 @@ class TrainedStage:
 
     `average` > 1 makes the actor of a step the mean of the weights of the `average` kept
     checkpoints ending at it (`checkpoint.average_actors`) in place of that checkpoint alone.
+    `moving` takes each checkpoint's moving average of the actor (`sac.actor_average_decay`)
+    in place of its actor.
     """
 
     run_dir: Path
@@ -388,6 +390,7 @@ class TrainedStage:
     name: str
     steps: tuple[int, ...]
     average: int = 1
+    moving: bool = False
 
     @property
     def checkpoint_dir(self) -> Path:
@@ -410,14 +413,14 @@ class TrainedStage:
         )
 
     def single(self) -> TrainedStage:
-        """This stage with each step's actor its own checkpoint (no averaging)."""
-        return replace(self, average=1)
+        """This stage with each step's actor its own checkpoint (no averaging of any kind)."""
+        return replace(self, average=1, moving=False)
 
     def params(self, step: int) -> Any:
         """The actor of `step` (InputError naming the kept steps if it is not one of them)."""
         from jaxiil.agents.checkpoint import average_actors
 
-        return average_actors(self.checkpoint_dir, self.average, upto=step)[0]
+        return average_actors(self.checkpoint_dir, self.average, upto=step, moving=self.moving)[0]
 
 
 def policy_name(cfg) -> str:
@@ -430,11 +433,16 @@ def policy_name(cfg) -> str:
 
 
 def load_stage(
-    run_dir: str | Path, stage: str = "iil", name: str | None = None, average: int = 1
+    run_dir: str | Path,
+    stage: str = "iil",
+    name: str | None = None,
+    average: int = 1,
+    moving: bool = False,
 ) -> TrainedStage:
     """A trained run's stage, checked: config.json, the env name and complete checkpoints.
 
-    `average`: see `TrainedStage` (checked against the kept checkpoints when an actor is read).
+    `average`, `moving`: see `TrainedStage` (checked against the kept checkpoints when an
+    actor is read).
 
     Raises:
       InputError: not a run folder, or the stage has no checkpoint.
@@ -458,7 +466,7 @@ def load_stage(
     )
     if not steps:
         raise InputError(f"--run {run_dir}: stage {stage!r} has no checkpoint in {ckpts}")
-    return TrainedStage(run_dir, stage, cfg, name or policy_name(cfg), steps, average)
+    return TrainedStage(run_dir, stage, cfg, name or policy_name(cfg), steps, average, moving)
 
 
 def select_steps(available: Sequence[int], spec: str) -> list[int]:
