@@ -342,3 +342,60 @@ def test_a_checkpoint_trained_again_in_place_is_rolled_out_again(tiny_run, tmp_p
     messages.clear()
     rr.episodes(stage, spec)  # the set saved just now is newer than the checkpoint
     assert sum("reusing" in m for m in messages) == 1
+
+
+def test_the_moving_average_is_rolled_out_in_place_of_the_actor(tiny_run, tmp_path, capsys):
+    """`--moving-average`: grid_checkpoints.py and `jaxiil eval` roll out the checkpoint's
+    moving average of the actor (a run branched into `sac.actor_average_decay`), saved as a
+    set of its own; a run without one is refused in one line naming the key."""
+    import importlib.util
+    import shutil
+    from pathlib import Path
+
+    from jaxiil.agents.checkpoint import restore_actor
+    from jaxiil.agents.train import train
+    from jaxiil.analysis.from_run import RolloutSpec
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    longer = {**TINY_RUN, "sac": {**TINY_RUN["sac"], "actor_average_decay": 0.5},
+              "loop": {**TINY_RUN["loop"], "exploration_iters": 4}}  # fmt: skip
+    train(config_from_dict(longer), run, ("exploration",), resume=True, progress=False)
+    stage = ro.load_stage(run, "exploration", moving=True)
+    assert stage.steps[-1] == 4
+    average, _ = restore_actor(stage.checkpoint_dir, 4, moving=True)
+    actor, _ = restore_actor(stage.checkpoint_dir, 4)
+    for got, want, other in zip(jax.tree.leaves(stage.params(4)), jax.tree.leaves(average),
+                                jax.tree.leaves(actor), strict=True):  # fmt: skip
+        np.testing.assert_array_equal(got, want)
+        assert got.shape == other.shape
+    assert any(
+        not np.array_equal(a, b)
+        for a, b in zip(jax.tree.leaves(average), jax.tree.leaves(actor), strict=True)
+    )
+    assert stage.single().moving is False
+
+    path = Path(__file__).resolve().parents[2] / "experiments" / "scripts" / "grid_checkpoints.py"
+    module_spec = importlib.util.spec_from_file_location("grid_checkpoints", path)
+    script = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(script)
+    out = tmp_path / "results"
+    spec = RolloutSpec(grid=(2, 2), seeds=2, chunk=CHUNK)
+    result = script.over_checkpoints(run, 1, spec, out, "exploration", moving=True)
+    assert result["moving_average"] is True and list(result["checkpoints"]) == ["4"]
+    capsys.readouterr()
+    code = cli.main(
+        ["eval", "--run", str(run), "--stage", "exploration", "--grid", "2", "2",
+         "--seeds", "2", "--checkpoints", "last", "--chunk", str(CHUNK), "--objects",
+         "--sizes", "--masses", "--no-raster", "--moving-average", "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    reused = [line for line in capsys.readouterr().out.splitlines() if "reusing" in line]
+    assert any(line.endswith("_step4ema_g2x2_s2.npz") for line in reused), reused
+    cond = json.loads((out / "metrics.json").read_text())["eval"]["conditions"]["IIP / cylinder"]
+    assert cond["rates"]["success"]["k"] == result["checkpoints"]["4"]["success"]
+    assert cond["rates"]["encounter"]["k"] == result["checkpoints"]["4"]["encounter"]
+    assert cli.main(["eval", "--run", str(tiny_run), "--stage", "exploration",
+                     "--moving-average", "--out", str(out)]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert "sac.actor_average_decay" in err and "\n" not in err, err
