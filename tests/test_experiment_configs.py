@@ -75,7 +75,8 @@ def test_the_fade_run_is_the_long_run_with_the_grasp_term_faded_from_a_checkpoin
     to 0 from a checkpoint at its peak on (session 27), stopped sooner: only keys that
     `--resume` may change at that checkpoint differ, so a long run branches into it there;
     _fade_early.yaml is the same fall from an earlier checkpoint, _fade_tenth.yaml and
-    _fade_fifth.yaml to a tenth and a fifth."""
+    _fade_fifth.yaml to a tenth and a fifth, and _fade_tenth_average.yaml is the tenth with the
+    actor's moving average kept."""
     import dataclasses
 
     from jaxiil.agents.config import load_config
@@ -120,6 +121,21 @@ def test_the_fade_run_is_the_long_run_with_the_grasp_term_faded_from_a_checkpoin
     assert fifth.iil.grasp_final_weight == pytest.approx(fade.iil.grasp_weight / 5)
     same = dataclasses.replace(fifth.iil, grasp_final_weight=0.0)
     assert dataclasses.replace(fifth, iil=same) == fade
+    # _fade_tenth_average.yaml: the tenth with the actor's moving average, trained longer
+    # (session 30); both keys may change at any resume (`program.resume_changes`), so a tenth
+    # run branches into it at any checkpoint
+    from jaxiil.agents import program
+
+    average = load_config(
+        ROOT / "experiments" / "configs" / "cpu_sturdy_iil_touch_graze_fade_tenth_average.yaml"
+    )
+    assert average.sac.uses_actor_average and not tenth.sac.uses_actor_average
+    assert average.loop.iil_iters > tenth.loop.iil_iters
+    sac = dataclasses.replace(average.sac, actor_average_decay=0.0)
+    loop = dataclasses.replace(average.loop, iil_iters=tenth.loop.iil_iters)
+    assert dataclasses.replace(average, sac=sac, loop=loop) == tenth
+    for key in ("sac.actor_average_decay", "loop.iil_iters"):
+        assert program.resume_changes(key, {"exploration", "iil"})
 
 
 def test_the_pressing_search_differs_from_the_firm_run_only_in_its_search(monkeypatch):
