@@ -13,10 +13,13 @@
 # Session 29, two more seeds (branched at 3500 off their fade runs, which are the long run up to
 # there) and seeds 1-3 trained on to 12000: over five seeds at 7501-9000, 12.2 % a checkpoint
 # and 15.5 % the mean of 6 (the fade: 8.6 % and 14.3 %), 16.1 % averaged on fresh placements
-# (the fade: 11.9 %); past 9000 no more (14.5-14.8 % averaged to 12000). The README's best
-# recipe; from scratch (then `jaxiil export --run RUN --average-last 6`):
+# (the fade: 11.9 %); past 9000 no more (14.5-14.8 % averaged to 12000). From scratch
+# (then `jaxiil export --run RUN --average-last 6`):
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed S --stage exploration --out REF
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_fade_tenth.yaml --seed S --reference REF --out RUN
+# Session 30: trained on to 12000 (as _tenth_average.yaml, which also keeps the actor's moving
+# average), the mean of its last 24 checkpoints lifts 18.7 % of the grid at 12000 over five
+# seeds; that config is now the README's best recipe.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

@@ -7,6 +7,14 @@
 # It never enters training: up to the average, this run is the tenth's, bit for bit, and the
 # key may be switched on at any resume, so a tenth run branches into it at any checkpoint.
 # Export its average with `jaxiil export --run RUN --moving-average`.
+# Result (docs/results.md, session 30; the tenth's five runs branched at 9000): the moving
+# average lifts as often as the mean of six checkpoints (15.9 % against 16.1 % of the grid over
+# 9501-12000) and is steadier; the mean of the last 24 checkpoints lifts more, 18.7 % of the
+# grid and 19.0 % of fresh placements at 12000 (the mean of six: 14.8 %, 15.1 %). The README's
+# best recipe; from scratch:
+#   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed S --stage exploration --out REF
+#   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_fade_tenth_average.yaml --seed S --reference REF --out RUN
+#   jaxiil export --run RUN --average-last 24 --out RUN/policy.npz
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

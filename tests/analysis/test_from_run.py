@@ -236,19 +236,25 @@ def test_grid_placements_are_paired_and_cover_each_cell():
     assert math.isclose(float(pl.radius[0, 1]), 0.04, rel_tol=1e-6)
 
 
-def test_grid_over_checkpoints_pools_the_eval_grid(tiny_run, tmp_path, capsys):
-    """experiments/scripts/grid_checkpoints.py rolls out the placements `jaxiil eval` uses: its
-    newest checkpoint's counts are the eval report's, its sets sit in the same record cache,
-    and the pooled figure sums the checkpoints."""
+def _grid_script():
+    """experiments/scripts/grid_checkpoints.py, imported as a module."""
     import importlib.util
     from pathlib import Path
-
-    from jaxiil.analysis.from_run import RolloutSpec
 
     path = Path(__file__).resolve().parents[2] / "experiments" / "scripts" / "grid_checkpoints.py"
     module_spec = importlib.util.spec_from_file_location("grid_checkpoints", path)
     script = importlib.util.module_from_spec(module_spec)
     module_spec.loader.exec_module(script)
+    return script
+
+
+def test_grid_over_checkpoints_pools_the_eval_grid(tiny_run, tmp_path, capsys):
+    """experiments/scripts/grid_checkpoints.py rolls out the placements `jaxiil eval` uses: its
+    newest checkpoint's counts are the eval report's, its sets sit in the same record cache,
+    and the pooled figure sums the checkpoints."""
+    from jaxiil.analysis.from_run import RolloutSpec
+
+    script = _grid_script()
     out = tmp_path / "results"
     spec = RolloutSpec(grid=(2, 2), seeds=2, chunk=CHUNK)
     result = script.over_checkpoints(tiny_run, 2, spec, out, "exploration", average=2, each=True)
@@ -348,9 +354,7 @@ def test_the_moving_average_is_rolled_out_in_place_of_the_actor(tiny_run, tmp_pa
     """`--moving-average`: grid_checkpoints.py and `jaxiil eval` roll out the checkpoint's
     moving average of the actor (a run branched into `sac.actor_average_decay`), saved as a
     set of its own; a run without one is refused in one line naming the key."""
-    import importlib.util
     import shutil
-    from pathlib import Path
 
     from jaxiil.agents.checkpoint import restore_actor
     from jaxiil.agents.train import train
@@ -375,10 +379,7 @@ def test_the_moving_average_is_rolled_out_in_place_of_the_actor(tiny_run, tmp_pa
     )
     assert stage.single().moving is False
 
-    path = Path(__file__).resolve().parents[2] / "experiments" / "scripts" / "grid_checkpoints.py"
-    module_spec = importlib.util.spec_from_file_location("grid_checkpoints", path)
-    script = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(script)
+    script = _grid_script()
     out = tmp_path / "results"
     spec = RolloutSpec(grid=(2, 2), seeds=2, chunk=CHUNK)
     result = script.over_checkpoints(run, 1, spec, out, "exploration", moving=True)
