@@ -18,8 +18,8 @@
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed S --stage exploration --out REF
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_fade_tenth.yaml --seed S --reference REF --out RUN
 # Session 30: trained on to 12000 (as _tenth_average.yaml, which also keeps the actor's moving
-# average), the mean of its last 24 checkpoints lifts 18.7 % of the grid at 12000 over five
-# seeds; that config is now the README's best recipe.
+# average), its moving average lifts 21.0 % of the grid at 12000 over five seeds, the mean of
+# its last 24 checkpoints 18.7 %; that config is now the README's best recipe.
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)

@@ -1,20 +1,20 @@
 # cpu_sturdy_iil_touch_graze_fade_tenth.yaml with a moving average of the actor's weights kept
-# through training (sac.actor_average_decay 0.9996 per update: a mean age of 2500 updates, that
-# of the mean of six checkpoints 125 iterations apart) and trained to 12000 iterations. Why: the
-# mean of six checkpoints' weights lifts about twice as often as one checkpoint (sessions 21,
-# 29); the moving average carries that along at every iteration, needs no checkpoints kept to
-# average, and is rolled out beside the actor at each evaluation (metrics.csv eval_average_*).
-# It never enters training: up to the average, this run is the tenth's, bit for bit, and the
-# key may be switched on at any resume, so a tenth run branches into it at any checkpoint.
-# Export its average with `jaxiil export --run RUN --moving-average`.
-# Result (docs/results.md, session 30; the tenth's five runs branched at 9000): the moving
-# average lifts as often as the mean of six checkpoints (15.9 % against 16.1 % of the grid over
-# 9501-12000) and is steadier; the mean of the last 24 checkpoints lifts more, 18.7 % of the
-# grid and 19.0 % of fresh placements at 12000 (the mean of six: 14.8 %, 15.1 %). The README's
-# best recipe; from scratch:
+# through training (sac.actor_average_decay 0.9999 per update: a mean age of 10000 updates,
+# 1250 iterations) and trained to 12000 iterations. Why: the mean of several checkpoints'
+# weights lifts more often than one checkpoint (sessions 21, 29, 30); the moving average carries
+# that along at every iteration, needs no checkpoints kept to average, and is rolled out beside
+# the actor at each evaluation (metrics.csv eval_average_*). It never enters training: up to the
+# average, this run is the tenth's, bit for bit, and the key may be switched on at any resume,
+# so a tenth run branches into it at any checkpoint.
+# Result (docs/results.md, session 30; the tenth's five runs branched at 9000 with the average
+# started there): at 12000 the average lifts 21.0 % of the grid and 20.4 % of fresh placements
+# (the mean of the last 24 checkpoints: 18.7 %, 19.0 %; of six: 14.8 %, 15.1 %; the checkpoint:
+# 12.7 %, 14.6 %); over 11000-12000 it lifts 18.6 % of the grid, as the mean of 24 does. At
+# 0.9996 (a mean age of 2500 updates) it lifted as often as the mean of six. The README's best
+# recipe; from scratch:
 #   jaxiil train --config experiments/configs/cpu_touch_iil.yaml --seed S --stage exploration --out REF
 #   jaxiil train --config experiments/configs/cpu_sturdy_iil_touch_graze_fade_tenth_average.yaml --seed S --reference REF --out RUN
-#   jaxiil export --run RUN --average-last 24 --out RUN/policy.npz
+#   jaxiil export --run RUN --moving-average --out RUN/policy.npz
 seed: 0                         # PRNG seed: the same seed gives the same run, bit for bit
 env:
   name: blind_grasp             # the soft arm and the blind-grasp task (jaxiil/arm)
@@ -46,7 +46,7 @@ sac:
   max_grad_norm: 10.0           # global-norm gradient clip (actor and critics)
   target_entropy_scale: 1.0     # target entropy = -scale * act_dim
   reward_scale: 1.0             # rewards are multiplied by this before the Bellman target
-  actor_average_decay: 0.9996   # the actor's moving average, per update (see the header)
+  actor_average_decay: 0.9999   # the actor's moving average, per update (see the header)
 iil:
   schedule: linear              # linear | cosine | constant: exploration share of phase-0 steps
   start: 1.0                    # share at the first update of the iil stage
